@@ -1,0 +1,368 @@
+//! The cord as an XPBD rod: particles, an exact (direct) distance solve along the chain,
+//! bending, contacts and velocity-level friction.
+
+use crate::geom::{closest_param, CapsuleHit, Obb, Vec3};
+
+/// Particle state of the cord and the solver's scratch space.
+#[derive(Clone, Debug)]
+pub struct Cable {
+    /// Particle positions (m); particle 0 is the fixed end.
+    pub x: Vec<Vec3>,
+    /// Particle velocities (m/s).
+    pub v: Vec<Vec3>,
+    /// Inverse masses (1/kg); 0 marks a fixed particle.
+    pub w: Vec<f64>,
+    prev: Vec<Vec3>,
+    /// Rest length of every segment (m).
+    pub rest: f64,
+    /// Capsule radius (m).
+    pub radius: f64,
+    mass: f64,
+    // Scratch for the direct solve, kept to avoid allocating per substep.
+    n: Vec<Vec3>,
+    rhs: Vec<f64>,
+    diag: Vec<f64>,
+    off: Vec<f64>,
+    cp: Vec<f64>,
+    lambda: Vec<f64>,
+    /// Sum of contact corrections per particle this substep (drives friction).
+    contact: Vec<Vec3>,
+}
+
+impl Cable {
+    /// A cord whose particles sit along `points` (already resampled at `rest` spacing).
+    pub fn new(points: Vec<Vec3>, rest: f64, radius: f64, particle_mass: f64) -> Self {
+        let np = points.len();
+        let m = np.saturating_sub(1);
+        let mut w = vec![1.0 / particle_mass; np];
+        w[0] = 0.0;
+        Self {
+            v: vec![Vec3::zeros(); np],
+            prev: points.clone(),
+            x: points,
+            w,
+            rest,
+            radius,
+            mass: particle_mass,
+            n: vec![Vec3::zeros(); m],
+            rhs: vec![0.0; m],
+            diag: vec![0.0; m],
+            off: vec![0.0; m],
+            cp: vec![0.0; m],
+            lambda: vec![0.0; m],
+            contact: vec![Vec3::zeros(); np],
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether the cord has no particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Mass of one particle (kg).
+    pub fn particle_mass(&self) -> f64 {
+        self.mass
+    }
+
+    /// Integrates gravity and damping and predicts positions.
+    pub fn predict(&mut self, h: f64, gravity: f64, damping: f64) {
+        let keep = 1.0 / (1.0 + damping * h);
+        for i in 0..self.x.len() {
+            self.prev[i] = self.x[i];
+            self.contact[i] = Vec3::zeros();
+            if self.w[i] > 0.0 {
+                let v = &mut self.v[i];
+                v.z -= gravity * h;
+                *v *= keep;
+                self.x[i] += *v * h;
+            }
+        }
+    }
+
+    /// Solves every distance constraint of the chain at once (one Newton step of the
+    /// tridiagonal system J W J^T lambda = -C, Thomas algorithm). Gauss-Seidel cannot keep a long,
+    /// friction-held cord inextensible; this does in one pass.
+    pub fn solve_distances(&mut self, alpha_tilde: f64) {
+        let m = self.n.len();
+        if m == 0 {
+            return;
+        }
+        for i in 0..m {
+            let d = self.x[i + 1] - self.x[i];
+            let len = d.norm();
+            self.n[i] = if len > 1e-12 { d / len } else { Vec3::z() };
+            self.rhs[i] = self.rest - len;
+            self.diag[i] = self.w[i] + self.w[i + 1] + alpha_tilde;
+        }
+        for i in 0..m - 1 {
+            self.off[i] = -self.w[i + 1] * self.n[i].dot(&self.n[i + 1]);
+        }
+        // Forward sweep.
+        self.cp[0] = if m > 1 { self.off[0] / self.diag[0] } else { 0.0 };
+        self.lambda[0] = self.rhs[0] / self.diag[0];
+        for i in 1..m {
+            let denom = self.diag[i] - self.off[i - 1] * self.cp[i - 1];
+            self.cp[i] = if i + 1 < m { self.off[i] / denom } else { 0.0 };
+            self.lambda[i] = (self.rhs[i] - self.off[i - 1] * self.lambda[i - 1]) / denom;
+        }
+        // Back substitution.
+        for i in (0..m - 1).rev() {
+            self.lambda[i] -= self.cp[i] * self.lambda[i + 1];
+        }
+        for j in 0..self.x.len() {
+            let wj = self.w[j];
+            if wj == 0.0 {
+                continue;
+            }
+            let mut dx = Vec3::zeros();
+            if j > 0 {
+                dx += self.n[j - 1] * self.lambda[j - 1];
+            }
+            if j < m {
+                dx -= self.n[j] * self.lambda[j];
+            }
+            self.x[j] += dx * wj;
+        }
+    }
+
+    /// One Gauss-Seidel sweep over the bending constraints C = x[i-1] - 2 x[i] + x[i+1]
+    /// (a straight rest shape), whose energy is EI |C|^2 / (2 l^3).
+    pub fn solve_bending(&mut self, alpha_tilde: f64) {
+        for i in 1..self.x.len().saturating_sub(1) {
+            let (wa, wb, wc) = (self.w[i - 1], self.w[i], self.w[i + 1]);
+            let wsum = wa + 4.0 * wb + wc;
+            if wsum == 0.0 {
+                continue;
+            }
+            let c = self.x[i - 1] - self.x[i] * 2.0 + self.x[i + 1];
+            let dl = c * (-1.0 / (wsum + alpha_tilde));
+            self.x[i - 1] += dl * wa;
+            self.x[i] -= dl * (2.0 * wb);
+            self.x[i + 1] += dl * wc;
+        }
+    }
+
+    /// Keeps every particle above the table (z = radius at rest). Returns whether any touched.
+    pub fn project_table(&mut self) -> bool {
+        let r = self.radius;
+        let mut any = false;
+        for i in 0..self.x.len() {
+            if self.w[i] > 0.0 && self.x[i].z < r {
+                let d = r - self.x[i].z;
+                self.x[i].z = r;
+                self.contact[i].z += d;
+                any = true;
+            }
+        }
+        any
+    }
+
+    /// Pushes every cord segment out of `obb` (capsule against box). `alpha_tilde` > 0 makes
+    /// the contact compliant. `skip` is a range of particles left alone (the grasped section).
+    /// Returns whether any segment touched.
+    pub fn collide_box(&mut self, obb: &Obb, bounds: &(Vec3, Vec3), alpha_tilde: f64, skip: (usize, usize)) -> bool {
+        let r = self.radius;
+        let (lo, hi) = (bounds.0 - Vec3::repeat(r), bounds.1 + Vec3::repeat(r));
+        let mut any = false;
+        for k in 0..self.x.len().saturating_sub(1) {
+            if k + 1 >= skip.0 && k < skip.1 {
+                continue;
+            }
+            let (a, b) = (self.x[k], self.x[k + 1]);
+            if a.x.max(b.x) < lo.x
+                || a.x.min(b.x) > hi.x
+                || a.y.max(b.y) < lo.y
+                || a.y.min(b.y) > hi.y
+                || a.z.max(b.z) < lo.z
+                || a.z.min(b.z) > hi.z
+            {
+                continue;
+            }
+            if let Some(hit) = obb.capsule_contact(&a, &b, r) {
+                self.push_segment(k, &hit, alpha_tilde);
+                any = true;
+            }
+        }
+        any
+    }
+
+    fn push_segment(&mut self, k: usize, hit: &CapsuleHit, alpha_tilde: f64) {
+        let (wa, wb) = (self.w[k], self.w[k + 1]);
+        let (ga, gb) = (1.0 - hit.t, hit.t);
+        let weff = ga * ga * wa + gb * gb * wb;
+        if weff == 0.0 {
+            return;
+        }
+        let dl = hit.depth / (weff + alpha_tilde);
+        let da = hit.normal * (ga * wa * dl);
+        let db = hit.normal * (gb * wb * dl);
+        self.x[k] += da;
+        self.x[k + 1] += db;
+        self.contact[k] += da;
+        self.contact[k + 1] += db;
+    }
+
+    /// Derives velocities from the position change and applies Coulomb friction along each
+    /// particle's contact normal (friction at velocity level: position-level friction undoes the
+    /// length corrections).
+    pub fn update_velocities(&mut self, h: f64, mu_s: f64, mu_k: f64) {
+        let inv_h = 1.0 / h;
+        for i in 0..self.x.len() {
+            if self.w[i] == 0.0 {
+                self.v[i] = Vec3::zeros();
+                continue;
+            }
+            let mut v = (self.x[i] - self.prev[i]) * inv_h;
+            let c = self.contact[i];
+            let cn = c.norm();
+            if cn > 1e-15 {
+                let n = c / cn;
+                let vn = v.dot(&n);
+                let vt = v - n * vn;
+                let vt_norm = vt.norm();
+                let dvn = cn * inv_h;
+                if vt_norm <= mu_s * dvn {
+                    v = n * vn;
+                } else {
+                    v -= vt * (mu_k * dvn / vt_norm);
+                }
+            }
+            self.v[i] = v;
+        }
+    }
+
+    /// Segment index and fraction for arc length `s` (m) from the fixed end.
+    pub fn locate(&self, s: f64) -> (usize, f64) {
+        let m = self.x.len() - 1;
+        let f = (s / self.rest).clamp(0.0, m as f64);
+        let k = (f.floor() as usize).min(m - 1);
+        (k, f - k as f64)
+    }
+
+    /// The material point at arc length `s`.
+    pub fn point_at(&self, s: f64) -> Vec3 {
+        let (k, t) = self.locate(s);
+        self.x[k] * (1.0 - t) + self.x[k + 1] * t
+    }
+
+    /// The unit tangent at arc length `s`, pointing away from the fixed end.
+    pub fn tangent_at(&self, s: f64) -> Vec3 {
+        let (k, _) = self.locate(s);
+        (self.x[k + 1] - self.x[k]).try_normalize(1e-12).unwrap_or_else(Vec3::x)
+    }
+
+    /// Moves the material point at `s` by the impulse-like correction `dl` (XPBD multiplier
+    /// vector), split over its segment's two particles.
+    pub fn apply_point_correction(&mut self, s: f64, dl: &Vec3) {
+        let (k, t) = self.locate(s);
+        self.x[k] += dl * ((1.0 - t) * self.w[k]);
+        self.x[k + 1] += dl * (t * self.w[k + 1]);
+    }
+
+    /// Generalised inverse mass of the material point at `s`.
+    pub fn point_inv_mass(&self, s: f64) -> f64 {
+        let (k, t) = self.locate(s);
+        (1.0 - t) * (1.0 - t) * self.w[k] + t * t * self.w[k + 1]
+    }
+
+    /// Total arc length (m).
+    pub fn arc_length(&self) -> f64 {
+        self.rest * (self.x.len() - 1) as f64
+    }
+
+    /// The point of the cord closest to `p`: (arc length, point, distance).
+    pub fn closest_point(&self, p: &Vec3) -> (f64, Vec3, f64) {
+        let mut best = (0.0, self.x[0], f64::INFINITY);
+        for k in 0..self.x.len() - 1 {
+            let t = closest_param(&self.x[k], &self.x[k + 1], p);
+            let q = self.x[k] * (1.0 - t) + self.x[k + 1] * t;
+            let d = (q - p).norm();
+            if d < best.2 {
+                best = ((k as f64 + t) * self.rest, q, d);
+            }
+        }
+        best
+    }
+
+    /// Kinetic energy (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        self.v
+            .iter()
+            .zip(&self.w)
+            .filter(|(_, &w)| w > 0.0)
+            .map(|(v, _)| 0.5 * self.mass * v.norm_squared())
+            .sum()
+    }
+
+    /// Largest relative deviation of a segment from its rest length.
+    pub fn max_strain(&self) -> f64 {
+        self.x
+            .windows(2)
+            .map(|p| ((p[1] - p[0]).norm() - self.rest).abs() / self.rest)
+            .fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn straight(n: usize, rest: f64) -> Cable {
+        let pts = (0..n).map(|i| Vec3::new(i as f64 * rest, 0.0, 0.5)).collect();
+        Cable::new(pts, rest, 0.003, 0.0005)
+    }
+
+    #[test]
+    fn direct_solve_restores_lengths_in_one_pass() {
+        let mut c = straight(41, 0.0125);
+        // Stretch every segment by 2 % and bend the chain: far more violation than a substep
+        // ever leaves (micrometres).
+        for (i, p) in c.x.iter_mut().enumerate() {
+            p.x *= 1.02;
+            p.y = 0.03 * (i as f64 * 0.15).sin();
+        }
+        c.solve_distances(1e-8 / 2.5e-7);
+        c.solve_distances(1e-8 / 2.5e-7);
+        assert!(c.max_strain() < 1e-3, "strain {}", c.max_strain());
+        assert_eq!(c.x[0], Vec3::new(0.0, 0.0, 0.5), "the fixed end must not move");
+    }
+
+    #[test]
+    fn bending_straightens_a_kink() {
+        let mut c = straight(11, 0.0125);
+        c.x[5].y = 0.005;
+        let before = (c.x[4] - c.x[5] * 2.0 + c.x[6]).norm();
+        for _ in 0..50 {
+            c.solve_bending(10.0);
+            c.solve_distances(0.04);
+        }
+        let after = (c.x[4] - c.x[5] * 2.0 + c.x[6]).norm();
+        assert!(after < 0.2 * before, "{before} -> {after}");
+    }
+
+    #[test]
+    fn static_friction_holds_a_slow_slide() {
+        let mut c = straight(3, 0.0125);
+        for p in &mut c.x {
+            p.z = 0.003;
+        }
+        c.v[1] = Vec3::new(0.001, 0.0, 0.0);
+        c.predict(5e-4, 9.81, 0.0);
+        c.project_table();
+        c.update_velocities(5e-4, 0.6, 0.5);
+        assert_eq!(c.v[1].x, 0.0, "mu_s g h = 2.9 mm/s exceeds 1 mm/s: must stick");
+    }
+
+    #[test]
+    fn locate_and_closest_agree() {
+        let c = straight(11, 0.01);
+        let (s, q, d) = c.closest_point(&Vec3::new(0.0333, 0.01, 0.5));
+        assert!((s - 0.0333).abs() < 1e-12 && (d - 0.01).abs() < 1e-12);
+        assert!((c.point_at(s) - q).norm() < 1e-12);
+    }
+}

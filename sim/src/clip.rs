@@ -1,0 +1,111 @@
+//! Clips: two rigid jaws with a slot between them and a compliant retaining lip on each jaw.
+
+use crate::cable::Cable;
+use crate::geom::{Obb, Pose4, Vec3};
+use crate::params::ClipGeometry;
+
+/// Which part of a clip a box is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ClipPart {
+    /// A rigid jaw.
+    Jaw,
+    /// A compliant lip at the top of a jaw's inner face.
+    Lip,
+}
+
+/// One clip placed on the table.
+#[derive(Clone, Debug)]
+pub struct Clip {
+    /// Clip frame: origin on the table at the slot centre, x along the slot.
+    pub pose: Pose4,
+    /// Geometry in the clip frame.
+    pub geometry: ClipGeometry,
+    /// The boxes that make up the clip, with their part.
+    pub boxes: Vec<(Obb, ClipPart)>,
+    /// Axis-aligned bounds of each box, cached for the broad phase.
+    pub bounds: Vec<(Vec3, Vec3)>,
+    /// Bounds of the whole clip.
+    pub aabb: (Vec3, Vec3),
+}
+
+impl Clip {
+    /// Builds the clip's boxes at `(x, y)` with yaw `yaw` (rad).
+    pub fn new(x: f64, y: f64, yaw: f64, geometry: ClipGeometry) -> Self {
+        let pose = Pose4::new(x, y, 0.0, yaw);
+        let g = &geometry;
+        let mut boxes = Vec::with_capacity(4);
+        for side in [1.0, -1.0] {
+            let jaw_c = Vec3::new(0.0, side * (0.5 * g.opening + 0.5 * g.jaw_thickness), 0.5 * g.height);
+            let jaw_h = Vec3::new(0.5 * g.length, 0.5 * g.jaw_thickness, 0.5 * g.height);
+            boxes.push((Obb::new(pose.to_world(&jaw_c), jaw_h, yaw), ClipPart::Jaw));
+            let lip_w = 0.5 * (g.opening - g.lip_gap);
+            let lip_c = Vec3::new(0.0, side * (0.5 * g.lip_gap + 0.5 * lip_w), g.lip_bottom + 0.5 * g.lip_height);
+            let lip_h = Vec3::new(0.5 * g.length, 0.5 * lip_w, 0.5 * g.lip_height);
+            boxes.push((Obb::new(pose.to_world(&lip_c), lip_h, yaw), ClipPart::Lip));
+        }
+        let bounds: Vec<_> = boxes.iter().map(|(b, _)| b.aabb()).collect();
+        let aabb = bounds.iter().fold((Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)), |acc, b| {
+            (acc.0.inf(&b.0), acc.1.sup(&b.1))
+        });
+        Self { pose, geometry, boxes, bounds, aabb }
+    }
+
+    /// Whether a section of the cord lies inside the slot below the lip: the cord crosses the
+    /// slot's mid-plane between the jaws with its axis under the lip's lower face.
+    pub fn routed(&self, cable: &Cable) -> bool {
+        let half_open = 0.5 * self.geometry.opening;
+        let lip = self.geometry.lip_bottom;
+        cable.x.windows(2).any(|seg| {
+            let a = self.pose.to_local(&seg[0]);
+            let b = self.pose.to_local(&seg[1]);
+            if (a.x > 0.0) == (b.x > 0.0) {
+                return false;
+            }
+            let t = a.x / (a.x - b.x);
+            let p = a + (b - a) * t;
+            p.y.abs() < half_open && p.z < lip
+        })
+    }
+
+    /// Whether any part of the cord touches the clip (within 1 mm of contact).
+    pub fn touched(&self, cable: &Cable) -> bool {
+        let reach = cable.radius + 1e-3;
+        let (lo, hi) = (self.aabb.0 - Vec3::repeat(reach), self.aabb.1 + Vec3::repeat(reach));
+        cable.x.windows(2).any(|seg| {
+            let (a, b) = (seg[0], seg[1]);
+            let near = a.inf(&b) <= hi && a.sup(&b) >= lo;
+            near && self.boxes.iter().any(|(obb, _)| obb.capsule_contact(&a, &b, reach).is_some())
+        })
+    }
+
+    /// The paper's main failure: the cord touches the clip but is not in the slot.
+    pub fn behind(&self, cable: &Cable) -> bool {
+        !self.routed(cable) && self.touched(cable)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cord_through(points: &[Vec3]) -> Cable {
+        Cable::new(points.to_vec(), 0.0125, 0.003175, 0.0005)
+    }
+
+    #[test]
+    fn predicates_tell_slot_from_top_and_back() {
+        let clip = Clip::new(0.1, 0.2, 0.5, ClipGeometry::default());
+        let along = |z: f64, y: f64| {
+            let pts: Vec<_> = (-4..=4).map(|i| clip.pose.to_world(&Vec3::new(i as f64 * 0.0125, y, z))).collect();
+            cord_through(&pts)
+        };
+        let in_slot = along(0.0035, 0.0);
+        assert!(clip.routed(&in_slot) && !clip.behind(&in_slot));
+        let on_top = along(0.016 + 0.0032, 0.009);
+        assert!(!clip.routed(&on_top) && clip.behind(&on_top));
+        let beside = along(0.0032, 0.013 + 0.0035);
+        assert!(!clip.routed(&beside) && clip.behind(&beside));
+        let far = along(0.0032, 0.05);
+        assert!(!clip.routed(&far) && !clip.behind(&far));
+    }
+}

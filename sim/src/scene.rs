@@ -1,0 +1,444 @@
+//! Scenes: what is on the table, and samplers for the paper's randomisation.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{CameraSpec, Mount};
+use crate::error::SimError;
+use crate::geom::{rotate_z, Pose4, Vec3};
+use crate::params::{ArmLimits, ClipGeometry, CordParams, GripperParams, SolverParams};
+
+/// Default marker colours, one per clip in routing order.
+pub const MARKER_COLOURS: [[u8; 3]; 4] = [[220, 40, 40], [40, 180, 60], [40, 80, 220], [230, 200, 30]];
+
+/// Half-size of each clip's sampling region (m): 12.5 cm along x by 15 cm along y.
+pub const REGION_HALF: [f64; 2] = [0.0625, 0.075];
+/// Centre-to-centre distance of neighbouring regions (m): 7.5 cm gaps between 12.5 cm regions.
+pub const REGION_PITCH: f64 = 0.20;
+
+/// A clip on the table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClipSpec {
+    /// Slot centre x (m).
+    pub x: f64,
+    /// Slot centre y (m).
+    pub y: f64,
+    /// Yaw of the slot axis (rad); 0 means the slot runs along +x.
+    pub yaw: f64,
+}
+
+/// A coloured section of the cord.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Marker {
+    /// Arc length of the section's centre from the fixed end (m).
+    pub s: f64,
+    /// Colour (RGB).
+    pub colour: [u8; 3],
+}
+
+/// The cord and its initial shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CordSpec {
+    /// Physical parameters.
+    pub params: CordParams,
+    /// Initial centre line, starting at the fixed end (m). Resampled to the segment length;
+    /// extended straight if shorter than the cord.
+    pub shape: Vec<[f64; 3]>,
+    /// Coloured markers.
+    pub markers: Vec<Marker>,
+}
+
+/// The four cameras.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraRig {
+    /// Wrist camera at 45 degrees.
+    pub wrist45: CameraSpec,
+    /// Wrist camera at 225 degrees.
+    pub wrist225: CameraSpec,
+    /// Top camera (calibrated).
+    pub top: CameraSpec,
+    /// Side camera.
+    pub side: CameraSpec,
+}
+
+impl CameraRig {
+    /// The default rig at `width` x `height` pixels.
+    pub fn default_with_resolution(width: usize, height: usize) -> Self {
+        let wrist = |deg: f64| {
+            let eye = rotate_z(&Vec3::new(0.08, 0.0, 0.10), deg.to_radians());
+            CameraSpec {
+                mount: Mount::Gripper,
+                eye: [eye.x, eye.y, eye.z],
+                target: [0.0, 0.0, -0.03],
+                fov_deg: 70.0,
+                width,
+                height,
+            }
+        };
+        Self {
+            wrist45: wrist(45.0),
+            wrist225: wrist(225.0),
+            top: CameraSpec { mount: Mount::World, eye: [0.0, -0.05, 1.0], target: [0.0, -0.05, 0.0], fov_deg: 68.0, width, height },
+            side: CameraSpec { mount: Mount::World, eye: [0.0, -0.75, 0.32], target: [0.0, 0.0, 0.0], fov_deg: 60.0, width, height },
+        }
+    }
+
+    /// The spec of one camera.
+    pub fn get(&self, id: crate::CameraId) -> &CameraSpec {
+        match id {
+            crate::CameraId::Wrist45 => &self.wrist45,
+            crate::CameraId::Wrist225 => &self.wrist225,
+            crate::CameraId::Top => &self.top,
+            crate::CameraId::Side => &self.side,
+        }
+    }
+}
+
+impl Default for CameraRig {
+    fn default() -> Self {
+        Self::default_with_resolution(128, 128)
+    }
+}
+
+/// Everything the simulator needs to build an episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Clips in routing order.
+    pub clips: Vec<ClipSpec>,
+    /// Clip geometry (shared by all clips).
+    pub clip_geometry: ClipGeometry,
+    /// The cord.
+    pub cord: CordSpec,
+    /// Cameras.
+    pub cameras: CameraRig,
+    /// Arm limits.
+    pub arm: ArmLimits,
+    /// Gripper.
+    pub gripper: GripperParams,
+    /// Solver settings.
+    pub solver: SolverParams,
+    /// Initial TCP pose.
+    pub tcp_start: Pose4,
+    /// If set, the episode starts with the cord grasped at this arc length (m), the TCP placed
+    /// on it with the fingers along the cord.
+    pub grasp_at: Option<f64>,
+    /// Half-size of the table top (m), centred on the origin.
+    pub table_half: [f64; 2],
+}
+
+/// The paper's two cord shapes for single-clip trials.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CordShape {
+    /// Near the grasp the cord runs toward the clip opening.
+    Easy,
+    /// Near the grasp the cord makes a tight turn of about 90 degrees away from the opening.
+    Hard,
+}
+
+/// Where the TCP is parked out of the top camera's view.
+pub const PARK_POSE: Pose4 = Pose4 { position: nalgebra::Vector3::new(0.0, -0.45, 0.35), yaw: 0.0 };
+
+impl Scene {
+    /// A scene with the given clips, a cord along `shape` and default everything else.
+    pub fn new(clips: Vec<ClipSpec>, shape: Vec<[f64; 3]>) -> Self {
+        let params = CordParams::default();
+        let markers = Vec::new();
+        Self {
+            clips,
+            clip_geometry: ClipGeometry::default(),
+            cord: CordSpec { params, shape, markers },
+            cameras: CameraRig::default(),
+            arm: ArmLimits::default(),
+            gripper: GripperParams::default(),
+            solver: SolverParams::default(),
+            tcp_start: PARK_POSE,
+            grasp_at: None,
+            table_half: [0.6, 0.4],
+        }
+    }
+
+    /// Checks that the scene is one the simulator can represent.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let p = &self.cord.params;
+        let seg = p.segment_length();
+        if !(0.0065 - 1e-9..=0.0125 + 1e-9).contains(&seg) {
+            return Err(SimError::InvalidScene(format!(
+                "segment length {:.2} mm (length {} m / {} segments) is outside 6.5-12.5 mm: shorter segments \
+                 are unstable, longer ones cannot resolve the 1 cm slot",
+                seg * 1e3,
+                p.length,
+                p.segments
+            )));
+        }
+        if self.cord.shape.is_empty() {
+            return Err(SimError::InvalidScene("the cord shape needs at least its fixed end".into()));
+        }
+        if !(self.solver.substep > 0.0 && self.solver.substep <= 0.002) {
+            return Err(SimError::InvalidScene(format!("substep {} s must be in (0, 2 ms]", self.solver.substep)));
+        }
+        let all_finite = self.cord.shape.iter().flatten().all(|v| v.is_finite())
+            && self.clips.iter().all(|c| c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite());
+        if !all_finite {
+            return Err(SimError::InvalidScene("non-finite coordinate in the cord shape or a clip".into()));
+        }
+        if let Some(s) = self.grasp_at {
+            if !(0.02..=p.length - 0.02).contains(&s) {
+                return Err(SimError::InvalidScene(format!("grasp_at {s} m is not on the cord (0.02..{} m)", p.length - 0.02)));
+            }
+        }
+        Ok(())
+    }
+
+    /// The paper's layout distribution: clip i uniform in its 12.5 x 15 cm region (regions in a
+    /// row, 7.5 cm apart), yaw uniform in 0-45 degrees, the cord lying flat in front of the
+    /// clips in a random smooth shape, one marker per clip.
+    pub fn sample_layout(n_clips: usize, rng: &mut impl Rng) -> Self {
+        let first = -0.5 * REGION_PITCH * (n_clips.max(1) - 1) as f64;
+        let clips: Vec<ClipSpec> = (0..n_clips)
+            .map(|i| ClipSpec {
+                x: first + REGION_PITCH * i as f64 + rng.gen_range(-REGION_HALF[0]..REGION_HALF[0]),
+                y: rng.gen_range(-REGION_HALF[1]..REGION_HALF[1]),
+                yaw: rng.gen_range(0.0..45f64.to_radians()),
+            })
+            .collect();
+        let anchor = [first - 0.22, -0.02];
+        let mut scene = Scene::new(clips, Vec::new());
+        scene.cord.shape = loop {
+            let shape = random_flat_shape(anchor, rng);
+            if scene.shape_is_clear(&shape) {
+                break shape;
+            }
+        };
+        scene.cord.markers = scene.default_markers();
+        scene
+    }
+
+    /// One clip from the training distribution (the middle region), the cord grasped about
+    /// 5 cm beyond the clip along its slot axis, shaped easy or hard near the grasp.
+    pub fn sample_single_clip(shape: CordShape, rng: &mut impl Rng) -> Self {
+        let clip = ClipSpec {
+            x: rng.gen_range(-REGION_HALF[0]..REGION_HALF[0]),
+            y: rng.gen_range(-REGION_HALF[1]..REGION_HALF[1]),
+            yaw: rng.gen_range(0.0..45f64.to_radians()),
+        };
+        let frame = Pose4::new(clip.x, clip.y, 0.0, clip.yaw);
+        let r = CordParams::default().radius();
+        // Control points in the clip frame (x along the slot).
+        let g = [0.06, -0.03];
+        let local: Vec<[f64; 2]> = match shape {
+            CordShape::Easy => {
+                let mut p = vec![[-0.40, -0.03], [-0.2, -0.03], [0.0, -0.03], g];
+                p.extend([[0.14, -0.03], [0.24, -0.05], [0.32, -0.10], [0.36, -0.18]]);
+                p
+            }
+            CordShape::Hard => {
+                let mut p = vec![[-0.40, -0.065], [-0.2, -0.065], [0.0, -0.065], [0.035, -0.062], [0.055, -0.05], g];
+                p.extend([[0.062, 0.0], [0.07, 0.06], [0.10, 0.12], [0.18, 0.16], [0.30, 0.17]]);
+                p
+            }
+        };
+        let pts: Vec<Vec3> = local.iter().map(|p| frame.to_world(&Vec3::new(p[0], p[1], r))).collect();
+        let shape_pts = catmull_rom(&pts, 0.004);
+        let mut scene = Scene::new(vec![clip.clone()], shape_pts.iter().map(|p| [p.x, p.y, p.z]).collect());
+        let s = arc_length_to(&shape_pts, &frame.to_world(&Vec3::new(g[0], g[1], r)));
+        let tangent_yaw = match shape {
+            CordShape::Easy => clip.yaw,
+            CordShape::Hard => clip.yaw + std::f64::consts::FRAC_PI_2,
+        };
+        let gw = frame.to_world(&Vec3::new(g[0], g[1], 0.0));
+        scene.tcp_start = Pose4::new(gw.x, gw.y, 0.0015, tangent_yaw);
+        scene.grasp_at = Some(s);
+        scene.cord.markers = scene.default_markers();
+        scene
+    }
+
+    /// The centre of the route start distribution for clip `i`: 10 cm above the table and 5 cm
+    /// beyond the clip along its slot axis, fingers along the slot. The paper samples starts
+    /// uniformly in a 10 x 10 x 2 cm box around it.
+    pub fn route_start_centre(&self, i: usize) -> Pose4 {
+        let c = &self.clips[i];
+        let p = Pose4::new(c.x, c.y, 0.0, c.yaw).to_world(&Vec3::new(0.05, 0.0, 0.10));
+        Pose4 { position: p, yaw: c.yaw }
+    }
+
+    /// A start pose drawn from the route start distribution of clip `i`.
+    pub fn sample_route_start(&self, i: usize, rng: &mut impl Rng) -> Pose4 {
+        let mut p = self.route_start_centre(i);
+        p.position += Vec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.01..0.01));
+        p
+    }
+
+    /// One marker per clip, each just beyond where the routed cord would leave that clip.
+    pub fn default_markers(&self) -> Vec<Marker> {
+        let anchor = self.cord.shape.first().map(|p| Vec3::from(*p)).unwrap_or_default();
+        let mut s = 0.0;
+        let mut prev = anchor;
+        self.clips
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let here = Vec3::new(c.x, c.y, anchor.z);
+                s += (here - prev).norm();
+                prev = here;
+                Marker { s: s + 0.07, colour: MARKER_COLOURS[i % MARKER_COLOURS.len()] }
+            })
+            .collect()
+    }
+
+    fn shape_is_clear(&self, shape: &[[f64; 3]]) -> bool {
+        let [hx, hy] = self.table_half;
+        shape.iter().all(|p| {
+            p[0].abs() < hx - 0.03
+                && p[1].abs() < hy - 0.03
+                && self.clips.iter().all(|c| ((p[0] - c.x).powi(2) + (p[1] - c.y).powi(2)).sqrt() > 0.04)
+        })
+    }
+}
+
+/// A random smooth curve of about 1.1 m from `anchor`, lying flat in front of the clip row.
+fn random_flat_shape(anchor: [f64; 2], rng: &mut impl Rng) -> Vec<[f64; 3]> {
+    let r = CordParams::default().radius();
+    let mut pts = vec![Vec3::new(anchor[0], anchor[1], r)];
+    let mut p = Vec3::new(anchor[0] + rng.gen_range(0.0..0.06), rng.gen_range(-0.16..-0.10), r);
+    pts.push(p);
+    let mut len = (pts[1] - pts[0]).norm();
+    while len < 1.15 {
+        let step = Vec3::new(rng.gen_range(0.08..0.16), rng.gen_range(-0.07..0.07), 0.0);
+        let mut q = p + step;
+        q.y = q.y.clamp(-0.33, -0.10);
+        if q.x > 0.5 {
+            // Out of room on the right: fold back further in front.
+            q = Vec3::new(p.x - rng.gen_range(0.05..0.1), (p.y - 0.08).max(-0.34), r);
+        }
+        len += (q - p).norm();
+        pts.push(q);
+        p = q;
+    }
+    catmull_rom(&pts, 0.004).iter().map(|p| [p.x, p.y, p.z]).collect()
+}
+
+/// A Catmull-Rom spline through `pts`, sampled every `ds` metres or closer.
+pub fn catmull_rom(pts: &[Vec3], ds: f64) -> Vec<Vec3> {
+    if pts.len() < 2 {
+        return pts.to_vec();
+    }
+    let mut out = vec![pts[0]];
+    for i in 0..pts.len() - 1 {
+        let p0 = if i == 0 { pts[0] * 2.0 - pts[1] } else { pts[i - 1] };
+        let (p1, p2) = (pts[i], pts[i + 1]);
+        let p3 = if i + 2 < pts.len() { pts[i + 2] } else { pts[i + 1] * 2.0 - pts[i] };
+        let n = (((p2 - p1).norm() / ds).ceil() as usize).max(1);
+        for k in 1..=n {
+            let t = k as f64 / n as f64;
+            let (t2, t3) = (t * t, t * t * t);
+            let p = (p1 * 2.0 + (p2 - p0) * t + (p0 * 2.0 - p1 * 5.0 + p2 * 4.0 - p3) * t2 + (p1 * 3.0 - p0 - p2 * 3.0 + p3) * t3) * 0.5;
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// Resamples a polyline into `n + 1` points `step` apart along its arc length, extending it
+/// straight past its end if it is too short.
+pub fn resample(poly: &[Vec3], step: f64, n: usize) -> Vec<Vec3> {
+    let mut out = Vec::with_capacity(n + 1);
+    out.push(poly[0]);
+    let mut seg = 0;
+    let mut along = 0.0; // distance already used on segment `seg`
+    for _ in 0..n {
+        let mut need = step;
+        loop {
+            if seg + 1 >= poly.len() {
+                let last = *out.last().unwrap_or(&poly[0]);
+                let dir = if poly.len() >= 2 {
+                    (poly[poly.len() - 1] - poly[poly.len() - 2]).try_normalize(1e-12).unwrap_or_else(Vec3::x)
+                } else {
+                    Vec3::x()
+                };
+                out.push(last + dir * need);
+                break;
+            }
+            let d = poly[seg + 1] - poly[seg];
+            let len = d.norm();
+            if len - along >= need {
+                along += need;
+                out.push(poly[seg] + d * (along / len));
+                break;
+            }
+            need -= len - along;
+            seg += 1;
+            along = 0.0;
+        }
+    }
+    // Arc-length resampling of a curved polyline shortens chords slightly: rescale each chord.
+    for i in 1..out.len() {
+        let d = out[i] - out[i - 1];
+        let fixed = out[i - 1] + d * (step / d.norm().max(1e-12));
+        let shift = fixed - out[i];
+        for p in out[i..].iter_mut() {
+            *p += shift;
+        }
+    }
+    out
+}
+
+fn arc_length_to(poly: &[Vec3], target: &Vec3) -> f64 {
+    let mut s = 0.0;
+    let mut best = (f64::INFINITY, 0.0);
+    for w in poly.windows(2) {
+        let t = crate::geom::closest_param(&w[0], &w[1], target);
+        let q = w[0] + (w[1] - w[0]) * t;
+        let d = (q - target).norm();
+        let len = (w[1] - w[0]).norm();
+        if d < best.0 {
+            best = (d, s + t * len);
+        }
+        s += len;
+    }
+    best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn layouts_follow_the_paper_regions() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..50 {
+            let s = Scene::sample_layout(3, &mut rng);
+            s.validate().expect("valid");
+            for (i, c) in s.clips.iter().enumerate() {
+                let cx = -REGION_PITCH + REGION_PITCH * i as f64;
+                assert!((c.x - cx).abs() <= REGION_HALF[0] && c.y.abs() <= REGION_HALF[1]);
+                assert!((0.0..=45f64.to_radians()).contains(&c.yaw));
+            }
+            assert_eq!(s.cord.markers.len(), 3);
+        }
+    }
+
+    #[test]
+    fn resample_keeps_exact_spacing() {
+        let pts = catmull_rom(&[Vec3::zeros(), Vec3::new(0.1, 0.05, 0.0), Vec3::new(0.2, -0.05, 0.0)], 0.004);
+        let out = resample(&pts, 0.0125, 30);
+        assert_eq!(out.len(), 31);
+        for w in out.windows(2) {
+            assert!(((w[1] - w[0]).norm() - 0.0125).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn bad_segment_length_is_refused_with_the_reason() {
+        let mut s = Scene::new(vec![], vec![[0.0, 0.0, 0.003]]);
+        s.cord.params.segments = 160;
+        let e = s.validate().expect_err("6.25 mm segments");
+        assert!(e.to_string().contains("6.25 mm"), "{e}");
+    }
+}

@@ -1,0 +1,526 @@
+//! The simulation: cord, clips, arm and gripper stepped together, and the camera views.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::arm::{Arm, Gripper, Twist4};
+use crate::cable::Cable;
+use crate::camera::{CameraId, CameraModel};
+use crate::clip::{Clip, ClipPart};
+use crate::error::SimError;
+use crate::geom::{footprints_overlap, Obb, Pose4, Vec3};
+use crate::render::{push_box, push_rod, shade, Image, Rasterizer, Tri};
+use crate::scene::{resample, Scene};
+
+/// Half the length of cord the finger pads hold (m): the grasp fixes the cord's direction
+/// between the pads as well as its position.
+const PAD_HALF: f64 = 0.006;
+
+/// Lowest TCP height over the bare table (m): the fingertips stop just above it.
+const TCP_FLOOR: f64 = 0.0005;
+
+/// A grasp of the cord by the closed fingers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GraspState {
+    /// Arc length (m) of the held point from the fixed end; changes when the cord slips.
+    pub s: f64,
+    /// Whether the cord slid through the fingers during the last substep.
+    pub slipping: bool,
+    /// Force the fingers exerted on the cord in the last substep (N).
+    pub force: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Grasp {
+    state: GraspState,
+    /// Held point in the TCP frame.
+    offset: Vec3,
+    /// +1 when arc length grows along the TCP's +x axis, -1 otherwise.
+    dir: f64,
+}
+
+/// Ground truth of the simulation. Only evaluation and demonstrators may look at it: a real
+/// robot has no such view.
+#[derive(Clone, Debug)]
+pub struct Truth<'a> {
+    /// Simulated time (s).
+    pub time: f64,
+    /// Cord particle positions (m), from the fixed end.
+    pub cord: &'a [Vec3],
+    /// Cord particle velocities (m/s).
+    pub cord_velocity: &'a [Vec3],
+    /// The grasp, if the fingers hold the cord.
+    pub grasp: Option<GraspState>,
+    /// Per clip: a section of the cord lies in the slot below the lip.
+    pub routed: Vec<bool>,
+    /// Per clip: the cord touches the clip but is not in the slot.
+    pub behind: Vec<bool>,
+    /// Exact clip poses.
+    pub clips: Vec<Pose4>,
+}
+
+/// A deterministic cable-routing simulation.
+#[derive(Clone, Debug)]
+pub struct Sim {
+    scene: Scene,
+    cable: Cable,
+    clips: Vec<Clip>,
+    arm: Arm,
+    gripper: Gripper,
+    grasp: Option<Grasp>,
+    time: f64,
+    steps: u64,
+    alpha_distance: f64,
+    alpha_bending: f64,
+    alpha_lip: f64,
+    alpha_grasp: f64,
+    segment_albedo: Vec<[f32; 3]>,
+    static_tris: Vec<Tri>,
+    dynamic_tris: Vec<Tri>,
+    raster: Rasterizer,
+}
+
+const CORD_ALBEDO: [f32; 3] = [0.93, 0.93, 0.90];
+const BACKGROUND: [u8; 3] = [38, 40, 46];
+
+impl Sim {
+    /// Builds the scene. `seed` drives the only randomness inside the simulator (the 0.1 mm
+    /// symmetry-breaking noise of the initial cord); everything after is deterministic.
+    pub fn new(scene: Scene, seed: u64) -> Result<Self, SimError> {
+        scene.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let p = &scene.cord.params;
+        let rest = p.segment_length();
+        let poly: Vec<Vec3> = scene.cord.shape.iter().map(|q| Vec3::from(*q)).collect();
+        let mut points = resample(&poly, rest, p.segments);
+        if scene.solver.initial_noise > 0.0 {
+            let noise = Normal::new(0.0, scene.solver.initial_noise)
+                .map_err(|e| SimError::InvalidScene(format!("initial_noise: {e}")))?;
+            for q in points.iter_mut().skip(1) {
+                *q += Vec3::new(noise.sample(&mut rng), noise.sample(&mut rng), noise.sample(&mut rng));
+                q.z = q.z.max(p.radius());
+            }
+        }
+        let cable = Cable::new(points, rest, p.radius(), p.linear_density * rest);
+        let clips: Vec<Clip> = scene.clips.iter().map(|c| Clip::new(c.x, c.y, c.yaw, scene.clip_geometry.clone())).collect();
+        let h2 = scene.solver.substep * scene.solver.substep;
+        let segment_albedo = (0..p.segments)
+            .map(|k| {
+                let s = (k as f64 + 0.5) * rest;
+                scene
+                    .cord
+                    .markers
+                    .iter()
+                    .find(|m| (s - m.s).abs() <= 0.5 * p.marker_length)
+                    .map(|m| m.colour.map(|c| c as f32 / 255.0))
+                    .unwrap_or(CORD_ALBEDO)
+            })
+            .collect();
+        let mut sim = Self {
+            alpha_distance: scene.solver.distance_compliance / h2,
+            alpha_bending: rest.powi(3) / p.bending_stiffness / h2,
+            alpha_lip: 1.0 / scene.clip_geometry.lip_stiffness / h2,
+            alpha_grasp: 1.0 / scene.gripper.grasp_stiffness / h2,
+            arm: Arm::new(scene.tcp_start, scene.arm.clone()),
+            gripper: Gripper::new(scene.gripper.clone()),
+            cable,
+            clips,
+            grasp: None,
+            time: 0.0,
+            steps: 0,
+            segment_albedo,
+            static_tris: Vec::new(),
+            dynamic_tris: Vec::new(),
+            raster: Rasterizer::default(),
+            scene,
+        };
+        sim.build_static_mesh();
+        if let Some(s) = sim.scene.grasp_at {
+            sim.gripper.width = sim.scene.cord.params.diameter;
+            sim.gripper.target_width = 0.0;
+            let tcp = sim.arm.pose();
+            let local = tcp.to_local(&sim.cable.point_at(s));
+            let t = tcp.to_local(&(tcp.position + sim.cable.tangent_at(s)));
+            sim.grasp = Some(Grasp {
+                state: GraspState { s, slipping: false, force: 0.0 },
+                offset: Vec3::new(local.x, 0.0, local.z),
+                dir: if t.x >= 0.0 { 1.0 } else { -1.0 },
+            });
+        }
+        Ok(sim)
+    }
+
+    /// The scene this simulation was built from.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Substeps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Length of one substep (s).
+    pub fn substep(&self) -> f64 {
+        self.scene.solver.substep
+    }
+
+    /// Current TCP pose.
+    pub fn tcp_pose(&self) -> Pose4 {
+        self.arm.pose()
+    }
+
+    /// Current TCP velocity in the table frame.
+    pub fn tcp_velocity(&self) -> Twist4 {
+        self.arm.velocity()
+    }
+
+    /// Commands a twist in the table (base) frame; held until the next command or the twist
+    /// timeout. Speed and acceleration limits apply; a non-finite twist stops the arm.
+    pub fn command_twist(&mut self, twist: Twist4) {
+        self.arm.command_twist(twist);
+    }
+
+    /// Starts a straight-line move of the TCP to `pose`.
+    pub fn move_to(&mut self, pose: Pose4) {
+        self.arm.move_to(pose);
+    }
+
+    /// Whether the arm has finished its motion and rests.
+    pub fn arm_idle(&self) -> bool {
+        self.arm.is_idle()
+    }
+
+    /// Brakes the arm to a stop.
+    pub fn stop(&mut self) {
+        self.arm.stop();
+    }
+
+    /// Closes the fingers; they grasp the cord if it lies between them.
+    pub fn close_gripper(&mut self) {
+        self.gripper.target_width = 0.0;
+    }
+
+    /// Opens the fingers, releasing the cord.
+    pub fn open_gripper(&mut self) {
+        self.gripper.target_width = self.gripper.params.open_width;
+        self.grasp = None;
+    }
+
+    /// Current finger gap (m).
+    pub fn gripper_width(&self) -> f64 {
+        self.gripper.width
+    }
+
+    /// Whether the fingers have reached their target gap (or stopped on the cord).
+    pub fn gripper_idle(&self) -> bool {
+        let stop = if self.grasp.is_some() { self.scene.cord.params.diameter } else { 0.0 };
+        (self.gripper.width - self.gripper.target_width.max(stop)).abs() < 1e-9
+    }
+
+    /// Whether the fingers hold the cord (what a real gripper reports from its finger width).
+    pub fn holding(&self) -> bool {
+        self.grasp.is_some()
+    }
+
+    /// Fixes cord particle `i` where it is (laboratory set-ups such as a cord hung between two
+    /// points; a real work cell has no such call).
+    pub fn fix_particle(&mut self, i: usize) {
+        if let Some(w) = self.cable.w.get_mut(i) {
+            *w = 0.0;
+            self.cable.v[i] = Vec3::zeros();
+        }
+    }
+
+    /// The cord's solver state (positions, velocities, rest length): truth, like `truth()`.
+    pub fn cable(&self) -> &Cable {
+        &self.cable
+    }
+
+    /// The clips as simulated: truth, like `truth()`.
+    pub fn clips(&self) -> &[Clip] {
+        &self.clips
+    }
+
+    /// Ground truth for evaluation and demonstrators.
+    pub fn truth(&self) -> Truth<'_> {
+        Truth {
+            time: self.time,
+            cord: &self.cable.x,
+            cord_velocity: &self.cable.v,
+            grasp: self.grasp.map(|g| g.state),
+            routed: self.clips.iter().map(|c| c.routed(&self.cable)).collect(),
+            behind: self.clips.iter().map(|c| c.behind(&self.cable)).collect(),
+            clips: self.clips.iter().map(|c| c.pose).collect(),
+        }
+    }
+
+    /// Advances by `seconds`, rounded to whole substeps.
+    pub fn step_for(&mut self, seconds: f64) {
+        let n = (seconds / self.scene.solver.substep).round() as u64;
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    /// Steps until the arm and fingers are idle or `timeout` seconds pass; returns whether
+    /// they became idle.
+    pub fn settle_motion(&mut self, timeout: f64) -> bool {
+        let end = self.time + timeout;
+        while self.time < end {
+            if self.arm.is_idle() && self.gripper_idle() {
+                return true;
+            }
+            self.step();
+        }
+        false
+    }
+
+    /// One substep of arm, fingers and cord.
+    pub fn step(&mut self) {
+        let h = self.scene.solver.substep;
+        let floor = self.tcp_floor();
+        self.arm.step(h, floor);
+        let diameter = self.scene.cord.params.diameter;
+        let stop_at = if self.grasp.is_some() { diameter } else { 0.0 };
+        self.gripper.step(h, stop_at);
+        if self.grasp.is_none() && self.gripper.target_width < diameter && self.gripper.width <= 1.05 * diameter {
+            self.try_grasp();
+        }
+
+        let p = &self.scene.cord.params;
+        let (mu_s, mu_k, damping) = (p.friction_static, p.friction_kinetic, p.damping);
+        self.cable.predict(h, self.scene.solver.gravity, damping);
+        self.cable.solve_bending(self.alpha_bending);
+        self.apply_grasp(h);
+        self.cable.solve_distances(self.alpha_distance);
+        let touching = self.contacts();
+        if touching || self.grasp.is_some() {
+            // Contact pushes re-stretch the cord by about speed x substep: a second pass.
+            self.cable.solve_distances(self.alpha_distance);
+            self.contacts();
+        }
+        self.cable.update_velocities(h, mu_s, mu_k);
+        self.time += h;
+        self.steps += 1;
+    }
+
+    /// Lowest TCP height: the table, or the top of a clip jaw under a finger.
+    fn tcp_floor(&self) -> f64 {
+        let fingers = self.gripper.fingers(&self.arm.pose());
+        let mut floor = TCP_FLOOR;
+        for clip in &self.clips {
+            for (b, part) in &clip.boxes {
+                if *part == ClipPart::Jaw && fingers.iter().any(|f| footprints_overlap(f, b)) {
+                    floor = floor.max(clip.geometry.height);
+                }
+            }
+        }
+        floor
+    }
+
+    fn try_grasp(&mut self) {
+        let tcp = self.arm.pose();
+        let gp = &self.gripper.params;
+        let r = self.cable.radius;
+        let mut best: Option<(f64, f64, Vec3)> = None; // (score, s, local)
+        for k in 0..self.cable.len() - 1 {
+            for sub in 0..4 {
+                let t = sub as f64 / 4.0;
+                let q = self.cable.x[k] * (1.0 - t) + self.cable.x[k + 1] * t;
+                let l = tcp.to_local(&q);
+                let inside = l.x.abs() <= 0.5 * gp.finger_width
+                    && l.y.abs() <= 0.5 * self.gripper.width + r
+                    && l.z >= -r
+                    && l.z <= gp.finger_length - r;
+                let score = l.x * l.x + l.y * l.y;
+                if inside && best.is_none_or(|b| score < b.0) {
+                    best = Some((score, (k as f64 + t) * self.cable.rest, l));
+                }
+            }
+        }
+        if let Some((_, s, l)) = best {
+            let s = s.clamp(PAD_HALF + 1e-3, self.cable.arc_length() - PAD_HALF - 1e-3);
+            let t = tcp.to_local(&(tcp.position + self.cable.tangent_at(s)));
+            self.grasp = Some(Grasp {
+                state: GraspState { s, slipping: false, force: 0.0 },
+                offset: Vec3::new(l.x, 0.0, l.z.max(0.0)),
+                dir: if t.x >= 0.0 { 1.0 } else { -1.0 },
+            });
+        }
+    }
+
+    /// Pulls the held section towards the pads: compliant, slipping along the cord above the
+    /// slip force, torn out above the release force.
+    fn apply_grasp(&mut self, h: f64) {
+        let Some(mut g) = self.grasp else { return };
+        let tcp = self.arm.pose();
+        let params = &self.gripper.params;
+        let mut dls = [Vec3::zeros(); 2];
+        let mut tangents = [Vec3::zeros(); 2];
+        let mut err_t = 0.0;
+        let mut dl_t = 0.0;
+        let mut total = Vec3::zeros();
+        for (j, side) in [-1.0, 1.0].into_iter().enumerate() {
+            let s = g.state.s + side * PAD_HALF;
+            let target = tcp.to_world(&(g.offset + Vec3::new(side * g.dir * PAD_HALF, 0.0, 0.0)));
+            let c = self.cable.point_at(s) - target;
+            let w = self.cable.point_inv_mass(s);
+            let dl = c * (-1.0 / (w + self.alpha_grasp));
+            let t = self.cable.tangent_at(s);
+            dls[j] = dl;
+            tangents[j] = t;
+            err_t += 0.5 * c.dot(&t);
+            dl_t += dl.dot(&t);
+            total += dl;
+        }
+        let h2 = h * h;
+        g.state.force = total.norm() / h2;
+        if g.state.force > params.release_force {
+            self.grasp = None;
+            return;
+        }
+        let force_t = dl_t.abs() / h2;
+        g.state.slipping = force_t > params.slip_force;
+        if g.state.slipping {
+            let keep = params.slip_force / force_t;
+            for j in 0..2 {
+                let along = dls[j].dot(&tangents[j]);
+                dls[j] -= tangents[j] * (along * (1.0 - keep));
+            }
+            g.state.s -= err_t * (1.0 - keep);
+            let lo = PAD_HALF + 1e-3;
+            let hi = self.cable.arc_length() - PAD_HALF - 1e-3;
+            if g.state.s < lo || g.state.s > hi {
+                self.grasp = None;
+                return;
+            }
+        }
+        for (j, side) in [-1.0, 1.0].into_iter().enumerate() {
+            self.cable.apply_point_correction(g.state.s + side * PAD_HALF, &dls[j]);
+        }
+        self.grasp = Some(g);
+    }
+
+    /// Table, clip and finger contacts. Returns whether the cord touches a clip or a finger.
+    fn contacts(&mut self) -> bool {
+        self.cable.project_table();
+        let mut lo = Vec3::repeat(f64::INFINITY);
+        let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+        for q in &self.cable.x {
+            lo = lo.inf(q);
+            hi = hi.sup(q);
+        }
+        let r = self.cable.radius;
+        let (lo, hi) = (lo - Vec3::repeat(r), hi + Vec3::repeat(r));
+        let mut any = false;
+        for clip in &self.clips {
+            if !(clip.aabb.0 <= hi && clip.aabb.1 >= lo) {
+                continue;
+            }
+            for ((b, part), bounds) in clip.boxes.iter().zip(&clip.bounds) {
+                let alpha = if *part == ClipPart::Lip { self.alpha_lip } else { 0.0 };
+                any |= self.cable.collide_box(b, bounds, alpha, (0, 0));
+            }
+        }
+        let skip = self.grasp.map_or((0, 0), |g| {
+            let reach = PAD_HALF + self.gripper.params.finger_width;
+            let a = ((g.state.s - reach) / self.cable.rest).floor().max(0.0) as usize;
+            let b = ((g.state.s + reach) / self.cable.rest).ceil() as usize + 1;
+            (a, b)
+        });
+        for f in self.gripper.fingers(&self.arm.pose()) {
+            let bounds = f.aabb();
+            if bounds.0 <= hi && bounds.1 >= lo {
+                any |= self.cable.collide_box(&f, &bounds, 0.0, skip);
+            }
+        }
+        any
+    }
+
+    /// The calibration of `camera` now (wrist cameras move with the TCP).
+    pub fn camera_model(&self, camera: CameraId) -> CameraModel {
+        CameraModel::from_spec(self.scene.cameras.get(camera), &self.arm.pose())
+    }
+
+    /// Renders `camera`'s view.
+    pub fn render(&mut self, camera: CameraId) -> Image {
+        let spec = self.scene.cameras.get(camera);
+        let mut img = Image::new(spec.width, spec.height);
+        self.render_into(camera, &mut img);
+        img
+    }
+
+    /// Renders `camera`'s view into `img`, reusing its buffer.
+    pub fn render_into(&mut self, camera: CameraId, img: &mut Image) {
+        self.build_dynamic_mesh();
+        let cam = self.camera_model(camera);
+        self.raster.draw(&cam, &[&self.static_tris, &self.dynamic_tris], BACKGROUND, img);
+    }
+
+    /// Renders all four cameras, in `CameraId::ALL` order.
+    pub fn render_all(&mut self) -> [Image; 4] {
+        self.build_dynamic_mesh();
+        CameraId::ALL.map(|id| {
+            let spec = self.scene.cameras.get(id);
+            let mut img = Image::new(spec.width, spec.height);
+            let cam = self.camera_model(id);
+            self.raster.draw(&cam, &[&self.static_tris, &self.dynamic_tris], BACKGROUND, &mut img);
+            img
+        })
+    }
+
+    fn build_static_mesh(&mut self) {
+        let tris = &mut self.static_tris;
+        tris.clear();
+        let [hx, hy] = self.scene.table_half;
+        let tile = 0.1;
+        let (nx, ny) = ((2.0 * hx / tile).ceil() as i32, (2.0 * hy / tile).ceil() as i32);
+        for i in 0..nx {
+            for j in 0..ny {
+                let (x0, y0) = (-hx + i as f64 * tile, -hy + j as f64 * tile);
+                let (x1, y1) = ((x0 + tile).min(hx), (y0 + tile).min(hy));
+                let albedo = if (i + j) % 2 == 0 { [0.74, 0.73, 0.70] } else { [0.66, 0.65, 0.62] };
+                let rgb = shade(albedo, &Vec3::z());
+                let v = [Vec3::new(x0, y0, 0.0), Vec3::new(x1, y0, 0.0), Vec3::new(x1, y1, 0.0), Vec3::new(x0, y1, 0.0)];
+                tris.push(Tri { v: [v[0], v[1], v[2]], rgb });
+                tris.push(Tri { v: [v[0], v[2], v[3]], rgb });
+            }
+        }
+        for clip in &self.clips {
+            for (b, part) in &clip.boxes {
+                let albedo = match part {
+                    ClipPart::Jaw => [0.16, 0.17, 0.20],
+                    ClipPart::Lip => [0.24, 0.25, 0.29],
+                };
+                push_box(tris, b, albedo);
+            }
+        }
+        let a = self.cable.x[0];
+        push_box(tris, &Obb::new(Vec3::new(a.x, a.y, 0.008), Vec3::new(0.015, 0.015, 0.008), 0.0), [0.35, 0.22, 0.15]);
+    }
+
+    fn build_dynamic_mesh(&mut self) {
+        let tris = &mut self.dynamic_tris;
+        tris.clear();
+        let r = self.cable.radius;
+        for k in 0..self.cable.len() - 1 {
+            push_rod(tris, &self.cable.x[k], &self.cable.x[k + 1], r, self.segment_albedo[k]);
+        }
+        let tcp = self.arm.pose();
+        for f in self.gripper.fingers(&tcp) {
+            push_box(tris, &f, [0.30, 0.30, 0.32]);
+        }
+        let fl = self.gripper.params.finger_length;
+        let hand = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.025)), Vec3::new(0.025, 0.1, 0.025), tcp.yaw);
+        push_box(tris, &hand, [0.85, 0.85, 0.87]);
+        let link = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.05 + 0.25)), Vec3::new(0.045, 0.045, 0.25), tcp.yaw);
+        push_box(tris, &link, [0.90, 0.90, 0.92]);
+    }
+}
