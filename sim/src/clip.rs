@@ -78,6 +78,22 @@ impl Clip {
         })
     }
 
+    /// Deepest overlap (m) of the cord's capsules with a rigid jaw (0 when none): above the
+    /// cord radius the cord's axis would be inside the jaw, i.e. tunnelling.
+    pub fn max_jaw_penetration(&self, cable: &Cable) -> f64 {
+        let mut worst: f64 = 0.0;
+        for seg in cable.x.windows(2) {
+            for (obb, part) in &self.boxes {
+                if *part == ClipPart::Jaw {
+                    if let Some(hit) = obb.capsule_contact(&seg[0], &seg[1], cable.radius) {
+                        worst = worst.max(hit.depth);
+                    }
+                }
+            }
+        }
+        worst
+    }
+
     /// The paper's main failure: the cord touches the clip but is not in the slot.
     pub fn behind(&self, cable: &Cable) -> bool {
         !self.routed(cable) && self.touched(cable)

@@ -37,7 +37,7 @@ impl Default for CordParams {
             damping: 1.0,
             friction_static: 0.6,
             friction_kinetic: 0.5,
-            marker_length: 0.04,
+            marker_length: 0.06,
         }
     }
 }
@@ -130,6 +130,8 @@ pub struct GripperParams {
     pub finger_length: f64,
     /// Tangential force above which the cord slides through the closed fingers (N).
     pub slip_force: f64,
+    /// Torque about the pinch axis above which the cord turns between the pads (N m).
+    pub pinch_torque: f64,
     /// Force above which the cord is torn out of the fingers (N).
     pub release_force: f64,
     /// Stiffness of the grasp (N/m): fingers hold the cord compliantly, never rigidly.
@@ -146,6 +148,7 @@ impl Default for GripperParams {
             finger_length: 0.045,
             slip_force: 4.0,
             release_force: 15.0,
+            pinch_torque: 0.01,
             grasp_stiffness: 2.0e4,
         }
     }

@@ -66,10 +66,12 @@ pub struct CameraRig {
 }
 
 impl CameraRig {
-    /// The default rig at `width` x `height` pixels.
+    /// The default rig with `width` x `height` pixel wrist and side cameras.
+    /// The top camera gets twice the resolution: at 128 pixels a 6 mm cord 1 m away is under
+    /// one pixel wide, too thin for the pickup detector.
     pub fn default_with_resolution(width: usize, height: usize) -> Self {
         let wrist = |deg: f64| {
-            let eye = rotate_z(&Vec3::new(0.08, 0.0, 0.10), deg.to_radians());
+            let eye = rotate_z(&Vec3::new(0.09, 0.0, 0.12), deg.to_radians());
             CameraSpec {
                 mount: Mount::Gripper,
                 eye: [eye.x, eye.y, eye.z],
@@ -82,7 +84,14 @@ impl CameraRig {
         Self {
             wrist45: wrist(45.0),
             wrist225: wrist(225.0),
-            top: CameraSpec { mount: Mount::World, eye: [0.0, -0.05, 1.0], target: [0.0, -0.05, 0.0], fov_deg: 68.0, width, height },
+            top: CameraSpec {
+                mount: Mount::World,
+                eye: [0.0, -0.08, 1.0],
+                target: [0.0, -0.08, 0.0],
+                fov_deg: 55.0,
+                width: 2 * width,
+                height: 2 * height,
+            },
             side: CameraSpec { mount: Mount::World, eye: [0.0, -0.75, 0.32], target: [0.0, 0.0, 0.0], fov_deg: 60.0, width, height },
         }
     }
@@ -229,21 +238,28 @@ impl Scene {
         };
         let frame = Pose4::new(clip.x, clip.y, 0.0, clip.yaw);
         let r = CordParams::default().radius();
-        // Control points in the clip frame (x along the slot).
+        // The fixed end lies to the left in the table frame, as the previous clip would be, so
+        // the taut cord meets the slot at the clip's yaw (0-45 degrees), not along it. Near
+        // the grasp the shape is set in the clip frame (x along the slot).
+        let anchor = Vec3::new(clip.x - 0.40, clip.y - 0.03, r);
         let g = [0.06, -0.03];
-        let local: Vec<[f64; 2]> = match shape {
-            CordShape::Easy => {
-                let mut p = vec![[-0.40, -0.03], [-0.2, -0.03], [0.0, -0.03], g];
-                p.extend([[0.14, -0.03], [0.24, -0.05], [0.32, -0.10], [0.36, -0.18]]);
-                p
-            }
-            CordShape::Hard => {
-                let mut p = vec![[-0.40, -0.065], [-0.2, -0.065], [0.0, -0.065], [0.035, -0.062], [0.055, -0.05], g];
-                p.extend([[0.062, 0.0], [0.07, 0.06], [0.10, 0.12], [0.18, 0.16], [0.30, 0.17]]);
-                p
-            }
+        let near: Vec<[f64; 2]> = match shape {
+            CordShape::Easy => vec![[-0.1, -0.03], [0.0, -0.03], g, [0.14, -0.03], [0.24, -0.05], [0.32, -0.10], [0.36, -0.18]],
+            CordShape::Hard => vec![
+                [-0.1, -0.065],
+                [0.0, -0.065],
+                [0.035, -0.062],
+                [0.055, -0.05],
+                g,
+                [0.062, 0.0],
+                [0.07, 0.06],
+                [0.10, 0.12],
+                [0.18, 0.16],
+                [0.30, 0.17],
+            ],
         };
-        let pts: Vec<Vec3> = local.iter().map(|p| frame.to_world(&Vec3::new(p[0], p[1], r))).collect();
+        let mut pts = vec![anchor, anchor + Vec3::new(0.12, 0.0, 0.0)];
+        pts.extend(near.iter().map(|p| frame.to_world(&Vec3::new(p[0], p[1], r))));
         let shape_pts = catmull_rom(&pts, 0.004);
         let mut scene = Scene::new(vec![clip.clone()], shape_pts.iter().map(|p| [p.x, p.y, p.z]).collect());
         let s = arc_length_to(&shape_pts, &frame.to_world(&Vec3::new(g[0], g[1], r)));
@@ -272,6 +288,24 @@ impl Scene {
         let mut p = self.route_start_centre(i);
         p.position += Vec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.01..0.01));
         p
+    }
+
+    /// The same scene starting with the cord grasped at arc length `s` (m): the TCP sits on the
+    /// cord's initial centre line there, fingers along the cord.
+    pub fn with_grasp_at(mut self, s: f64) -> Self {
+        let p = &self.cord.params;
+        let poly: Vec<Vec3> = self.cord.shape.iter().map(|q| Vec3::from(*q)).collect();
+        if poly.is_empty() {
+            return self;
+        }
+        let pts = resample(&poly, p.segment_length(), p.segments);
+        let f = (s / p.segment_length()).clamp(0.0, (pts.len() - 2) as f64);
+        let k = f.floor() as usize;
+        let q = pts[k] + (pts[k + 1] - pts[k]) * (f - k as f64);
+        let t = pts[k + 1] - pts[k];
+        self.tcp_start = Pose4::new(q.x, q.y, (q.z - p.radius()).max(0.0015), t.y.atan2(t.x));
+        self.grasp_at = Some(s);
+        self
     }
 
     /// One marker per clip, each just beyond where the routed cord would leave that clip.

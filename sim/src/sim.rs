@@ -36,8 +36,9 @@ struct Grasp {
     state: GraspState,
     /// Held point in the TCP frame.
     offset: Vec3,
-    /// +1 when arc length grows along the TCP's +x axis, -1 otherwise.
-    dir: f64,
+    /// Direction of growing arc length between the pads, in the TCP frame (horizontal unit
+    /// vector). Starts along the pads; turns when the cord's bending torque beats the pinch.
+    axis: Vec3,
 }
 
 /// Ground truth of the simulation. Only evaluation and demonstrators may look at it: a real
@@ -145,7 +146,7 @@ impl Sim {
             sim.grasp = Some(Grasp {
                 state: GraspState { s, slipping: false, force: 0.0 },
                 offset: Vec3::new(local.x, 0.0, local.z),
-                dir: if t.x >= 0.0 { 1.0 } else { -1.0 },
+                axis: Vec3::new(if t.x >= 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0),
             });
         }
         Ok(sim)
@@ -302,9 +303,13 @@ impl Sim {
         self.cable.solve_distances(self.alpha_distance);
         let touching = self.contacts();
         if touching || self.grasp.is_some() {
-            // Contact pushes re-stretch the cord by about speed x substep: a second pass.
-            self.cable.solve_distances(self.alpha_distance);
-            self.contacts();
+            // Contact pushes re-stretch the cord by about speed x substep, and a taut cord's
+            // length solve drags it back into what it touches: alternate twice more, ending on
+            // contacts, because a stretched cord is recoverable and a tunnelled one is not.
+            for _ in 0..2 {
+                self.cable.solve_distances(self.alpha_distance);
+                self.contacts();
+            }
         }
         self.cable.update_velocities(h, mu_s, mu_k);
         self.time += h;
@@ -351,41 +356,39 @@ impl Sim {
             self.grasp = Some(Grasp {
                 state: GraspState { s, slipping: false, force: 0.0 },
                 offset: Vec3::new(l.x, 0.0, l.z.max(0.0)),
-                dir: if t.x >= 0.0 { 1.0 } else { -1.0 },
+                axis: Vec3::new(if t.x >= 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0),
             });
         }
     }
 
     /// Pulls the held section towards the pads: compliant, slipping along the cord above the
-    /// slip force, torn out above the release force.
+    /// slip force, pivoting between the pads above the pinch torque, torn out above the
+    /// release force.
     fn apply_grasp(&mut self, h: f64) {
         let Some(mut g) = self.grasp else { return };
         let tcp = self.arm.pose();
         let params = &self.gripper.params;
+        let h2 = h * h;
         let mut dls = [Vec3::zeros(); 2];
         let mut tangents = [Vec3::zeros(); 2];
         let mut err_t = 0.0;
         let mut dl_t = 0.0;
-        let mut total = Vec3::zeros();
         for (j, side) in [-1.0, 1.0].into_iter().enumerate() {
             let s = g.state.s + side * PAD_HALF;
-            let target = tcp.to_world(&(g.offset + Vec3::new(side * g.dir * PAD_HALF, 0.0, 0.0)));
+            let target = tcp.to_world(&(g.offset + g.axis * (side * PAD_HALF)));
             let c = self.cable.point_at(s) - target;
             let w = self.cable.point_inv_mass(s);
-            let dl = c * (-1.0 / (w + self.alpha_grasp));
-            let t = self.cable.tangent_at(s);
-            dls[j] = dl;
-            tangents[j] = t;
-            err_t += 0.5 * c.dot(&t);
-            dl_t += dl.dot(&t);
-            total += dl;
+            dls[j] = c * (-1.0 / (w + self.alpha_grasp));
+            tangents[j] = self.cable.tangent_at(s);
+            err_t += 0.5 * c.dot(&tangents[j]);
+            dl_t += dls[j].dot(&tangents[j]);
         }
-        let h2 = h * h;
-        g.state.force = total.norm() / h2;
+        g.state.force = (dls[0] + dls[1]).norm() / h2;
         if g.state.force > params.release_force {
             self.grasp = None;
             return;
         }
+        // Along the cord: friction-limited, the cord slides through the pads.
         let force_t = dl_t.abs() / h2;
         g.state.slipping = force_t > params.slip_force;
         if g.state.slipping {
@@ -400,6 +403,20 @@ impl Sim {
             if g.state.s < lo || g.state.s > hi {
                 self.grasp = None;
                 return;
+            }
+        }
+        // Opposite pulls on the two pad points form a torque; above the pinch's torque the
+        // cord turns between the pads and the pads hold it in its new direction.
+        let common = (dls[0] + dls[1]) * 0.5;
+        let diff = dls[1] - common;
+        let torque = 2.0 * diff.norm() / h2 * PAD_HALF;
+        if torque > params.pinch_torque {
+            let keep = params.pinch_torque / torque;
+            dls[0] = common - diff * keep;
+            dls[1] = common + diff * keep;
+            let d = self.cable.point_at(g.state.s + PAD_HALF) - self.cable.point_at(g.state.s - PAD_HALF);
+            if let Some(a) = Vec3::new(tcp.to_local(&(tcp.position + d)).x, tcp.to_local(&(tcp.position + d)).y, 0.0).try_normalize(1e-9) {
+                g.axis = a;
             }
         }
         for (j, side) in [-1.0, 1.0].into_iter().enumerate() {
@@ -518,7 +535,7 @@ impl Sim {
             push_box(tris, &f, [0.30, 0.30, 0.32]);
         }
         let fl = self.gripper.params.finger_length;
-        let hand = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.025)), Vec3::new(0.025, 0.1, 0.025), tcp.yaw);
+        let hand = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.025)), Vec3::new(0.02, 0.045, 0.025), tcp.yaw);
         push_box(tris, &hand, [0.85, 0.85, 0.87]);
         let link = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.05 + 0.25)), Vec3::new(0.045, 0.045, 0.25), tcp.yaw);
         push_box(tris, &link, [0.90, 0.90, 0.92]);
