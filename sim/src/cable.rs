@@ -95,20 +95,21 @@ impl Cable {
         for i in 0..m {
             let d = self.x[i + 1] - self.x[i];
             let len = d.norm();
-            self.n[i] = if len > 1e-12 { d / len } else { Vec3::z() };
+            self.n[i] = if len > 1e-12 { d * (1.0 / len) } else { Vec3::z() };
             self.rhs[i] = self.rest - len;
             self.diag[i] = self.w[i] + self.w[i + 1] + alpha_tilde;
         }
         for i in 0..m - 1 {
             self.off[i] = -self.w[i + 1] * self.n[i].dot(&self.n[i + 1]);
         }
-        // Forward sweep.
-        self.cp[0] = if m > 1 { self.off[0] / self.diag[0] } else { 0.0 };
-        self.lambda[0] = self.rhs[0] / self.diag[0];
+        // Forward sweep (cp holds the scaled super-diagonal, lambda the scaled right side).
+        let inv = 1.0 / self.diag[0];
+        self.cp[0] = if m > 1 { self.off[0] * inv } else { 0.0 };
+        self.lambda[0] = self.rhs[0] * inv;
         for i in 1..m {
-            let denom = self.diag[i] - self.off[i - 1] * self.cp[i - 1];
-            self.cp[i] = if i + 1 < m { self.off[i] / denom } else { 0.0 };
-            self.lambda[i] = (self.rhs[i] - self.off[i - 1] * self.lambda[i - 1]) / denom;
+            let inv = 1.0 / (self.diag[i] - self.off[i - 1] * self.cp[i - 1]);
+            self.cp[i] = if i + 1 < m { self.off[i] * inv } else { 0.0 };
+            self.lambda[i] = (self.rhs[i] - self.off[i - 1] * self.lambda[i - 1]) * inv;
         }
         // Back substitution.
         for i in (0..m - 1).rev() {
@@ -162,33 +163,24 @@ impl Cable {
         any
     }
 
-    /// Pushes every cord segment out of `obb` (capsule against box). `alpha_tilde` > 0 makes
-    /// the contact compliant. `skip` is a range of particles left alone (the grasped section).
-    /// Returns whether any segment touched.
-    pub fn collide_box(&mut self, obb: &Obb, bounds: &(Vec3, Vec3), alpha_tilde: f64, skip: (usize, usize)) -> bool {
-        let r = self.radius;
-        let (lo, hi) = (bounds.0 - Vec3::repeat(r), bounds.1 + Vec3::repeat(r));
-        let mut any = false;
-        for k in 0..self.x.len().saturating_sub(1) {
-            if k + 1 >= skip.0 && k < skip.1 {
-                continue;
-            }
-            let (a, b) = (self.x[k], self.x[k + 1]);
-            if a.x.max(b.x) < lo.x
-                || a.x.min(b.x) > hi.x
-                || a.y.max(b.y) < lo.y
-                || a.y.min(b.y) > hi.y
-                || a.z.max(b.z) < lo.z
-                || a.z.min(b.z) > hi.z
-            {
-                continue;
-            }
-            if let Some(hit) = obb.capsule_contact(&a, &b, r) {
+    /// Axis-aligned bounds of every segment's capsule, written into `out`.
+    pub fn segment_bounds(&self, out: &mut Vec<(Vec3, Vec3)>) {
+        let r = Vec3::repeat(self.radius);
+        out.clear();
+        out.extend(self.x.windows(2).map(|p| (p[0].inf(&p[1]) - r, p[0].sup(&p[1]) + r)));
+    }
+
+    /// Pushes segment `k` out of `obb` (capsule against box); `alpha_tilde` > 0 makes the
+    /// contact compliant. Returns whether it touched.
+    #[inline]
+    pub fn collide_segment(&mut self, k: usize, obb: &Obb, alpha_tilde: f64) -> bool {
+        match obb.capsule_contact(&self.x[k], &self.x[k + 1], self.radius) {
+            Some(hit) => {
                 self.push_segment(k, &hit, alpha_tilde);
-                any = true;
+                true
             }
+            None => false,
         }
-        any
     }
 
     fn push_segment(&mut self, k: usize, hit: &CapsuleHit, alpha_tilde: f64) {

@@ -32,11 +32,12 @@
 //! use tether_sim::{CameraId, Scene, Sim};
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
 //! let scene = Scene::sample_layout(3, &mut rng);
-//! let mut sim = Sim::new(scene, 3).unwrap();
+//! let mut sim = Sim::new(scene, 3)?;
 //! sim.step_for(0.2);
-//! let top = sim.render(CameraId::Top);
-//! assert_eq!((top.width, top.height), (128, 128));
+//! let side = sim.render(CameraId::Side);
+//! assert_eq!((side.width, side.height), (128, 128));
 //! assert!(sim.truth().routed.iter().all(|r| !r), "nothing is routed at the start");
+//! # Ok::<(), tether_sim::SimError>(())
 //! ```
 
 pub mod arm;

@@ -9,7 +9,7 @@ use crate::cable::Cable;
 use crate::camera::{CameraId, CameraModel};
 use crate::clip::{Clip, ClipPart};
 use crate::error::SimError;
-use crate::geom::{footprints_overlap, Obb, Pose4, Vec3};
+use crate::geom::{aabb_overlap, footprints_overlap, Obb, Pose4, Vec3};
 use crate::render::{push_box, push_rod, shade, Image, Rasterizer, Tri};
 use crate::scene::{resample, Scene};
 
@@ -80,6 +80,7 @@ pub struct Sim {
     static_tris: Vec<Tri>,
     dynamic_tris: Vec<Tri>,
     raster: Rasterizer,
+    segment_bounds: Vec<(Vec3, Vec3)>,
 }
 
 const CORD_ALBEDO: [f32; 3] = [0.93, 0.93, 0.90];
@@ -134,6 +135,7 @@ impl Sim {
             static_tris: Vec::new(),
             dynamic_tris: Vec::new(),
             raster: Rasterizer::default(),
+            segment_bounds: Vec::new(),
             scene,
         };
         sim.build_static_mesh();
@@ -302,7 +304,7 @@ impl Sim {
         self.apply_grasp(h);
         self.cable.solve_distances(self.alpha_distance);
         let touching = self.contacts();
-        if touching || self.grasp.is_some() {
+        if touching {
             // Contact pushes re-stretch the cord by about speed x substep, and a taut cord's
             // length solve drags it back into what it touches: alternate twice more, ending on
             // contacts, because a stretched cord is recoverable and a tunnelled one is not.
@@ -310,6 +312,10 @@ impl Sim {
                 self.cable.solve_distances(self.alpha_distance);
                 self.contacts();
             }
+        } else if self.grasp.is_some() {
+            // Only the table is touched, which a length solve cannot tunnel through: end on
+            // lengths, which keeps a dragged cord within 0.1 % strain.
+            self.cable.solve_distances(self.alpha_distance);
         }
         self.cable.update_velocities(h, mu_s, mu_k);
         self.time += h;
@@ -318,9 +324,14 @@ impl Sim {
 
     /// Lowest TCP height: the table, or the top of a clip jaw under a finger.
     fn tcp_floor(&self) -> f64 {
-        let fingers = self.gripper.fingers(&self.arm.pose());
+        let tcp = self.arm.pose();
+        let fingers = self.gripper.fingers(&tcp);
         let mut floor = TCP_FLOOR;
         for clip in &self.clips {
+            let d = clip.pose.position - tcp.position;
+            if d.x * d.x + d.y * d.y > 0.1 * 0.1 {
+                continue; // fingers and clips are both far smaller than 5 cm across
+            }
             for (b, part) in &clip.boxes {
                 if *part == ClipPart::Jaw && fingers.iter().any(|f| footprints_overlap(f, b)) {
                     floor = floor.max(clip.geometry.height);
@@ -428,22 +439,30 @@ impl Sim {
     /// Table, clip and finger contacts. Returns whether the cord touches a clip or a finger.
     fn contacts(&mut self) -> bool {
         self.cable.project_table();
-        let mut lo = Vec3::repeat(f64::INFINITY);
-        let mut hi = Vec3::repeat(f64::NEG_INFINITY);
-        for q in &self.cable.x {
-            lo = lo.inf(q);
-            hi = hi.sup(q);
-        }
-        let r = self.cable.radius;
-        let (lo, hi) = (lo - Vec3::repeat(r), hi + Vec3::repeat(r));
+        // Broad phase once per pass: segment bounds against each body's bounds, so the narrow
+        // phase runs only for the few segments near a clip or a finger.
+        self.cable.segment_bounds(&mut self.segment_bounds);
+        let (lo, hi) = self
+            .segment_bounds
+            .iter()
+            .fold((Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)), |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)));
+        let cord = (lo, hi);
         let mut any = false;
         for clip in &self.clips {
-            if !(clip.aabb.0 <= hi && clip.aabb.1 >= lo) {
+            if !aabb_overlap(&clip.aabb, &cord) {
                 continue;
             }
-            for ((b, part), bounds) in clip.boxes.iter().zip(&clip.bounds) {
-                let alpha = if *part == ClipPart::Lip { self.alpha_lip } else { 0.0 };
-                any |= self.cable.collide_box(b, bounds, alpha, (0, 0));
+            for k in 0..self.segment_bounds.len() {
+                let sb = self.segment_bounds[k];
+                if !aabb_overlap(&clip.aabb, &sb) {
+                    continue;
+                }
+                for ((b, part), bounds) in clip.boxes.iter().zip(&clip.bounds) {
+                    if aabb_overlap(bounds, &sb) {
+                        let alpha = if *part == ClipPart::Lip { self.alpha_lip } else { 0.0 };
+                        any |= self.cable.collide_segment(k, b, alpha);
+                    }
+                }
             }
         }
         let skip = self.grasp.map_or((0, 0), |g| {
@@ -454,8 +473,14 @@ impl Sim {
         });
         for f in self.gripper.fingers(&self.arm.pose()) {
             let bounds = f.aabb();
-            if bounds.0 <= hi && bounds.1 >= lo {
-                any |= self.cable.collide_box(&f, &bounds, 0.0, skip);
+            if !aabb_overlap(&bounds, &cord) {
+                continue;
+            }
+            for k in 0..self.segment_bounds.len() {
+                if (k + 1 >= skip.0 && k < skip.1) || !aabb_overlap(&bounds, &self.segment_bounds[k]) {
+                    continue;
+                }
+                any |= self.cable.collide_segment(k, &f, 0.0);
             }
         }
         any
