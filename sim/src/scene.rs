@@ -71,11 +71,11 @@ impl CameraRig {
     /// one pixel wide, too thin for the pickup detector.
     pub fn default_with_resolution(width: usize, height: usize) -> Self {
         let wrist = |deg: f64| {
-            let eye = rotate_z(&Vec3::new(0.09, 0.0, 0.12), deg.to_radians());
+            let eye = rotate_z(&Vec3::new(0.10, 0.0, 0.09), deg.to_radians());
             CameraSpec {
                 mount: Mount::Gripper,
                 eye: [eye.x, eye.y, eye.z],
-                target: [0.0, 0.0, -0.03],
+                target: [0.0, 0.0, -0.02],
                 fov_deg: 70.0,
                 width,
                 height,
