@@ -35,7 +35,12 @@ fn sim_with(segments: usize, res: usize) -> Sim {
 fn control_step(sim: &mut Sim, k: &mut u64) {
     *k += 1;
     let a = *k as f64 * 0.7;
-    sim.command_twist(Twist4::new(0.08 * a.cos(), 0.08 * a.sin(), 0.02 * (0.3 * a).sin(), 0.2));
+    sim.command_twist(Twist4::new(
+        0.08 * a.cos(),
+        0.08 * a.sin(),
+        0.02 * (0.3 * a).sin(),
+        0.2,
+    ));
     sim.step_for(CONTROL);
 }
 
@@ -44,7 +49,9 @@ fn benches(c: &mut Criterion) {
     for segments in [40, 80, 160] {
         let mut sim = sim_with(segments, 128);
         let mut k = 0;
-        g.bench_with_input(BenchmarkId::from_parameter(segments), &segments, |b, _| b.iter(|| control_step(&mut sim, &mut k)));
+        g.bench_with_input(BenchmarkId::from_parameter(segments), &segments, |b, _| {
+            b.iter(|| control_step(&mut sim, &mut k))
+        });
     }
     g.finish();
     let mut g = c.benchmark_group("render_one_camera");
@@ -82,15 +89,23 @@ fn median(n: usize, mut f: impl FnMut()) -> Duration {
 fn summary() {
     println!("\n== tether-sim summary (one core, this run) ==");
     println!("physics, 3 clips, cord grasped and moving:");
-    println!("{:>9} {:>12} {:>14} {:>10}", "segments", "seg length", "us/substep", "RTF");
+    println!(
+        "{:>9} {:>12} {:>14} {:>10}",
+        "segments", "seg length", "us/substep", "RTF"
+    );
     for segments in [40, 80, 160] {
         let mut sim = sim_with(segments, 128);
         let mut k = 0;
         let substeps = (CONTROL / sim.substep()).round();
         let seg_len = sim.cable().rest;
-        let t = median(15, || control_step(&mut sim, &mut k));
+        let t = median(41, || control_step(&mut sim, &mut k));
         let rtf = CONTROL / t.as_secs_f64();
-        println!("{segments:>9} {:>10.2}mm {:>14.2} {:>9.0}x", seg_len * 1e3, t.as_secs_f64() * 1e6 / substeps, rtf);
+        println!(
+            "{segments:>9} {:>10.2}mm {:>14.2} {:>9.0}x",
+            seg_len * 1e3,
+            t.as_secs_f64() * 1e6 / substeps,
+            rtf
+        );
     }
     {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -98,7 +113,13 @@ fn summary() {
         sim.step_for(0.5);
         let substeps = (CONTROL / sim.substep()).round();
         let t = median(15, || sim.step_for(CONTROL));
-        println!("{:>9} {:>12} {:>14.2} {:>9.0}x   (cord at rest on the table, gripper away)", 80, "12.50mm", t.as_secs_f64() * 1e6 / substeps, CONTROL / t.as_secs_f64());
+        println!(
+            "{:>9} {:>12} {:>14.2} {:>9.0}x   (cord at rest on the table, gripper away)",
+            80,
+            "12.50mm",
+            t.as_secs_f64() * 1e6 / substeps,
+            CONTROL / t.as_secs_f64()
+        );
     }
     println!("rendering (wrist45 view; the top camera is twice the wrist resolution):");
     println!("{:>9} {:>12}", "pixels", "ms/frame");
@@ -106,7 +127,11 @@ fn summary() {
         let mut sim = sim_with(80, res);
         let mut img = tether_sim::Image::new(res, res);
         let t = median(31, || sim.render_into(CameraId::Wrist45, &mut img));
-        println!("{:>9} {:>12.3}", format!("{res}x{res}"), t.as_secs_f64() * 1e3);
+        println!(
+            "{:>9} {:>12.3}",
+            format!("{res}x{res}"),
+            t.as_secs_f64() * 1e3
+        );
     }
     let mut sim = sim_with(80, 128);
     let mut k = 0;

@@ -24,7 +24,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let mut scene = Scene::sample_layout(3, &mut rng);
-    scene.cameras = tether_sim::CameraRig::default_with_resolution(args.resolution, args.resolution);
+    scene.cameras =
+        tether_sim::CameraRig::default_with_resolution(args.resolution, args.resolution);
     let mut sim = Sim::new(scene, args.seed)?;
     sim.step_for(1.0);
     write_views(&mut sim, &args.out.join("before"))?;
@@ -37,13 +38,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         t.y.atan2(t.x)
     };
     sim.open_gripper();
-    sim.move_to(Pose4 { position: target + Vec3::new(0.0, 0.0, 0.08), yaw });
+    sim.move_to(Pose4 {
+        position: target + Vec3::new(0.0, 0.0, 0.08),
+        yaw,
+    });
     sim.settle_motion(5.0);
-    sim.move_to(Pose4 { position: Vec3::new(target.x, target.y, 0.001), yaw });
+    sim.move_to(Pose4 {
+        position: Vec3::new(target.x, target.y, 0.001),
+        yaw,
+    });
     sim.settle_motion(5.0);
     sim.close_gripper();
     sim.settle_motion(2.0);
-    sim.move_to(Pose4 { position: target + Vec3::new(0.0, 0.05, 0.12), yaw });
+    sim.move_to(Pose4 {
+        position: target + Vec3::new(0.0, 0.05, 0.12),
+        yaw,
+    });
     sim.settle_motion(5.0);
     sim.step_for(0.5);
     write_views(&mut sim, &args.out.join("after"))?;

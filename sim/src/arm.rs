@@ -18,7 +18,10 @@ pub struct Twist4 {
 impl Twist4 {
     /// A twist from components.
     pub fn new(vx: f64, vy: f64, vz: f64, wz: f64) -> Self {
-        Self { linear: Vec3::new(vx, vy, vz), yaw_rate: wz }
+        Self {
+            linear: Vec3::new(vx, vy, vz),
+            yaw_rate: wz,
+        }
     }
 
     /// Whether every component is finite.
@@ -48,7 +51,12 @@ pub struct Arm {
 impl Arm {
     /// An arm at rest at `pose`.
     pub fn new(pose: Pose4, limits: ArmLimits) -> Self {
-        Self { pose, velocity: Twist4::default(), mode: Mode::Hold, limits }
+        Self {
+            pose,
+            velocity: Twist4::default(),
+            mode: Mode::Hold,
+            limits,
+        }
     }
 
     /// Current TCP pose.
@@ -69,7 +77,11 @@ impl Arm {
     /// Follows `cmd` (clamped to the limits) until the next command or the twist timeout.
     /// A non-finite command stops the arm.
     pub fn command_twist(&mut self, cmd: Twist4) {
-        self.mode = if cmd.is_finite() { Mode::Twist { cmd, age: 0.0 } } else { Mode::Hold };
+        self.mode = if cmd.is_finite() {
+            Mode::Twist { cmd, age: 0.0 }
+        } else {
+            Mode::Hold
+        };
     }
 
     /// Moves to `target` along a straight line with a trapezoidal speed profile.
@@ -120,18 +132,33 @@ impl Arm {
                 let d = target.position - self.pose.position;
                 let dist = d.norm();
                 // Speed that still allows braking to rest at the target.
-                let speed = (2.0 * lim.max_accel * dist).sqrt().min(lim.max_speed).min(dist / h);
-                let v = if dist > 1e-9 { d * (speed / dist) } else { Vec3::zeros() };
+                let speed = (2.0 * lim.max_accel * dist)
+                    .sqrt()
+                    .min(lim.max_speed)
+                    .min(dist / h);
+                let v = if dist > 1e-9 {
+                    d * (speed / dist)
+                } else {
+                    Vec3::zeros()
+                };
                 let dyaw = wrap_angle(target.yaw - self.pose.yaw);
-                let rate = (2.0 * lim.max_yaw_accel * dyaw.abs()).sqrt().min(lim.max_yaw_rate).min(dyaw.abs() / h);
+                let rate = (2.0 * lim.max_yaw_accel * dyaw.abs())
+                    .sqrt()
+                    .min(lim.max_yaw_rate)
+                    .min(dyaw.abs() / h);
                 (v, rate.copysign(dyaw))
             }
         };
         let dv = want - self.velocity.linear;
         let max_dv = lim.max_accel * h;
-        let dv = if dv.norm() > max_dv { dv * (max_dv / dv.norm()) } else { dv };
+        let dv = if dv.norm() > max_dv {
+            dv * (max_dv / dv.norm())
+        } else {
+            dv
+        };
         self.velocity.linear += dv;
-        let dw = (want_yaw - self.velocity.yaw_rate).clamp(-lim.max_yaw_accel * h, lim.max_yaw_accel * h);
+        let dw = (want_yaw - self.velocity.yaw_rate)
+            .clamp(-lim.max_yaw_accel * h, lim.max_yaw_accel * h);
         self.velocity.yaw_rate += dw;
         self.pose.position += self.velocity.linear * h;
         self.pose.yaw = wrap_angle(self.pose.yaw + self.velocity.yaw_rate * h);
@@ -156,7 +183,11 @@ pub struct Gripper {
 impl Gripper {
     /// An open gripper.
     pub fn new(params: GripperParams) -> Self {
-        Self { width: params.open_width, target_width: params.open_width, params }
+        Self {
+            width: params.open_width,
+            target_width: params.open_width,
+            params,
+        }
     }
 
     /// Moves the fingers towards the target gap; returns true while they move.
@@ -171,9 +202,17 @@ impl Gripper {
     /// The finger boxes at TCP pose `tcp` (index 0 on the gripper's +y side).
     pub fn fingers(&self, tcp: &Pose4) -> [Obb; 2] {
         let p = &self.params;
-        let half = Vec3::new(0.5 * p.finger_width, 0.5 * p.finger_thickness, 0.5 * p.finger_length);
+        let half = Vec3::new(
+            0.5 * p.finger_width,
+            0.5 * p.finger_thickness,
+            0.5 * p.finger_length,
+        );
         let make = |side: f64| {
-            let local = Vec3::new(0.0, side * (0.5 * self.width + 0.5 * p.finger_thickness), 0.5 * p.finger_length);
+            let local = Vec3::new(
+                0.0,
+                side * (0.5 * self.width + 0.5 * p.finger_thickness),
+                0.5 * p.finger_length,
+            );
             Obb::new(tcp.position + rotate_z(&local, tcp.yaw), half, tcp.yaw)
         };
         [make(1.0), make(-1.0)]
@@ -189,7 +228,10 @@ mod tests {
         let mut arm = Arm::new(Pose4::new(0.0, 0.0, 0.1, 0.0), ArmLimits::default());
         arm.command_twist(Twist4::new(10.0, 0.0, 0.0, 0.0));
         arm.step(0.01, 0.0);
-        assert!((arm.velocity().linear.x - 0.02).abs() < 1e-12, "2 m/s^2 for 10 ms");
+        assert!(
+            (arm.velocity().linear.x - 0.02).abs() < 1e-12,
+            "2 m/s^2 for 10 ms"
+        );
         for _ in 0..60 {
             arm.command_twist(Twist4::new(10.0, 0.0, 0.0, 0.0));
             arm.step(0.01, 0.0);
@@ -204,7 +246,10 @@ mod tests {
         for _ in 0..200 {
             arm.step(0.005, 0.0);
         }
-        assert!(arm.velocity().linear.norm() < 1e-12, "stale twist must not keep the arm moving");
+        assert!(
+            arm.velocity().linear.norm() < 1e-12,
+            "stale twist must not keep the arm moving"
+        );
     }
 
     #[test]

@@ -95,7 +95,11 @@ impl Cable {
         for i in 0..m {
             let d = self.x[i + 1] - self.x[i];
             let len = d.norm();
-            self.n[i] = if len > 1e-12 { d * (1.0 / len) } else { Vec3::z() };
+            self.n[i] = if len > 1e-12 {
+                d * (1.0 / len)
+            } else {
+                Vec3::z()
+            };
             self.rhs[i] = self.rest - len;
             self.diag[i] = self.w[i] + self.w[i + 1] + alpha_tilde;
         }
@@ -167,7 +171,11 @@ impl Cable {
     pub fn segment_bounds(&self, out: &mut Vec<(Vec3, Vec3)>) {
         let r = Vec3::repeat(self.radius);
         out.clear();
-        out.extend(self.x.windows(2).map(|p| (p[0].inf(&p[1]) - r, p[0].sup(&p[1]) + r)));
+        out.extend(
+            self.x
+                .windows(2)
+                .map(|p| (p[0].inf(&p[1]) - r, p[0].sup(&p[1]) + r)),
+        );
     }
 
     /// Pushes segment `k` out of `obb` (capsule against box); `alpha_tilde` > 0 makes the
@@ -211,9 +219,14 @@ impl Cable {
             }
             let mut v = (self.x[i] - self.prev[i]) * inv_h;
             let c = self.contact[i];
-            let cn = c.norm();
+            // Most contacts are the table alone: its normal is +z, no square root needed.
+            let (n, cn) = if c.x == 0.0 && c.y == 0.0 {
+                (Vec3::z(), c.z)
+            } else {
+                let cn = c.norm();
+                (c / cn.max(1e-300), cn)
+            };
             if cn > 1e-15 {
-                let n = c / cn;
                 let vn = v.dot(&n);
                 let vt = v - n * vn;
                 let vt_norm = vt.norm();
@@ -245,7 +258,9 @@ impl Cable {
     /// The unit tangent at arc length `s`, pointing away from the fixed end.
     pub fn tangent_at(&self, s: f64) -> Vec3 {
         let (k, _) = self.locate(s);
-        (self.x[k + 1] - self.x[k]).try_normalize(1e-12).unwrap_or_else(Vec3::x)
+        (self.x[k + 1] - self.x[k])
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vec3::x)
     }
 
     /// Moves the material point at `s` by the impulse-like correction `dl` (XPBD multiplier
@@ -305,7 +320,9 @@ mod tests {
     use super::*;
 
     fn straight(n: usize, rest: f64) -> Cable {
-        let pts = (0..n).map(|i| Vec3::new(i as f64 * rest, 0.0, 0.5)).collect();
+        let pts = (0..n)
+            .map(|i| Vec3::new(i as f64 * rest, 0.0, 0.5))
+            .collect();
         Cable::new(pts, rest, 0.003, 0.0005)
     }
 
@@ -321,7 +338,11 @@ mod tests {
         c.solve_distances(1e-8 / 2.5e-7);
         c.solve_distances(1e-8 / 2.5e-7);
         assert!(c.max_strain() < 1e-3, "strain {}", c.max_strain());
-        assert_eq!(c.x[0], Vec3::new(0.0, 0.0, 0.5), "the fixed end must not move");
+        assert_eq!(
+            c.x[0],
+            Vec3::new(0.0, 0.0, 0.5),
+            "the fixed end must not move"
+        );
     }
 
     #[test]
@@ -347,7 +368,10 @@ mod tests {
         c.predict(5e-4, 9.81, 0.0);
         c.project_table();
         c.update_velocities(5e-4, 0.6, 0.5);
-        assert_eq!(c.v[1].x, 0.0, "mu_s g h = 2.9 mm/s exceeds 1 mm/s: must stick");
+        assert_eq!(
+            c.v[1].x, 0.0,
+            "mu_s g h = 2.9 mm/s exceeds 1 mm/s: must stick"
+        );
     }
 
     #[test]

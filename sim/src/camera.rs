@@ -22,7 +22,12 @@ pub enum CameraId {
 
 impl CameraId {
     /// All cameras, in the dataset's order.
-    pub const ALL: [CameraId; 4] = [CameraId::Wrist45, CameraId::Wrist225, CameraId::Top, CameraId::Side];
+    pub const ALL: [CameraId; 4] = [
+        CameraId::Wrist45,
+        CameraId::Wrist225,
+        CameraId::Top,
+        CameraId::Side,
+    ];
 
     /// The camera's name as the paper's dataset spells it.
     pub fn name(self) -> &'static str {
@@ -108,7 +113,10 @@ impl CameraModel {
     pub fn from_spec(spec: &CameraSpec, tcp: &Pose4) -> Self {
         let (eye, target) = match spec.mount {
             Mount::World => (Vec3::from(spec.eye), Vec3::from(spec.target)),
-            Mount::Gripper => (tcp.to_world(&Vec3::from(spec.eye)), tcp.to_world(&Vec3::from(spec.target))),
+            Mount::Gripper => (
+                tcp.to_world(&Vec3::from(spec.eye)),
+                tcp.to_world(&Vec3::from(spec.target)),
+            ),
         };
         let fx = 0.5 * spec.width as f64 / (0.5 * spec.fov_deg.to_radians()).tan();
         let intrinsics = Intrinsics {
@@ -126,11 +134,19 @@ impl CameraModel {
     /// looking straight down) as possible.
     pub fn look_at(intrinsics: Intrinsics, eye: Vec3, target: Vec3) -> Self {
         let z = (target - eye).try_normalize(1e-12).unwrap_or(-Vec3::z());
-        let up = if z.cross(&Vec3::z()).norm() < 1e-3 { Vec3::y() } else { Vec3::z() };
+        let up = if z.cross(&Vec3::z()).norm() < 1e-3 {
+            Vec3::y()
+        } else {
+            Vec3::z()
+        };
         let x = z.cross(&up).normalize();
         let y = z.cross(&x);
         let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-        Self { intrinsics, rotation, position: eye }
+        Self {
+            intrinsics,
+            rotation,
+            position: eye,
+        }
     }
 
     /// A table point in camera coordinates.
@@ -190,7 +206,14 @@ mod tests {
 
     #[test]
     fn image_axes_follow_opencv() {
-        let k = Intrinsics { fx: 100.0, fy: 100.0, cx: 64.0, cy: 64.0, width: 128, height: 128 };
+        let k = Intrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 64.0,
+            cy: 64.0,
+            width: 128,
+            height: 128,
+        };
         // Looking along +y from the front, table +z must appear up (smaller v), +x right.
         let cam = CameraModel::look_at(k, Vec3::new(0.0, -1.0, 0.0), Vec3::zeros());
         let (u_right, _, _) = cam.project(&Vec3::new(0.1, 0.0, 0.0)).expect("visible");

@@ -35,19 +35,34 @@ impl Clip {
         let g = &geometry;
         let mut boxes = Vec::with_capacity(4);
         for side in [1.0, -1.0] {
-            let jaw_c = Vec3::new(0.0, side * (0.5 * g.opening + 0.5 * g.jaw_thickness), 0.5 * g.height);
+            let jaw_c = Vec3::new(
+                0.0,
+                side * (0.5 * g.opening + 0.5 * g.jaw_thickness),
+                0.5 * g.height,
+            );
             let jaw_h = Vec3::new(0.5 * g.length, 0.5 * g.jaw_thickness, 0.5 * g.height);
             boxes.push((Obb::new(pose.to_world(&jaw_c), jaw_h, yaw), ClipPart::Jaw));
             let lip_w = 0.5 * (g.opening - g.lip_gap);
-            let lip_c = Vec3::new(0.0, side * (0.5 * g.lip_gap + 0.5 * lip_w), g.lip_bottom + 0.5 * g.lip_height);
+            let lip_c = Vec3::new(
+                0.0,
+                side * (0.5 * g.lip_gap + 0.5 * lip_w),
+                g.lip_bottom + 0.5 * g.lip_height,
+            );
             let lip_h = Vec3::new(0.5 * g.length, 0.5 * lip_w, 0.5 * g.lip_height);
             boxes.push((Obb::new(pose.to_world(&lip_c), lip_h, yaw), ClipPart::Lip));
         }
         let bounds: Vec<_> = boxes.iter().map(|(b, _)| b.aabb()).collect();
-        let aabb = bounds.iter().fold((Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)), |acc, b| {
-            (acc.0.inf(&b.0), acc.1.sup(&b.1))
-        });
-        Self { pose, geometry, boxes, bounds, aabb }
+        let aabb = bounds.iter().fold(
+            (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
+            |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)),
+        );
+        Self {
+            pose,
+            geometry,
+            boxes,
+            bounds,
+            aabb,
+        }
     }
 
     /// Whether a section of the cord lies inside the slot below the lip: the cord crosses the
@@ -70,11 +85,17 @@ impl Clip {
     /// Whether any part of the cord touches the clip (within 1 mm of contact).
     pub fn touched(&self, cable: &Cable) -> bool {
         let reach = cable.radius + 1e-3;
-        let (lo, hi) = (self.aabb.0 - Vec3::repeat(reach), self.aabb.1 + Vec3::repeat(reach));
+        let (lo, hi) = (
+            self.aabb.0 - Vec3::repeat(reach),
+            self.aabb.1 + Vec3::repeat(reach),
+        );
         cable.x.windows(2).any(|seg| {
             let (a, b) = (seg[0], seg[1]);
             let near = a.inf(&b) <= hi && a.sup(&b) >= lo;
-            near && self.boxes.iter().any(|(obb, _)| obb.capsule_contact(&a, &b, reach).is_some())
+            near && self
+                .boxes
+                .iter()
+                .any(|(obb, _)| obb.capsule_contact(&a, &b, reach).is_some())
         })
     }
 
@@ -112,7 +133,9 @@ mod tests {
     fn predicates_tell_slot_from_top_and_back() {
         let clip = Clip::new(0.1, 0.2, 0.5, ClipGeometry::default());
         let along = |z: f64, y: f64| {
-            let pts: Vec<_> = (-4..=4).map(|i| clip.pose.to_world(&Vec3::new(i as f64 * 0.0125, y, z))).collect();
+            let pts: Vec<_> = (-4..=4)
+                .map(|i| clip.pose.to_world(&Vec3::new(i as f64 * 0.0125, y, z)))
+                .collect();
             cord_through(&pts)
         };
         let in_slot = along(0.0035, 0.0);

@@ -18,7 +18,10 @@ pub struct Pose4 {
 impl Pose4 {
     /// A pose from coordinates.
     pub fn new(x: f64, y: f64, z: f64, yaw: f64) -> Self {
-        Self { position: Vec3::new(x, y, z), yaw }
+        Self {
+            position: Vec3::new(x, y, z),
+            yaw,
+        }
     }
 
     /// The pose as a rigid transform (frame -> table).
@@ -86,20 +89,34 @@ impl Obb {
     /// A box from its centre, half extents and yaw.
     pub fn new(centre: Vec3, half: Vec3, yaw: f64) -> Self {
         let (sin, cos) = yaw.sin_cos();
-        Self { centre, half, cos, sin, yaw }
+        Self {
+            centre,
+            half,
+            cos,
+            sin,
+            yaw,
+        }
     }
 
     /// A point of the table frame in box coordinates.
     #[inline]
     pub fn to_local(&self, p: &Vec3) -> Vec3 {
         let d = p - self.centre;
-        Vec3::new(self.cos * d.x + self.sin * d.y, -self.sin * d.x + self.cos * d.y, d.z)
+        Vec3::new(
+            self.cos * d.x + self.sin * d.y,
+            -self.sin * d.x + self.cos * d.y,
+            d.z,
+        )
     }
 
     /// A vector in box coordinates mapped to the table frame.
     #[inline]
     pub fn dir_to_world(&self, v: &Vec3) -> Vec3 {
-        Vec3::new(self.cos * v.x - self.sin * v.y, self.sin * v.x + self.cos * v.y, v.z)
+        Vec3::new(
+            self.cos * v.x - self.sin * v.y,
+            self.sin * v.x + self.cos * v.y,
+            v.z,
+        )
     }
 
     /// The closest point of the box to `p`, in box coordinates (p itself when inside).
@@ -131,9 +148,21 @@ impl Obb {
         let mut out = [Vec3::zeros(); 8];
         for (i, c) in out.iter_mut().enumerate() {
             let l = Vec3::new(
-                if i & 1 == 0 { -self.half.x } else { self.half.x },
-                if i & 2 == 0 { -self.half.y } else { self.half.y },
-                if i & 4 == 0 { -self.half.z } else { self.half.z },
+                if i & 1 == 0 {
+                    -self.half.x
+                } else {
+                    self.half.x
+                },
+                if i & 2 == 0 {
+                    -self.half.y
+                } else {
+                    self.half.y
+                },
+                if i & 4 == 0 {
+                    -self.half.z
+                } else {
+                    self.half.z
+                },
             );
             *c = self.centre + self.dir_to_world(&l);
         }
@@ -153,7 +182,11 @@ impl Obb {
         let mut t = 0.5;
         let mut q = self.clamp_local(&(la + ab * t));
         for _ in 0..3 {
-            t = if len2 > 1e-18 { ((q - la).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+            t = if len2 > 1e-18 {
+                ((q - la).dot(&ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             q = self.clamp_local(&(la + ab * t));
         }
         let c = la + ab * t;
@@ -164,25 +197,45 @@ impl Obb {
         }
         if dist2 > 1e-18 {
             let dist = dist2.sqrt();
-            return Some(CapsuleHit { t, normal: self.dir_to_world(&(d / dist)), depth: r - dist });
+            return Some(CapsuleHit {
+                t,
+                normal: self.dir_to_world(&(d / dist)),
+                depth: r - dist,
+            });
         }
         // The axis is inside the box: leave through the nearest face.
-        let gaps = [self.half.x - c.x.abs(), self.half.y - c.y.abs(), self.half.z - c.z.abs()];
-        let (axis, gap) = gaps
-            .iter()
-            .copied()
-            .enumerate()
-            .fold((0, f64::INFINITY), |best, (i, g)| if g < best.1 { (i, g) } else { best });
+        let gaps = [
+            self.half.x - c.x.abs(),
+            self.half.y - c.y.abs(),
+            self.half.z - c.z.abs(),
+        ];
+        let (axis, gap) =
+            gaps.iter()
+                .copied()
+                .enumerate()
+                .fold(
+                    (0, f64::INFINITY),
+                    |best, (i, g)| if g < best.1 { (i, g) } else { best },
+                );
         let mut n = Vec3::zeros();
         n[axis] = if c[axis] >= 0.0 { 1.0 } else { -1.0 };
-        Some(CapsuleHit { t, normal: self.dir_to_world(&n), depth: r + gap })
+        Some(CapsuleHit {
+            t,
+            normal: self.dir_to_world(&n),
+            depth: r + gap,
+        })
     }
 }
 
 /// Whether two closed intervals overlap.
 #[inline]
 pub fn aabb_overlap(a: &(Vec3, Vec3), b: &(Vec3, Vec3)) -> bool {
-    a.0.x <= b.1.x && b.0.x <= a.1.x && a.0.y <= b.1.y && b.0.y <= a.1.y && a.0.z <= b.1.z && b.0.z <= a.1.z
+    a.0.x <= b.1.x
+        && b.0.x <= a.1.x
+        && a.0.y <= b.1.y
+        && b.0.y <= a.1.y
+        && a.0.z <= b.1.z
+        && b.0.z <= a.1.z
 }
 
 /// Whether the footprints (xy projections) of two upright boxes overlap (separating axes).
@@ -235,12 +288,22 @@ mod tests {
     fn capsule_above_box_touches_top_face() {
         let b = Obb::new(Vec3::zeros(), Vec3::new(0.01, 0.01, 0.01), 0.3);
         let hit = b
-            .capsule_contact(&Vec3::new(-0.05, 0.0, 0.012), &Vec3::new(0.05, 0.0, 0.012), 0.003)
+            .capsule_contact(
+                &Vec3::new(-0.05, 0.0, 0.012),
+                &Vec3::new(0.05, 0.0, 0.012),
+                0.003,
+            )
             .expect("touching");
         assert!((hit.depth - 0.001).abs() < 1e-9, "{hit:?}");
         assert!((hit.normal - Vec3::z()).norm() < 1e-9);
         assert!((hit.t - 0.5).abs() < 0.11);
-        assert!(b.capsule_contact(&Vec3::new(-0.05, 0.0, 0.02), &Vec3::new(0.05, 0.0, 0.02), 0.003).is_none());
+        assert!(b
+            .capsule_contact(
+                &Vec3::new(-0.05, 0.0, 0.02),
+                &Vec3::new(0.05, 0.0, 0.02),
+                0.003
+            )
+            .is_none());
     }
 
     #[test]
@@ -249,7 +312,11 @@ mod tests {
         // A diagonal segment passing 2 mm outside the (+x,+y) vertical edge.
         let off = 0.01 + 0.002 / 2f64.sqrt();
         let hit = b
-            .capsule_contact(&Vec3::new(off + 0.05, off - 0.05, 0.0), &Vec3::new(off - 0.05, off + 0.05, 0.0), 0.003)
+            .capsule_contact(
+                &Vec3::new(off + 0.05, off - 0.05, 0.0),
+                &Vec3::new(off - 0.05, off + 0.05, 0.0),
+                0.003,
+            )
             .expect("touching");
         assert!((hit.depth - 0.001).abs() < 1e-6, "{hit:?}");
         assert!((hit.normal - Vec3::new(1.0, 1.0, 0.0).normalize()).norm() < 1e-6);
@@ -259,7 +326,11 @@ mod tests {
     fn buried_axis_leaves_through_nearest_face() {
         let b = Obb::new(Vec3::zeros(), Vec3::new(0.01, 0.002, 0.01), 0.0);
         let hit = b
-            .capsule_contact(&Vec3::new(-0.05, 0.001, 0.0), &Vec3::new(0.05, 0.001, 0.0), 0.003)
+            .capsule_contact(
+                &Vec3::new(-0.05, 0.001, 0.0),
+                &Vec3::new(0.05, 0.001, 0.0),
+                0.003,
+            )
             .expect("buried");
         assert!((hit.normal - Vec3::y()).norm() < 1e-12);
         assert!((hit.depth - 0.004).abs() < 1e-12);
@@ -270,7 +341,11 @@ mod tests {
         let a = Obb::new(Vec3::zeros(), Vec3::new(0.05, 0.005, 0.01), 0.0);
         let b = Obb::new(Vec3::new(0.0, 0.03, 0.0), Vec3::new(0.05, 0.005, 0.01), 0.0);
         assert!(!footprints_overlap(&a, &b));
-        let c = Obb::new(Vec3::new(0.0, 0.03, 0.0), Vec3::new(0.05, 0.005, 0.01), std::f64::consts::FRAC_PI_2);
+        let c = Obb::new(
+            Vec3::new(0.0, 0.03, 0.0),
+            Vec3::new(0.05, 0.005, 0.01),
+            std::f64::consts::FRAC_PI_2,
+        );
         assert!(footprints_overlap(&a, &c));
     }
 }

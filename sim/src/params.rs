@@ -110,7 +110,13 @@ pub struct ArmLimits {
 
 impl Default for ArmLimits {
     fn default() -> Self {
-        Self { max_speed: 0.5, max_accel: 2.0, max_yaw_rate: 1.5, max_yaw_accel: 6.0, twist_timeout: 0.5 }
+        Self {
+            max_speed: 0.5,
+            max_accel: 2.0,
+            max_yaw_rate: 1.5,
+            max_yaw_accel: 6.0,
+            twist_timeout: 0.5,
+        }
     }
 }
 
@@ -170,6 +176,11 @@ pub struct SolverParams {
 
 impl Default for SolverParams {
     fn default() -> Self {
-        Self { substep: 0.0005, gravity: 9.81, distance_compliance: 1e-8, initial_noise: 1e-4 }
+        Self {
+            substep: 0.0005,
+            gravity: 9.81,
+            distance_compliance: 1e-8,
+            initial_noise: 1e-4,
+        }
     }
 }

@@ -21,7 +21,11 @@ pub struct Image {
 impl Image {
     /// A black image.
     pub fn new(width: usize, height: usize) -> Self {
-        Self { width, height, data: vec![0; 3 * width * height] }
+        Self {
+            width,
+            height,
+            data: vec![0; 3 * width * height],
+        }
     }
 
     /// The colour at pixel `(x, y)`.
@@ -37,8 +41,11 @@ impl Image {
             let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
-            let mut w = enc.write_header().map_err(|e| SimError::Png(e.to_string()))?;
-            w.write_image_data(&self.data).map_err(|e| SimError::Png(e.to_string()))?;
+            let mut w = enc
+                .write_header()
+                .map_err(|e| SimError::Png(e.to_string()))?;
+            w.write_image_data(&self.data)
+                .map_err(|e| SimError::Png(e.to_string()))?;
         }
         Ok(out)
     }
@@ -47,7 +54,10 @@ impl Image {
     pub fn save_png(&self, path: &Path) -> Result<(), SimError> {
         let bytes = self.encode_png()?;
         let tmp = path.with_extension("png.tmp");
-        let io = |e: std::io::Error| SimError::Io { path: path.to_path_buf(), source: e };
+        let io = |e: std::io::Error| SimError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        };
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
         f.write_all(&bytes).map_err(io)?;
         drop(f);
@@ -78,20 +88,39 @@ pub fn shade(albedo: [f32; 3], n: &Vec3) -> [f32; 3] {
 pub fn push_box(out: &mut Vec<Tri>, b: &Obb, albedo: [f32; 3]) {
     let c = b.corners();
     // Faces by corner index bits (x = 1, y = 2, z = 4).
-    const FACES: [[usize; 4]; 6] = [[0, 2, 6, 4], [1, 3, 7, 5], [0, 1, 5, 4], [2, 3, 7, 6], [0, 1, 3, 2], [4, 5, 7, 6]];
+    const FACES: [[usize; 4]; 6] = [
+        [0, 2, 6, 4],
+        [1, 3, 7, 5],
+        [0, 1, 5, 4],
+        [2, 3, 7, 6],
+        [0, 1, 3, 2],
+        [4, 5, 7, 6],
+    ];
     for f in FACES {
         let n = (c[f[1]] - c[f[0]]).cross(&(c[f[3]] - c[f[0]])).normalize();
         let rgb = shade(albedo, &n);
-        out.push(Tri { v: [c[f[0]], c[f[1]], c[f[2]]], rgb });
-        out.push(Tri { v: [c[f[0]], c[f[2]], c[f[3]]], rgb });
+        out.push(Tri {
+            v: [c[f[0]], c[f[1]], c[f[2]]],
+            rgb,
+        });
+        out.push(Tri {
+            v: [c[f[0]], c[f[2]], c[f[3]]],
+            rgb,
+        });
     }
 }
 
 /// Appends a hexagonal prism of radius `r` around the segment `a`-`b`, lengthened by `r / 2`
 /// at both ends so that neighbouring segments overlap at the joints.
 pub fn push_rod(out: &mut Vec<Tri>, a: &Vec3, b: &Vec3, r: f64, albedo: [f32; 3]) {
-    let Some(axis) = (b - a).try_normalize(1e-12) else { return };
-    let helper = if axis.z.abs() < 0.9 { Vec3::z() } else { Vec3::x() };
+    let Some(axis) = (b - a).try_normalize(1e-12) else {
+        return;
+    };
+    let helper = if axis.z.abs() < 0.9 {
+        Vec3::z()
+    } else {
+        Vec3::x()
+    };
     let u = axis.cross(&helper).normalize();
     let w = axis.cross(&u);
     let (a, b) = (a - axis * (0.5 * r), b + axis * (0.5 * r));
@@ -104,8 +133,14 @@ pub fn push_rod(out: &mut Vec<Tri>, a: &Vec3, b: &Vec3, r: f64, albedo: [f32; 3]
         let n = (d0 + d1).normalize();
         let rgb = shade(albedo, &n);
         let (p0, p1, q0, q1) = (a + d0 * r, a + d1 * r, b + d0 * r, b + d1 * r);
-        out.push(Tri { v: [p0, p1, q1], rgb });
-        out.push(Tri { v: [p0, q1, q0], rgb });
+        out.push(Tri {
+            v: [p0, p1, q1],
+            rgb,
+        });
+        out.push(Tri {
+            v: [p0, q1, q0],
+            rgb,
+        });
     }
 }
 
@@ -119,7 +154,13 @@ const NEAR: f64 = 0.005;
 
 impl Rasterizer {
     /// Clears `img` to `background` and draws every triangle of `layers` seen by `cam`.
-    pub fn draw(&mut self, cam: &CameraModel, layers: &[&[Tri]], background: [u8; 3], img: &mut Image) {
+    pub fn draw(
+        &mut self,
+        cam: &CameraModel,
+        layers: &[&[Tri]],
+        background: [u8; 3],
+        img: &mut Image,
+    ) {
         let (w, h) = (cam.intrinsics.width, cam.intrinsics.height);
         if img.width != w || img.height != h {
             *img = Image::new(w, h);
@@ -168,7 +209,13 @@ impl Rasterizer {
         }
     }
 
-    fn fill(&mut self, k: &crate::camera::Intrinsics, c: &[Vec3; 3], rgb: [u8; 3], img: &mut Image) {
+    fn fill(
+        &mut self,
+        k: &crate::camera::Intrinsics,
+        c: &[Vec3; 3],
+        rgb: [u8; 3],
+        img: &mut Image,
+    ) {
         let (w, h) = (k.width as f64, k.height as f64);
         let mut sx = [0.0f64; 3];
         let mut sy = [0.0f64; 3];
@@ -182,10 +229,30 @@ impl Rasterizer {
         if area.abs() < 1e-12 {
             return;
         }
-        let x0 = sx.iter().copied().fold(f64::INFINITY, f64::min).floor().max(0.0);
-        let x1 = sx.iter().copied().fold(f64::NEG_INFINITY, f64::max).ceil().min(w);
-        let y0 = sy.iter().copied().fold(f64::INFINITY, f64::min).floor().max(0.0);
-        let y1 = sy.iter().copied().fold(f64::NEG_INFINITY, f64::max).ceil().min(h);
+        let x0 = sx
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+            .floor()
+            .max(0.0);
+        let x1 = sx
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+            .ceil()
+            .min(w);
+        let y0 = sy
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+            .floor()
+            .max(0.0);
+        let y1 = sy
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+            .ceil()
+            .min(h);
         if x0 >= x1 || y0 >= y1 {
             return;
         }
@@ -231,12 +298,27 @@ mod tests {
 
     #[test]
     fn nearer_box_occludes_farther_box() {
-        let k = Intrinsics { fx: 64.0, fy: 64.0, cx: 32.0, cy: 32.0, width: 64, height: 64 };
+        let k = Intrinsics {
+            fx: 64.0,
+            fy: 64.0,
+            cx: 32.0,
+            cy: 32.0,
+            width: 64,
+            height: 64,
+        };
         let cam = CameraModel::look_at(k, Vec3::new(0.0, 0.0, 1.0), Vec3::zeros());
         let mut tris = Vec::new();
-        push_box(&mut tris, &Obb::new(Vec3::new(0.0, 0.0, 0.5), Vec3::repeat(0.05), 0.0), [1.0, 0.0, 0.0]);
+        push_box(
+            &mut tris,
+            &Obb::new(Vec3::new(0.0, 0.0, 0.5), Vec3::repeat(0.05), 0.0),
+            [1.0, 0.0, 0.0],
+        );
         let mut far = Vec::new();
-        push_box(&mut far, &Obb::new(Vec3::zeros(), Vec3::repeat(0.2), 0.0), [0.0, 0.0, 1.0]);
+        push_box(
+            &mut far,
+            &Obb::new(Vec3::zeros(), Vec3::repeat(0.2), 0.0),
+            [0.0, 0.0, 1.0],
+        );
         let mut img = Image::new(64, 64);
         // Draw the far box last: the z-buffer, not the order, must decide.
         Rasterizer::default().draw(&cam, &[&tris, &far], [0, 0, 0], &mut img);
@@ -249,16 +331,38 @@ mod tests {
 
     #[test]
     fn triangle_crossing_near_plane_is_clipped_not_dropped() {
-        let k = Intrinsics { fx: 32.0, fy: 32.0, cx: 32.0, cy: 32.0, width: 64, height: 64 };
+        let k = Intrinsics {
+            fx: 32.0,
+            fy: 32.0,
+            cx: 32.0,
+            cy: 32.0,
+            width: 64,
+            height: 64,
+        };
         let cam = CameraModel::look_at(k, Vec3::new(0.0, -0.5, 0.05), Vec3::new(0.0, 1.0, 0.05));
         // A floor quad that starts behind the camera.
         let mut tris = Vec::new();
-        let v = [Vec3::new(-1.0, -1.0, 0.0), Vec3::new(1.0, -1.0, 0.0), Vec3::new(1.0, 2.0, 0.0), Vec3::new(-1.0, 2.0, 0.0)];
-        tris.push(Tri { v: [v[0], v[1], v[2]], rgb: [0.0, 1.0, 0.0] });
-        tris.push(Tri { v: [v[0], v[2], v[3]], rgb: [0.0, 1.0, 0.0] });
+        let v = [
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(1.0, 2.0, 0.0),
+            Vec3::new(-1.0, 2.0, 0.0),
+        ];
+        tris.push(Tri {
+            v: [v[0], v[1], v[2]],
+            rgb: [0.0, 1.0, 0.0],
+        });
+        tris.push(Tri {
+            v: [v[0], v[2], v[3]],
+            rgb: [0.0, 1.0, 0.0],
+        });
         let mut img = Image::new(64, 64);
         Rasterizer::default().draw(&cam, &[&tris], [0, 0, 0], &mut img);
-        assert_eq!(img.pixel(32, 63)[1], 255, "floor under the camera must be drawn");
+        assert_eq!(
+            img.pixel(32, 63)[1],
+            255,
+            "floor under the camera must be drawn"
+        );
         assert_eq!(img.pixel(32, 0), [0, 0, 0], "sky above the horizon");
     }
 }

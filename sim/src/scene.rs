@@ -9,7 +9,8 @@ use crate::geom::{rotate_z, Pose4, Vec3};
 use crate::params::{ArmLimits, ClipGeometry, CordParams, GripperParams, SolverParams};
 
 /// Default marker colours, one per clip in routing order.
-pub const MARKER_COLOURS: [[u8; 3]; 4] = [[220, 40, 40], [40, 180, 60], [40, 80, 220], [230, 200, 30]];
+pub const MARKER_COLOURS: [[u8; 3]; 4] =
+    [[220, 40, 40], [40, 180, 60], [40, 80, 220], [230, 200, 30]];
 
 /// Half-size of each clip's sampling region (m): 12.5 cm along x by 15 cm along y.
 pub const REGION_HALF: [f64; 2] = [0.0625, 0.075];
@@ -92,7 +93,14 @@ impl CameraRig {
                 width: 2 * width,
                 height: 2 * height,
             },
-            side: CameraSpec { mount: Mount::World, eye: [0.0, -0.75, 0.32], target: [0.0, 0.0, 0.0], fov_deg: 60.0, width, height },
+            side: CameraSpec {
+                mount: Mount::World,
+                eye: [0.0, -0.75, 0.32],
+                target: [0.0, 0.0, 0.0],
+                fov_deg: 60.0,
+                width,
+                height,
+            },
         }
     }
 
@@ -151,7 +159,10 @@ pub enum CordShape {
 }
 
 /// Where the TCP is parked out of the top camera's view.
-pub const PARK_POSE: Pose4 = Pose4 { position: nalgebra::Vector3::new(0.0, -0.45, 0.35), yaw: 0.0 };
+pub const PARK_POSE: Pose4 = Pose4 {
+    position: nalgebra::Vector3::new(0.0, -0.45, 0.35),
+    yaw: 0.0,
+};
 
 impl Scene {
     /// A scene with the given clips, a cord along `shape` and default everything else.
@@ -161,7 +172,11 @@ impl Scene {
         Self {
             clips,
             clip_geometry: ClipGeometry::default(),
-            cord: CordSpec { params, shape, markers },
+            cord: CordSpec {
+                params,
+                shape,
+                markers,
+            },
             cameras: CameraRig::default(),
             arm: ArmLimits::default(),
             gripper: GripperParams::default(),
@@ -186,19 +201,32 @@ impl Scene {
             )));
         }
         if self.cord.shape.is_empty() {
-            return Err(SimError::InvalidScene("the cord shape needs at least its fixed end".into()));
+            return Err(SimError::InvalidScene(
+                "the cord shape needs at least its fixed end".into(),
+            ));
         }
         if !(self.solver.substep > 0.0 && self.solver.substep <= 0.002) {
-            return Err(SimError::InvalidScene(format!("substep {} s must be in (0, 2 ms]", self.solver.substep)));
+            return Err(SimError::InvalidScene(format!(
+                "substep {} s must be in (0, 2 ms]",
+                self.solver.substep
+            )));
         }
         let all_finite = self.cord.shape.iter().flatten().all(|v| v.is_finite())
-            && self.clips.iter().all(|c| c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite());
+            && self
+                .clips
+                .iter()
+                .all(|c| c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite());
         if !all_finite {
-            return Err(SimError::InvalidScene("non-finite coordinate in the cord shape or a clip".into()));
+            return Err(SimError::InvalidScene(
+                "non-finite coordinate in the cord shape or a clip".into(),
+            ));
         }
         if let Some(s) = self.grasp_at {
             if !(0.02..=p.length - 0.02).contains(&s) {
-                return Err(SimError::InvalidScene(format!("grasp_at {s} m is not on the cord (0.02..{} m)", p.length - 0.02)));
+                return Err(SimError::InvalidScene(format!(
+                    "grasp_at {s} m is not on the cord (0.02..{} m)",
+                    p.length - 0.02
+                )));
             }
         }
         Ok(())
@@ -244,7 +272,15 @@ impl Scene {
         let anchor = Vec3::new(clip.x - 0.40, clip.y - 0.03, r);
         let g = [0.06, -0.03];
         let near: Vec<[f64; 2]> = match shape {
-            CordShape::Easy => vec![[-0.1, -0.03], [0.0, -0.03], g, [0.14, -0.03], [0.24, -0.05], [0.32, -0.10], [0.36, -0.18]],
+            CordShape::Easy => vec![
+                [-0.1, -0.03],
+                [0.0, -0.03],
+                g,
+                [0.14, -0.03],
+                [0.24, -0.05],
+                [0.32, -0.10],
+                [0.36, -0.18],
+            ],
             CordShape::Hard => vec![
                 [-0.1, -0.065],
                 [0.0, -0.065],
@@ -259,9 +295,15 @@ impl Scene {
             ],
         };
         let mut pts = vec![anchor, anchor + Vec3::new(0.12, 0.0, 0.0)];
-        pts.extend(near.iter().map(|p| frame.to_world(&Vec3::new(p[0], p[1], r))));
+        pts.extend(
+            near.iter()
+                .map(|p| frame.to_world(&Vec3::new(p[0], p[1], r))),
+        );
         let shape_pts = catmull_rom(&pts, 0.004);
-        let mut scene = Scene::new(vec![clip.clone()], shape_pts.iter().map(|p| [p.x, p.y, p.z]).collect());
+        let mut scene = Scene::new(
+            vec![clip.clone()],
+            shape_pts.iter().map(|p| [p.x, p.y, p.z]).collect(),
+        );
         let s = arc_length_to(&shape_pts, &frame.to_world(&Vec3::new(g[0], g[1], r)));
         let tangent_yaw = match shape {
             CordShape::Easy => clip.yaw,
@@ -280,13 +322,20 @@ impl Scene {
     pub fn route_start_centre(&self, i: usize) -> Pose4 {
         let c = &self.clips[i];
         let p = Pose4::new(c.x, c.y, 0.0, c.yaw).to_world(&Vec3::new(0.05, 0.0, 0.10));
-        Pose4 { position: p, yaw: c.yaw }
+        Pose4 {
+            position: p,
+            yaw: c.yaw,
+        }
     }
 
     /// A start pose drawn from the route start distribution of clip `i`.
     pub fn sample_route_start(&self, i: usize, rng: &mut impl Rng) -> Pose4 {
         let mut p = self.route_start_centre(i);
-        p.position += Vec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.01..0.01));
+        p.position += Vec3::new(
+            rng.gen_range(-0.05..0.05),
+            rng.gen_range(-0.05..0.05),
+            rng.gen_range(-0.01..0.01),
+        );
         p
     }
 
@@ -310,7 +359,12 @@ impl Scene {
 
     /// One marker per clip, each just beyond where the routed cord would leave that clip.
     pub fn default_markers(&self) -> Vec<Marker> {
-        let anchor = self.cord.shape.first().map(|p| Vec3::from(*p)).unwrap_or_default();
+        let anchor = self
+            .cord
+            .shape
+            .first()
+            .map(|p| Vec3::from(*p))
+            .unwrap_or_default();
         let mut s = 0.0;
         let mut prev = anchor;
         self.clips
@@ -320,7 +374,10 @@ impl Scene {
                 let here = Vec3::new(c.x, c.y, anchor.z);
                 s += (here - prev).norm();
                 prev = here;
-                Marker { s: s + 0.07, colour: MARKER_COLOURS[i % MARKER_COLOURS.len()] }
+                Marker {
+                    s: s + 0.07,
+                    colour: MARKER_COLOURS[i % MARKER_COLOURS.len()],
+                }
             })
             .collect()
     }
@@ -330,7 +387,10 @@ impl Scene {
         shape.iter().all(|p| {
             p[0].abs() < hx - 0.03
                 && p[1].abs() < hy - 0.03
-                && self.clips.iter().all(|c| ((p[0] - c.x).powi(2) + (p[1] - c.y).powi(2)).sqrt() > 0.04)
+                && self
+                    .clips
+                    .iter()
+                    .all(|c| ((p[0] - c.x).powi(2) + (p[1] - c.y).powi(2)).sqrt() > 0.04)
         })
     }
 }
@@ -339,7 +399,11 @@ impl Scene {
 fn random_flat_shape(anchor: [f64; 2], rng: &mut impl Rng) -> Vec<[f64; 3]> {
     let r = CordParams::default().radius();
     let mut pts = vec![Vec3::new(anchor[0], anchor[1], r)];
-    let mut p = Vec3::new(anchor[0] + rng.gen_range(0.0..0.06), rng.gen_range(-0.16..-0.10), r);
+    let mut p = Vec3::new(
+        anchor[0] + rng.gen_range(0.0..0.06),
+        rng.gen_range(-0.16..-0.10),
+        r,
+    );
     pts.push(p);
     let mut len = (pts[1] - pts[0]).norm();
     while len < 1.15 {
@@ -354,7 +418,10 @@ fn random_flat_shape(anchor: [f64; 2], rng: &mut impl Rng) -> Vec<[f64; 3]> {
         pts.push(q);
         p = q;
     }
-    catmull_rom(&pts, 0.004).iter().map(|p| [p.x, p.y, p.z]).collect()
+    catmull_rom(&pts, 0.004)
+        .iter()
+        .map(|p| [p.x, p.y, p.z])
+        .collect()
 }
 
 /// A Catmull-Rom spline through `pts`, sampled every `ds` metres or closer.
@@ -364,14 +431,26 @@ pub fn catmull_rom(pts: &[Vec3], ds: f64) -> Vec<Vec3> {
     }
     let mut out = vec![pts[0]];
     for i in 0..pts.len() - 1 {
-        let p0 = if i == 0 { pts[0] * 2.0 - pts[1] } else { pts[i - 1] };
+        let p0 = if i == 0 {
+            pts[0] * 2.0 - pts[1]
+        } else {
+            pts[i - 1]
+        };
         let (p1, p2) = (pts[i], pts[i + 1]);
-        let p3 = if i + 2 < pts.len() { pts[i + 2] } else { pts[i + 1] * 2.0 - pts[i] };
+        let p3 = if i + 2 < pts.len() {
+            pts[i + 2]
+        } else {
+            pts[i + 1] * 2.0 - pts[i]
+        };
         let n = (((p2 - p1).norm() / ds).ceil() as usize).max(1);
         for k in 1..=n {
             let t = k as f64 / n as f64;
             let (t2, t3) = (t * t, t * t * t);
-            let p = (p1 * 2.0 + (p2 - p0) * t + (p0 * 2.0 - p1 * 5.0 + p2 * 4.0 - p3) * t2 + (p1 * 3.0 - p0 - p2 * 3.0 + p3) * t3) * 0.5;
+            let p = (p1 * 2.0
+                + (p2 - p0) * t
+                + (p0 * 2.0 - p1 * 5.0 + p2 * 4.0 - p3) * t2
+                + (p1 * 3.0 - p0 - p2 * 3.0 + p3) * t3)
+                * 0.5;
             out.push(p);
         }
     }
@@ -391,7 +470,9 @@ pub fn resample(poly: &[Vec3], step: f64, n: usize) -> Vec<Vec3> {
             if seg + 1 >= poly.len() {
                 let last = *out.last().unwrap_or(&poly[0]);
                 let dir = if poly.len() >= 2 {
-                    (poly[poly.len() - 1] - poly[poly.len() - 2]).try_normalize(1e-12).unwrap_or_else(Vec3::x)
+                    (poly[poly.len() - 1] - poly[poly.len() - 2])
+                        .try_normalize(1e-12)
+                        .unwrap_or_else(Vec3::x)
                 } else {
                     Vec3::x()
                 };
@@ -460,7 +541,14 @@ mod tests {
 
     #[test]
     fn resample_keeps_exact_spacing() {
-        let pts = catmull_rom(&[Vec3::zeros(), Vec3::new(0.1, 0.05, 0.0), Vec3::new(0.2, -0.05, 0.0)], 0.004);
+        let pts = catmull_rom(
+            &[
+                Vec3::zeros(),
+                Vec3::new(0.1, 0.05, 0.0),
+                Vec3::new(0.2, -0.05, 0.0),
+            ],
+            0.004,
+        );
         let out = resample(&pts, 0.0125, 30);
         assert_eq!(out.len(), 31);
         for w in out.windows(2) {

@@ -100,12 +100,20 @@ impl Sim {
             let noise = Normal::new(0.0, scene.solver.initial_noise)
                 .map_err(|e| SimError::InvalidScene(format!("initial_noise: {e}")))?;
             for q in points.iter_mut().skip(1) {
-                *q += Vec3::new(noise.sample(&mut rng), noise.sample(&mut rng), noise.sample(&mut rng));
+                *q += Vec3::new(
+                    noise.sample(&mut rng),
+                    noise.sample(&mut rng),
+                    noise.sample(&mut rng),
+                );
                 q.z = q.z.max(p.radius());
             }
         }
         let cable = Cable::new(points, rest, p.radius(), p.linear_density * rest);
-        let clips: Vec<Clip> = scene.clips.iter().map(|c| Clip::new(c.x, c.y, c.yaw, scene.clip_geometry.clone())).collect();
+        let clips: Vec<Clip> = scene
+            .clips
+            .iter()
+            .map(|c| Clip::new(c.x, c.y, c.yaw, scene.clip_geometry.clone()))
+            .collect();
         let h2 = scene.solver.substep * scene.solver.substep;
         let segment_albedo = (0..p.segments)
             .map(|k| {
@@ -146,7 +154,11 @@ impl Sim {
             let local = tcp.to_local(&sim.cable.point_at(s));
             let t = tcp.to_local(&(tcp.position + sim.cable.tangent_at(s)));
             sim.grasp = Some(Grasp {
-                state: GraspState { s, slipping: false, force: 0.0 },
+                state: GraspState {
+                    s,
+                    slipping: false,
+                    force: 0.0,
+                },
                 offset: Vec3::new(local.x, 0.0, local.z),
                 axis: Vec3::new(if t.x >= 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0),
             });
@@ -223,7 +235,11 @@ impl Sim {
 
     /// Whether the fingers have reached their target gap (or stopped on the cord).
     pub fn gripper_idle(&self) -> bool {
-        let stop = if self.grasp.is_some() { self.scene.cord.params.diameter } else { 0.0 };
+        let stop = if self.grasp.is_some() {
+            self.scene.cord.params.diameter
+        } else {
+            0.0
+        };
         (self.gripper.width - self.gripper.target_width.max(stop)).abs() < 1e-9
     }
 
@@ -293,7 +309,10 @@ impl Sim {
         let diameter = self.scene.cord.params.diameter;
         let stop_at = if self.grasp.is_some() { diameter } else { 0.0 };
         self.gripper.step(h, stop_at);
-        if self.grasp.is_none() && self.gripper.target_width < diameter && self.gripper.width <= 1.05 * diameter {
+        if self.grasp.is_none()
+            && self.gripper.target_width < diameter
+            && self.gripper.width <= 1.05 * diameter
+        {
             self.try_grasp();
         }
 
@@ -365,7 +384,11 @@ impl Sim {
             let s = s.clamp(PAD_HALF + 1e-3, self.cable.arc_length() - PAD_HALF - 1e-3);
             let t = tcp.to_local(&(tcp.position + self.cable.tangent_at(s)));
             self.grasp = Some(Grasp {
-                state: GraspState { s, slipping: false, force: 0.0 },
+                state: GraspState {
+                    s,
+                    slipping: false,
+                    force: 0.0,
+                },
                 offset: Vec3::new(l.x, 0.0, l.z.max(0.0)),
                 axis: Vec3::new(if t.x >= 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0),
             });
@@ -425,13 +448,21 @@ impl Sim {
             let keep = params.pinch_torque / torque;
             dls[0] = common - diff * keep;
             dls[1] = common + diff * keep;
-            let d = self.cable.point_at(g.state.s + PAD_HALF) - self.cable.point_at(g.state.s - PAD_HALF);
-            if let Some(a) = Vec3::new(tcp.to_local(&(tcp.position + d)).x, tcp.to_local(&(tcp.position + d)).y, 0.0).try_normalize(1e-9) {
+            let d = self.cable.point_at(g.state.s + PAD_HALF)
+                - self.cable.point_at(g.state.s - PAD_HALF);
+            if let Some(a) = Vec3::new(
+                tcp.to_local(&(tcp.position + d)).x,
+                tcp.to_local(&(tcp.position + d)).y,
+                0.0,
+            )
+            .try_normalize(1e-9)
+            {
                 g.axis = a;
             }
         }
         for (j, side) in [-1.0, 1.0].into_iter().enumerate() {
-            self.cable.apply_point_correction(g.state.s + side * PAD_HALF, &dls[j]);
+            self.cable
+                .apply_point_correction(g.state.s + side * PAD_HALF, &dls[j]);
         }
         self.grasp = Some(g);
     }
@@ -442,10 +473,10 @@ impl Sim {
         // Broad phase once per pass: segment bounds against each body's bounds, so the narrow
         // phase runs only for the few segments near a clip or a finger.
         self.cable.segment_bounds(&mut self.segment_bounds);
-        let (lo, hi) = self
-            .segment_bounds
-            .iter()
-            .fold((Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)), |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)));
+        let (lo, hi) = self.segment_bounds.iter().fold(
+            (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
+            |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)),
+        );
         let cord = (lo, hi);
         let mut any = false;
         for clip in &self.clips {
@@ -459,7 +490,11 @@ impl Sim {
                 }
                 for ((b, part), bounds) in clip.boxes.iter().zip(&clip.bounds) {
                     if aabb_overlap(bounds, &sb) {
-                        let alpha = if *part == ClipPart::Lip { self.alpha_lip } else { 0.0 };
+                        let alpha = if *part == ClipPart::Lip {
+                            self.alpha_lip
+                        } else {
+                            0.0
+                        };
                         any |= self.cable.collide_segment(k, b, alpha);
                     }
                 }
@@ -477,7 +512,9 @@ impl Sim {
                 continue;
             }
             for k in 0..self.segment_bounds.len() {
-                if (k + 1 >= skip.0 && k < skip.1) || !aabb_overlap(&bounds, &self.segment_bounds[k]) {
+                if (k + 1 >= skip.0 && k < skip.1)
+                    || !aabb_overlap(&bounds, &self.segment_bounds[k])
+                {
                     continue;
                 }
                 any |= self.cable.collide_segment(k, &f, 0.0);
@@ -503,7 +540,12 @@ impl Sim {
     pub fn render_into(&mut self, camera: CameraId, img: &mut Image) {
         self.build_dynamic_mesh();
         let cam = self.camera_model(camera);
-        self.raster.draw(&cam, &[&self.static_tris, &self.dynamic_tris], BACKGROUND, img);
+        self.raster.draw(
+            &cam,
+            &[&self.static_tris, &self.dynamic_tris],
+            BACKGROUND,
+            img,
+        );
     }
 
     /// Renders all four cameras, in `CameraId::ALL` order.
@@ -513,7 +555,12 @@ impl Sim {
             let spec = self.scene.cameras.get(id);
             let mut img = Image::new(spec.width, spec.height);
             let cam = self.camera_model(id);
-            self.raster.draw(&cam, &[&self.static_tris, &self.dynamic_tris], BACKGROUND, &mut img);
+            self.raster.draw(
+                &cam,
+                &[&self.static_tris, &self.dynamic_tris],
+                BACKGROUND,
+                &mut img,
+            );
             img
         })
     }
@@ -523,16 +570,34 @@ impl Sim {
         tris.clear();
         let [hx, hy] = self.scene.table_half;
         let tile = 0.1;
-        let (nx, ny) = ((2.0 * hx / tile).ceil() as i32, (2.0 * hy / tile).ceil() as i32);
+        let (nx, ny) = (
+            (2.0 * hx / tile).ceil() as i32,
+            (2.0 * hy / tile).ceil() as i32,
+        );
         for i in 0..nx {
             for j in 0..ny {
                 let (x0, y0) = (-hx + i as f64 * tile, -hy + j as f64 * tile);
                 let (x1, y1) = ((x0 + tile).min(hx), (y0 + tile).min(hy));
-                let albedo = if (i + j) % 2 == 0 { [0.74, 0.73, 0.70] } else { [0.66, 0.65, 0.62] };
+                let albedo = if (i + j) % 2 == 0 {
+                    [0.74, 0.73, 0.70]
+                } else {
+                    [0.66, 0.65, 0.62]
+                };
                 let rgb = shade(albedo, &Vec3::z());
-                let v = [Vec3::new(x0, y0, 0.0), Vec3::new(x1, y0, 0.0), Vec3::new(x1, y1, 0.0), Vec3::new(x0, y1, 0.0)];
-                tris.push(Tri { v: [v[0], v[1], v[2]], rgb });
-                tris.push(Tri { v: [v[0], v[2], v[3]], rgb });
+                let v = [
+                    Vec3::new(x0, y0, 0.0),
+                    Vec3::new(x1, y0, 0.0),
+                    Vec3::new(x1, y1, 0.0),
+                    Vec3::new(x0, y1, 0.0),
+                ];
+                tris.push(Tri {
+                    v: [v[0], v[1], v[2]],
+                    rgb,
+                });
+                tris.push(Tri {
+                    v: [v[0], v[2], v[3]],
+                    rgb,
+                });
             }
         }
         for clip in &self.clips {
@@ -545,7 +610,15 @@ impl Sim {
             }
         }
         let a = self.cable.x[0];
-        push_box(tris, &Obb::new(Vec3::new(a.x, a.y, 0.008), Vec3::new(0.015, 0.015, 0.008), 0.0), [0.35, 0.22, 0.15]);
+        push_box(
+            tris,
+            &Obb::new(
+                Vec3::new(a.x, a.y, 0.008),
+                Vec3::new(0.015, 0.015, 0.008),
+                0.0,
+            ),
+            [0.35, 0.22, 0.15],
+        );
     }
 
     fn build_dynamic_mesh(&mut self) {
@@ -553,16 +626,30 @@ impl Sim {
         tris.clear();
         let r = self.cable.radius;
         for k in 0..self.cable.len() - 1 {
-            push_rod(tris, &self.cable.x[k], &self.cable.x[k + 1], r, self.segment_albedo[k]);
+            push_rod(
+                tris,
+                &self.cable.x[k],
+                &self.cable.x[k + 1],
+                r,
+                self.segment_albedo[k],
+            );
         }
         let tcp = self.arm.pose();
         for f in self.gripper.fingers(&tcp) {
             push_box(tris, &f, [0.30, 0.30, 0.32]);
         }
         let fl = self.gripper.params.finger_length;
-        let hand = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.025)), Vec3::new(0.02, 0.045, 0.025), tcp.yaw);
+        let hand = Obb::new(
+            tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.025)),
+            Vec3::new(0.02, 0.045, 0.025),
+            tcp.yaw,
+        );
         push_box(tris, &hand, [0.85, 0.85, 0.87]);
-        let link = Obb::new(tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.05 + 0.25)), Vec3::new(0.045, 0.045, 0.25), tcp.yaw);
+        let link = Obb::new(
+            tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.05 + 0.25)),
+            Vec3::new(0.045, 0.045, 0.25),
+            tcp.yaw,
+        );
         push_box(tris, &link, [0.90, 0.90, 0.92]);
     }
 }

@@ -17,11 +17,27 @@ fn taut_over_clip_with(yaw: f64, slack: f64, seed: u64, edit: impl FnOnce(&mut S
     let hold = Vec3::new(0.085, 0.0, 0.035);
     let taut = (hold - a).norm() + slack;
     let c = Vec3::new(b.x + (taut - (b - a).norm()), -0.04, R);
-    let shape = vec![[a.x, a.y, a.z], [b.x, b.y, b.z], [c.x, c.y, c.z], [0.75, -0.04, R]];
-    let mut scene = Scene::new(vec![ClipSpec { x: 0.0, y: 0.0, yaw }], shape).with_grasp_at(taut);
+    let shape = vec![
+        [a.x, a.y, a.z],
+        [b.x, b.y, b.z],
+        [c.x, c.y, c.z],
+        [0.75, -0.04, R],
+    ];
+    let mut scene = Scene::new(
+        vec![ClipSpec {
+            x: 0.0,
+            y: 0.0,
+            yaw,
+        }],
+        shape,
+    )
+    .with_grasp_at(taut);
     edit(&mut scene);
     let mut sim = Sim::new(scene, seed).expect("scene");
-    sim.move_to(Pose4 { position: hold, yaw: 0.0 });
+    sim.move_to(Pose4 {
+        position: hold,
+        yaw: 0.0,
+    });
     sim.settle_motion(3.0);
     sim.step_for(0.3);
     sim
@@ -39,14 +55,20 @@ fn pressing_a_taut_cord_into_an_aligned_slot_routes_it() {
     let mut sim = taut_over_clip(0.0, 0.002, 1);
     assert!(!sim.truth().routed[0], "not routed before pressing");
     press(&mut sim);
-    assert!(sim.truth().routed[0], "pressing into an aligned slot must route the cord");
+    assert!(
+        sim.truth().routed[0],
+        "pressing into an aligned slot must route the cord"
+    );
 }
 
 #[test]
 fn pressing_at_60_degrees_off_the_slot_does_not_route() {
     let mut sim = taut_over_clip(60f64.to_radians(), 0.002, 1);
     press(&mut sim);
-    assert!(!sim.truth().routed[0], "a cord 60 degrees off the slot cannot enter it");
+    assert!(
+        !sim.truth().routed[0],
+        "a cord 60 degrees off the slot cannot enter it"
+    );
     assert!(sim.truth().behind[0], "it rests on the clip instead");
 }
 
@@ -59,14 +81,19 @@ fn routed_cord_survives_a_moderate_pull_and_yields_to_a_strong_one() {
     sim.move_to(Pose4::new(0.12, 0.0, 0.006, 0.0));
     sim.settle_motion(3.0);
     sim.step_for(0.3);
-    assert!(sim.truth().routed[0], "a moderate pull along the slot must not unroute");
+    assert!(
+        sim.truth().routed[0],
+        "a moderate pull along the slot must not unroute"
+    );
     // Strong upward pull: lift 15 cm at top speed.
     sim.move_to(Pose4::new(0.12, 0.0, 0.16, 0.0));
     sim.settle_motion(3.0);
     sim.step_for(0.3);
-    assert!(!sim.truth().routed[0], "a strong upward pull must pull the cord out");
+    assert!(
+        !sim.truth().routed[0],
+        "a strong upward pull must pull the cord out"
+    );
 }
-
 
 #[test]
 fn the_lip_is_what_holds_the_cord_against_a_small_lift() {
@@ -83,8 +110,14 @@ fn the_lip_is_what_holds_the_cord_against_a_small_lift() {
         sim.step_for(0.5);
         sim.truth().routed[0]
     };
-    assert!(lifted(true), "with its lip the clip holds the cord under a 1 cm lift");
-    assert!(!lifted(false), "without the lip the same lift pulls the cord out");
+    assert!(
+        lifted(true),
+        "with its lip the clip holds the cord under a 1 cm lift"
+    );
+    assert!(
+        !lifted(false),
+        "without the lip the same lift pulls the cord out"
+    );
 }
 /// The blind scripted press fails once the clip is yawed more than about 10 degrees from the
 /// incoming cord; a skilled insertion (hold the cord close to the clip with slack, lower it
@@ -100,14 +133,34 @@ fn a_skilled_insertion_routes_at_every_yaw_up_to_45_degrees() {
         let hold = clip.to_world(&Vec3::new(0.04, 0.0, 0.03));
         let grasp = (hold - a).norm() + 0.02;
         let c = Vec3::new(b.x + (grasp - (b - a).norm()), -0.04, R);
-        let shape = vec![[a.x, a.y, a.z], [b.x, b.y, b.z], [c.x, c.y, c.z], [0.75, -0.04, R]];
-        let scene = Scene::new(vec![ClipSpec { x: 0.0, y: 0.0, yaw }], shape).with_grasp_at(grasp);
+        let shape = vec![
+            [a.x, a.y, a.z],
+            [b.x, b.y, b.z],
+            [c.x, c.y, c.z],
+            [0.75, -0.04, R],
+        ];
+        let scene = Scene::new(
+            vec![ClipSpec {
+                x: 0.0,
+                y: 0.0,
+                yaw,
+            }],
+            shape,
+        )
+        .with_grasp_at(grasp);
         let mut sim = Sim::new(scene, 1).expect("scene");
-        for wp in [hold, clip.to_world(&Vec3::new(0.04, 0.0, 0.003)), clip.to_world(&Vec3::new(0.08, 0.0, 0.003))] {
+        for wp in [
+            hold,
+            clip.to_world(&Vec3::new(0.04, 0.0, 0.003)),
+            clip.to_world(&Vec3::new(0.08, 0.0, 0.003)),
+        ] {
             sim.move_to(Pose4 { position: wp, yaw });
             sim.settle_motion(3.0);
         }
         sim.step_for(0.3);
-        assert!(sim.truth().routed[0], "skilled insertion failed at {phi} degrees");
+        assert!(
+            sim.truth().routed[0],
+            "skilled insertion failed at {phi} degrees"
+        );
     }
 }

@@ -22,22 +22,41 @@ fn cord_stays_inextensible_when_dragged_at_top_speed() {
         let t = i as f64 * 0.02;
         let dir = Vec3::new((1.3 * t).cos(), (2.1 * t).sin(), 0.6 * (0.9 * t).sin());
         let v = dir.normalize() * top * 2.0; // over the limit: the arm clamps to its top speed
-        sim.command_twist(Twist4 { linear: v, yaw_rate: 1.0 });
+        sim.command_twist(Twist4 {
+            linear: v,
+            yaw_rate: 1.0,
+        });
         for _ in 0..40 {
             sim.step();
             max_speed = max_speed.max(sim.tcp_velocity().linear.norm());
         }
         worst = worst.max(sim.cable().max_strain());
     }
-    assert!(max_speed > 0.99 * top, "the drag must reach top speed, got {max_speed}");
-    assert!(worst < 0.01, "a segment deviated {:.3} % from its rest length", worst * 100.0);
+    assert!(
+        max_speed > 0.99 * top,
+        "the drag must reach top speed, got {max_speed}"
+    );
+    assert!(
+        worst < 0.01,
+        "a segment deviated {:.3} % from its rest length",
+        worst * 100.0
+    );
 }
 
 #[test]
 fn cord_dragged_across_a_jaw_at_top_speed_does_not_tunnel() {
     // A clip at the origin, slot along x; the cord lies 4 cm in front of it, grasped 15 cm past
     // the clip. Sweeping the gripper forward at top speed drags the cord broadside into the jaw.
-    let scene = straight_scene(-0.35, -0.04, vec![ClipSpec { x: 0.0, y: 0.0, yaw: 0.0 }]).with_grasp_at(0.5);
+    let scene = straight_scene(
+        -0.35,
+        -0.04,
+        vec![ClipSpec {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        }],
+    )
+    .with_grasp_at(0.5);
     let mut sim = Sim::new(scene, 5).expect("scene");
     let top = sim.scene().arm.max_speed;
     let mut deepest: f64 = 0.0;
@@ -48,8 +67,15 @@ fn cord_dragged_across_a_jaw_at_top_speed_does_not_tunnel() {
     }
     sim.stop();
     sim.step_for(0.5);
-    assert!(sim.tcp_pose().position.y > 0.15, "the gripper must have swept past the clip");
-    assert!(deepest < R, "cord axis entered a jaw: overlap {:.2} mm", deepest * 1e3);
+    assert!(
+        sim.tcp_pose().position.y > 0.15,
+        "the gripper must have swept past the clip"
+    );
+    assert!(
+        deepest < R,
+        "cord axis entered a jaw: overlap {:.2} mm",
+        deepest * 1e3
+    );
     let clip = &sim.clips()[0];
     let far_jaw = 0.5 * clip.geometry.opening + clip.geometry.jaw_thickness;
     for seg in sim.cable().x.windows(2) {
@@ -57,19 +83,28 @@ fn cord_dragged_across_a_jaw_at_top_speed_does_not_tunnel() {
         if (a.x > 0.0) != (b.x > 0.0) {
             let p = a + (b - a) * (a.x / (a.x - b.x));
             let went_over = p.z > clip.geometry.height;
-            assert!(p.y < -far_jaw + 1e-3 || went_over || p.y.abs() < 0.5 * clip.geometry.opening,
-                "cord crossed the clip plane at y = {:.1} mm, z = {:.1} mm: through the jaw", p.y * 1e3, p.z * 1e3);
-            assert!(!(p.y > far_jaw && !went_over), "cord ended up on the far side of the jaw");
+            assert!(
+                p.y < -far_jaw + 1e-3 || went_over || p.y.abs() < 0.5 * clip.geometry.opening,
+                "cord crossed the clip plane at y = {:.1} mm, z = {:.1} mm: through the jaw",
+                p.y * 1e3,
+                p.z * 1e3
+            );
+            assert!(
+                p.y <= far_jaw || went_over,
+                "cord ended up on the far side of the jaw"
+            );
         }
     }
 }
 
 #[test]
 fn dropped_cord_settles_flat_and_loses_energy() {
-    let shape: Vec<[f64; 3]> = (0..=20).map(|i| {
-        let s = i as f64 / 20.0;
-        [-0.4 + 0.8 * s, 0.15 * (3.0 * s).sin(), 0.10]
-    }).collect();
+    let shape: Vec<[f64; 3]> = (0..=20)
+        .map(|i| {
+            let s = i as f64 / 20.0;
+            [-0.4 + 0.8 * s, 0.15 * (3.0 * s).sin(), 0.10]
+        })
+        .collect();
     let mut scene = Scene::new(vec![], shape);
     scene.cord.shape[0][2] = R; // the fixed end is on the table
     let mut sim = Sim::new(scene, 2).expect("scene");
@@ -78,13 +113,25 @@ fn dropped_cord_settles_flat_and_loses_energy() {
         sim.step_for(0.25);
         energy.push(sim.cable().kinetic_energy());
     }
-    let highest = sim.cable().x.iter().map(|p| (p.z - R).abs()).fold(0.0, f64::max);
-    assert!(highest < 1e-3, "a particle is {:.2} mm off the table after 3 s", highest * 1e3);
+    let highest = sim
+        .cable()
+        .x
+        .iter()
+        .map(|p| (p.z - R).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        highest < 1e-3,
+        "a particle is {:.2} mm off the table after 3 s",
+        highest * 1e3
+    );
     // After landing (0.5 s) the energy only decays.
     for w in energy[2..].windows(2) {
         assert!(w[1] <= w[0] * 1.05 + 1e-9, "energy rose: {energy:?}");
     }
-    assert!(energy[11] < 1e-3 * energy[1].max(1e-9) || energy[11] < 1e-7, "{energy:?}");
+    assert!(
+        energy[11] < 1e-3 * energy[1].max(1e-9) || energy[11] < 1e-7,
+        "{energy:?}"
+    );
 }
 
 #[test]
@@ -98,19 +145,34 @@ fn hanging_cord_matches_the_catenary() {
     let end = sim.cable().x[last];
     let span = (end - sim.cable().x[0]).norm();
     sim.step_for(12.0);
-    let low = sim.cable().x.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+    let low = sim
+        .cable()
+        .x
+        .iter()
+        .map(|p| p.z)
+        .fold(f64::INFINITY, f64::min);
     let sag = h - low;
     // Catenary of length L over span D: L = 2a sinh(D / 2a), sag = a (cosh(D / 2a) - 1).
     let l = sim.cable().arc_length();
     let (mut lo, mut hi) = (0.01, 100.0);
     for _ in 0..200 {
         let a = 0.5 * (lo + hi);
-        if 2.0 * a * (span / (2.0 * a)).sinh() > l { lo = a } else { hi = a }
+        if 2.0 * a * (span / (2.0 * a)).sinh() > l {
+            lo = a
+        } else {
+            hi = a
+        }
     }
     let a = 0.5 * (lo + hi);
     let expected = a * ((span / (2.0 * a)).cosh() - 1.0);
     let err = (sag - expected).abs() / expected;
-    assert!(err < 0.05, "sag {:.1} mm vs catenary {:.1} mm ({:.1} %)", sag * 1e3, expected * 1e3, err * 100.0);
+    assert!(
+        err < 0.05,
+        "sag {:.1} mm vs catenary {:.1} mm ({:.1} %)",
+        sag * 1e3,
+        expected * 1e3,
+        err * 100.0
+    );
 }
 
 #[test]
@@ -126,11 +188,19 @@ fn same_seed_gives_bit_identical_state_after_10000_steps() {
             }
             sim.step();
         }
-        (sim.cable().x.clone(), sim.cable().v.clone(), sim.tcp_pose(), sim.truth().grasp)
+        (
+            sim.cable().x.clone(),
+            sim.cable().v.clone(),
+            sim.tcp_pose(),
+            sim.truth().grasp,
+        )
     };
     let a = run(9);
     let b = run(9);
-    assert!(a.0 == b.0 && a.1 == b.1 && a.2 == b.2 && a.3 == b.3, "same seed diverged");
+    assert!(
+        a.0 == b.0 && a.1 == b.1 && a.2 == b.2 && a.3 == b.3,
+        "same seed diverged"
+    );
     let c = run(10);
     assert!(a.0 != c.0, "another seed gave the same state");
 }
@@ -159,6 +229,10 @@ fn dbg_cantilever() {
         let q = 0.04 * 9.81;
         let expect = q * free.powi(4) / (8.0 * 5e-4);
         let p = sim.cable().x[n];
-        eprintln!("free {free}: tip drop {:.2} mm, linear theory {:.2} mm", (0.5 - p.z) * 1e3, expect * 1e3);
+        eprintln!(
+            "free {free}: tip drop {:.2} mm, linear theory {:.2} mm",
+            (0.5 - p.z) * 1e3,
+            expect * 1e3
+        );
     }
 }
