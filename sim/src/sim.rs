@@ -9,7 +9,7 @@ use crate::cable::Cable;
 use crate::camera::{CameraId, CameraModel};
 use crate::clip::{Clip, ClipPart};
 use crate::error::SimError;
-use crate::geom::{aabb_overlap, footprints_overlap, Obb, Pose4, Vec3};
+use crate::geom::{aabb_overlap, footprints_overlap, rotate_z, Obb, Pose4, Vec3};
 use crate::render::{push_box, push_rod, shade, Image, Rasterizer, Tri};
 use crate::scene::{resample, Scene};
 
@@ -450,13 +450,8 @@ impl Sim {
             dls[1] = common + diff * keep;
             let d = self.cable.point_at(g.state.s + PAD_HALF)
                 - self.cable.point_at(g.state.s - PAD_HALF);
-            if let Some(a) = Vec3::new(
-                tcp.to_local(&(tcp.position + d)).x,
-                tcp.to_local(&(tcp.position + d)).y,
-                0.0,
-            )
-            .try_normalize(1e-9)
-            {
+            let local = rotate_z(&d, -tcp.yaw);
+            if let Some(a) = Vec3::new(local.x, local.y, 0.0).try_normalize(1e-9) {
                 g.axis = a;
             }
         }

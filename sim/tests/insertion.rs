@@ -11,19 +11,21 @@ fn taut_over_clip(yaw: f64, slack: f64, seed: u64) -> Sim {
     taut_over_clip_with(yaw, slack, seed, |_| {})
 }
 
-fn taut_over_clip_with(yaw: f64, slack: f64, seed: u64, edit: impl FnOnce(&mut Scene)) -> Sim {
+/// A clip at the origin with slot yaw `yaw`; the cord leaves its fixed end 25 cm before the
+/// clip, runs 4 cm in front of it and is grasped where `grasp` metres of cord have passed, so
+/// that holding it at `hold` leaves it taut but for `grasp - |hold - end|`.
+fn cord_past_clip(yaw: f64, hold: Vec3, slack: f64) -> Scene {
     let a = Vec3::new(-0.25, 0.0, R);
     let b = Vec3::new(-0.10, -0.04, R);
-    let hold = Vec3::new(0.085, 0.0, 0.035);
-    let taut = (hold - a).norm() + slack;
-    let c = Vec3::new(b.x + (taut - (b - a).norm()), -0.04, R);
+    let grasp = (hold - a).norm() + slack;
+    let c = Vec3::new(b.x + (grasp - (b - a).norm()), -0.04, R);
     let shape = vec![
         [a.x, a.y, a.z],
         [b.x, b.y, b.z],
         [c.x, c.y, c.z],
         [0.75, -0.04, R],
     ];
-    let mut scene = Scene::new(
+    Scene::new(
         vec![ClipSpec {
             x: 0.0,
             y: 0.0,
@@ -31,7 +33,12 @@ fn taut_over_clip_with(yaw: f64, slack: f64, seed: u64, edit: impl FnOnce(&mut S
         }],
         shape,
     )
-    .with_grasp_at(taut);
+    .with_grasp_at(grasp)
+}
+
+fn taut_over_clip_with(yaw: f64, slack: f64, seed: u64, edit: impl FnOnce(&mut Scene)) -> Sim {
+    let hold = Vec3::new(0.085, 0.0, 0.035);
+    let mut scene = cord_past_clip(yaw, hold, slack);
     edit(&mut scene);
     let mut sim = Sim::new(scene, seed).expect("scene");
     sim.move_to(Pose4 {
@@ -128,26 +135,8 @@ fn a_skilled_insertion_routes_at_every_yaw_up_to_45_degrees() {
     for phi in [0.0f64, 15.0, 30.0, 45.0] {
         let yaw = phi.to_radians();
         let clip = Pose4::new(0.0, 0.0, 0.0, yaw);
-        let a = Vec3::new(-0.25, 0.0, R);
-        let b = Vec3::new(-0.10, -0.04, R);
         let hold = clip.to_world(&Vec3::new(0.04, 0.0, 0.03));
-        let grasp = (hold - a).norm() + 0.02;
-        let c = Vec3::new(b.x + (grasp - (b - a).norm()), -0.04, R);
-        let shape = vec![
-            [a.x, a.y, a.z],
-            [b.x, b.y, b.z],
-            [c.x, c.y, c.z],
-            [0.75, -0.04, R],
-        ];
-        let scene = Scene::new(
-            vec![ClipSpec {
-                x: 0.0,
-                y: 0.0,
-                yaw,
-            }],
-            shape,
-        )
-        .with_grasp_at(grasp);
+        let scene = cord_past_clip(yaw, hold, 0.02);
         let mut sim = Sim::new(scene, 1).expect("scene");
         for wp in [
             hold,
