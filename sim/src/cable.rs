@@ -24,6 +24,7 @@ pub struct Cable {
     diag: Vec<f64>,
     off: Vec<f64>,
     cp: Vec<f64>,
+    inv: Vec<f64>,
     lambda: Vec<f64>,
     /// Sum of contact corrections per particle this substep (drives friction).
     contact: Vec<Vec3>,
@@ -49,6 +50,7 @@ impl Cable {
             diag: vec![0.0; m],
             off: vec![0.0; m],
             cp: vec![0.0; m],
+            inv: vec![0.0; m],
             lambda: vec![0.0; m],
             contact: vec![Vec3::zeros(); np],
         }
@@ -85,8 +87,9 @@ impl Cable {
     }
 
     /// Solves every distance constraint of the chain at once (one Newton step of the
-    /// tridiagonal system J W J^T lambda = -C, Thomas algorithm). Gauss-Seidel cannot keep a long,
-    /// friction-held cord inextensible; this does in one pass.
+    /// tridiagonal system J W J^T lambda = -C). Gauss-Seidel cannot keep a long, friction-held
+    /// cord inextensible; this does in one pass. The factorisation is kept for
+    /// [`Cable::resolve_distances`].
     pub fn solve_distances(&mut self, alpha_tilde: f64) {
         let m = self.n.len();
         if m == 0 {
@@ -106,18 +109,100 @@ impl Cable {
         for i in 0..m - 1 {
             self.off[i] = -self.w[i + 1] * self.n[i].dot(&self.n[i + 1]);
         }
-        // Forward sweep (cp holds the scaled super-diagonal, lambda the scaled right side).
-        let inv = 1.0 / self.diag[0];
-        self.cp[0] = if m > 1 { self.off[0] * inv } else { 0.0 };
-        self.lambda[0] = self.rhs[0] * inv;
-        for i in 1..m {
-            let inv = 1.0 / (self.diag[i] - self.off[i - 1] * self.cp[i - 1]);
-            self.cp[i] = if i + 1 < m { self.off[i] * inv } else { 0.0 };
-            self.lambda[i] = (self.rhs[i] - self.off[i - 1] * self.lambda[i - 1]) * inv;
+        self.factor();
+        self.substitute_and_apply();
+    }
+
+    /// Another pass on the lengths within the same substep, reusing the last factorisation
+    /// (a modified Newton step: positions moved by micrometres since, so the Jacobian barely
+    /// changed). Costs a third of a full solve.
+    pub fn resolve_distances(&mut self) {
+        let m = self.n.len();
+        for i in 0..m {
+            self.rhs[i] = self.rest - (self.x[i + 1] - self.x[i]).norm();
         }
-        // Back substitution.
-        for i in (0..m - 1).rev() {
-            self.lambda[i] -= self.cp[i] * self.lambda[i + 1];
+        self.substitute_and_apply();
+    }
+
+    /// Twisted LU factorisation of the tridiagonal matrix: eliminated from both ends towards
+    /// the middle row `m / 2`, so that two independent dependency chains run side by side
+    /// (the sweep is latency-bound; this halves its length).
+    fn factor(&mut self) {
+        let m = self.n.len();
+        let k = m / 2;
+        for t in 0..k {
+            let i = t;
+            let prev = if i > 0 {
+                self.off[i - 1] * self.cp[i - 1]
+            } else {
+                0.0
+            };
+            self.inv[i] = 1.0 / (self.diag[i] - prev);
+            self.cp[i] = self.off[i] * self.inv[i];
+            let j = m - 1 - t;
+            if j > k {
+                let next = if j + 1 < m {
+                    self.off[j] * self.cp[j + 1]
+                } else {
+                    0.0
+                };
+                self.inv[j] = 1.0 / (self.diag[j] - next);
+                self.cp[j] = self.off[j - 1] * self.inv[j];
+            }
+        }
+        let mut d = self.diag[k];
+        if k > 0 {
+            d -= self.off[k - 1] * self.cp[k - 1];
+        }
+        if k + 1 < m {
+            d -= self.off[k] * self.cp[k + 1];
+        }
+        self.inv[k] = 1.0 / d;
+    }
+
+    /// Solves with the factorisation for the current `rhs` and moves the particles.
+    fn substitute_and_apply(&mut self) {
+        let m = self.n.len();
+        if m == 0 {
+            return;
+        }
+        let k = m / 2;
+        let l = &mut self.lambda;
+        for t in 0..k {
+            let i = t;
+            let prev = if i > 0 {
+                self.off[i - 1] * l[i - 1]
+            } else {
+                0.0
+            };
+            l[i] = (self.rhs[i] - prev) * self.inv[i];
+            let j = m - 1 - t;
+            if j > k {
+                let next = if j + 1 < m {
+                    self.off[j] * l[j + 1]
+                } else {
+                    0.0
+                };
+                l[j] = (self.rhs[j] - next) * self.inv[j];
+            }
+        }
+        let mut r = self.rhs[k];
+        if k > 0 {
+            r -= self.off[k - 1] * l[k - 1];
+        }
+        if k + 1 < m {
+            r -= self.off[k] * l[k + 1];
+        }
+        l[k] = r * self.inv[k];
+        for t in 1..=k.max(m - 1 - k) {
+            if t <= k {
+                let i = k - t;
+                l[i] -= self.cp[i] * l[i + 1];
+            }
+            let j = k + t;
+            if j < m {
+                l[j] -= self.cp[j] * l[j - 1];
+            }
         }
         for j in 0..self.x.len() {
             let wj = self.w[j];
@@ -135,14 +220,26 @@ impl Cable {
         }
     }
 
-    /// One Gauss-Seidel sweep over the bending constraints C = x[i-1] - 2 x[i] + x[i+1]
+    /// One Gauss-Seidel pass over the bending constraints C = x[i-1] - 2 x[i] + x[i+1]
     /// (a straight rest shape), whose energy is EI |C|^2 / (2 l^3).
     pub fn solve_bending(&mut self, alpha_tilde: f64) {
-        for i in 1..self.x.len().saturating_sub(1) {
+        // Three colours: constraints three apart share no particle, so each colour's updates
+        // are independent (no dependency chain along the cord, unlike a plain sweep).
+        let last = self.x.len().saturating_sub(1);
+        for colour in 1..4 {
+            for i in (colour..last).step_by(3) {
+                self.bend_one(i, alpha_tilde);
+            }
+        }
+    }
+
+    #[inline]
+    fn bend_one(&mut self, i: usize, alpha_tilde: f64) {
+        {
             let (wa, wb, wc) = (self.w[i - 1], self.w[i], self.w[i + 1]);
             let wsum = wa + 4.0 * wb + wc;
             if wsum == 0.0 {
-                continue;
+                return;
             }
             let c = self.x[i - 1] - self.x[i] * 2.0 + self.x[i + 1];
             let dl = c * (-1.0 / (wsum + alpha_tilde));
@@ -229,12 +326,13 @@ impl Cable {
             if cn > 1e-15 {
                 let vn = v.dot(&n);
                 let vt = v - n * vn;
-                let vt_norm = vt.norm();
                 let dvn = cn * inv_h;
-                if vt_norm <= mu_s * dvn {
+                let vt2 = vt.norm_squared();
+                let stick = mu_s * dvn;
+                if vt2 <= stick * stick {
                     v = n * vn;
                 } else {
-                    v -= vt * (mu_k * dvn / vt_norm);
+                    v -= vt * (mu_k * dvn / vt2.sqrt());
                 }
             }
             self.v[i] = v;
@@ -343,6 +441,65 @@ mod tests {
             Vec3::new(0.0, 0.0, 0.5),
             "the fixed end must not move"
         );
+    }
+
+    /// The twisted factorisation must give exactly the multipliers of a dense solve, for odd
+    /// and even constraint counts and with a fixed particle inside the chain.
+    #[test]
+    fn twisted_solve_matches_dense_elimination() {
+        for n in [2usize, 3, 4, 7, 8, 9] {
+            let pts: Vec<Vec3> = (0..n)
+                .map(|i| {
+                    Vec3::new(
+                        i as f64 * 0.013,
+                        0.004 * (i as f64 * 1.3).sin(),
+                        0.002 * (i as f64).cos(),
+                    )
+                })
+                .collect();
+            let mut c = Cable::new(pts, 0.0125, 0.003, 0.0005);
+            if n > 4 {
+                c.w[3] = 0.0;
+            }
+            c.w[n - 1] = 700.0;
+            let alpha = 0.04;
+            let m = n - 1;
+            // Dense reference.
+            let mut a = vec![vec![0.0; m]; m];
+            let mut b = vec![0.0; m];
+            let nn: Vec<Vec3> = (0..m).map(|i| (c.x[i + 1] - c.x[i]).normalize()).collect();
+            for i in 0..m {
+                a[i][i] = c.w[i] + c.w[i + 1] + alpha;
+                if i + 1 < m {
+                    a[i][i + 1] = -c.w[i + 1] * nn[i].dot(&nn[i + 1]);
+                    a[i + 1][i] = a[i][i + 1];
+                }
+                b[i] = c.rest - (c.x[i + 1] - c.x[i]).norm();
+            }
+            for col in 0..m {
+                for row in col + 1..m {
+                    let f = a[row][col] / a[col][col];
+                    for k in col..m {
+                        a[row][k] -= f * a[col][k];
+                    }
+                    b[row] -= f * b[col];
+                }
+            }
+            let mut want = vec![0.0; m];
+            for row in (0..m).rev() {
+                let s: f64 = (row + 1..m).map(|k| a[row][k] * want[k]).sum();
+                want[row] = (b[row] - s) / a[row][row];
+            }
+            c.solve_distances(alpha);
+            for i in 0..m {
+                assert!(
+                    (c.lambda[i] - want[i]).abs() <= 1e-12 * want[i].abs().max(1e-9),
+                    "n={n} i={i}: {} vs {}",
+                    c.lambda[i],
+                    want[i]
+                );
+            }
+        }
     }
 
     #[test]

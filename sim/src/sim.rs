@@ -328,13 +328,13 @@ impl Sim {
             // length solve drags it back into what it touches: alternate twice more, ending on
             // contacts, because a stretched cord is recoverable and a tunnelled one is not.
             for _ in 0..2 {
-                self.cable.solve_distances(self.alpha_distance);
+                self.cable.resolve_distances();
                 self.contacts();
             }
         } else if self.grasp.is_some() {
             // Only the table is touched, which a length solve cannot tunnel through: end on
             // lengths, which keeps a dragged cord within 0.1 % strain.
-            self.cable.solve_distances(self.alpha_distance);
+            self.cable.resolve_distances();
         }
         self.cable.update_velocities(h, mu_s, mu_k);
         self.time += h;
