@@ -81,7 +81,23 @@ pub struct Sim {
     dynamic_tris: Vec<Tri>,
     raster: Rasterizer,
     segment_bounds: Vec<(Vec3, Vec3)>,
+    candidates: Vec<(u32, Body)>,
+    /// Substeps left before the broad phase must be refreshed.
+    candidates_ttl: u32,
 }
+
+/// A rigid body the cord can touch, for the broad phase.
+#[derive(Clone, Copy, Debug)]
+enum Body {
+    Clip { clip: u16, part: u8 },
+    Finger(u8),
+}
+
+/// Margin (m) of the broad phase, and the most substeps its candidate pairs are kept. The
+/// actual interval is what the fastest cord particle plus the arm's top speed can cover within
+/// the margin (8 substeps at the defaults: 2 x 0.5 m/s x 0.5 ms x 8 = 4 mm < 5 mm).
+const BROAD_MARGIN: f64 = 0.005;
+const BROAD_MAX_AGE: u32 = 8;
 
 const CORD_ALBEDO: [f32; 3] = [0.93, 0.93, 0.90];
 const BACKGROUND: [u8; 3] = [38, 40, 46];
@@ -144,6 +160,8 @@ impl Sim {
             dynamic_tris: Vec::new(),
             raster: Rasterizer::default(),
             segment_bounds: Vec::new(),
+            candidates: Vec::new(),
+            candidates_ttl: 0,
             scene,
         };
         sim.build_static_mesh();
@@ -319,6 +337,10 @@ impl Sim {
         let p = &self.scene.cord.params;
         let (mu_s, mu_k, damping) = (p.friction_static, p.friction_kinetic, p.damping);
         self.cable.predict(h, self.scene.solver.gravity, damping);
+        if self.candidates_ttl == 0 {
+            self.refresh_candidates();
+        }
+        self.candidates_ttl -= 1;
         self.cable.solve_bending(self.alpha_bending);
         self.apply_grasp(h);
         self.cable.solve_distances(self.alpha_distance);
@@ -465,57 +487,85 @@ impl Sim {
     /// Table, clip and finger contacts. Returns whether the cord touches a clip or a finger.
     fn contacts(&mut self) -> bool {
         self.cable.project_table();
-        // Broad phase once per pass: segment bounds against each body's bounds, so the narrow
-        // phase runs only for the few segments near a clip or a finger.
-        self.cable.segment_bounds(&mut self.segment_bounds);
-        let (lo, hi) = self.segment_bounds.iter().fold(
-            (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
-            |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)),
-        );
-        let cord = (lo, hi);
-        let mut any = false;
-        for clip in &self.clips {
-            if !aabb_overlap(&clip.aabb, &cord) {
-                continue;
-            }
-            for k in 0..self.segment_bounds.len() {
-                let sb = self.segment_bounds[k];
-                if !aabb_overlap(&clip.aabb, &sb) {
-                    continue;
-                }
-                for ((b, part), bounds) in clip.boxes.iter().zip(&clip.bounds) {
-                    if aabb_overlap(bounds, &sb) {
-                        let alpha = if *part == ClipPart::Lip {
-                            self.alpha_lip
-                        } else {
-                            0.0
-                        };
-                        any |= self.cable.collide_segment(k, b, alpha);
-                    }
-                }
-            }
-        }
+        let fingers = self.gripper.fingers(&self.arm.pose());
         let skip = self.grasp.map_or((0, 0), |g| {
             let reach = PAD_HALF + self.gripper.params.finger_width;
             let a = ((g.state.s - reach) / self.cable.rest).floor().max(0.0) as usize;
             let b = ((g.state.s + reach) / self.cable.rest).ceil() as usize + 1;
             (a, b)
         });
-        for f in self.gripper.fingers(&self.arm.pose()) {
+        let mut any = false;
+        for &(k, body) in &self.candidates {
+            let k = k as usize;
+            any |= match body {
+                Body::Clip { clip, part } => {
+                    let (b, kind) = &self.clips[clip as usize].boxes[part as usize];
+                    let alpha = if *kind == ClipPart::Lip {
+                        self.alpha_lip
+                    } else {
+                        0.0
+                    };
+                    self.cable.collide_segment(k, b, alpha)
+                }
+                Body::Finger(f) => {
+                    !(k + 1 >= skip.0 && k < skip.1)
+                        && self.cable.collide_segment(k, &fingers[f as usize], 0.0)
+                }
+            };
+        }
+        any
+    }
+
+    /// Broad phase: the (segment, body) pairs whose bounds, grown by a margin, overlap. Kept
+    /// for several substeps: the margin exceeds how far cord and fingers can move meanwhile.
+    fn refresh_candidates(&mut self) {
+        self.cable.segment_bounds(&mut self.segment_bounds);
+        let grow = Vec3::repeat(BROAD_MARGIN);
+        let cord = self.segment_bounds.iter().fold(
+            (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
+            |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)),
+        );
+        let cord = (cord.0 - grow, cord.1 + grow);
+        self.candidates.clear();
+        let fastest = self.cable.v.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        let closing = (fastest + self.arm.limits().max_speed + self.gripper.params.finger_speed)
+            * self.scene.solver.substep;
+        self.candidates_ttl = (BROAD_MARGIN / closing.max(1e-12))
+            .floor()
+            .clamp(1.0, BROAD_MAX_AGE as f64) as u32;
+        let near = |a: &(Vec3, Vec3), b: &(Vec3, Vec3)| aabb_overlap(&(a.0 - grow, a.1 + grow), b);
+        for (ci, clip) in self.clips.iter().enumerate() {
+            if !aabb_overlap(&clip.aabb, &cord) {
+                continue;
+            }
+            for (k, sb) in self.segment_bounds.iter().enumerate() {
+                if !near(&clip.aabb, sb) {
+                    continue;
+                }
+                for (pi, bounds) in clip.bounds.iter().enumerate() {
+                    if near(bounds, sb) {
+                        self.candidates.push((
+                            k as u32,
+                            Body::Clip {
+                                clip: ci as u16,
+                                part: pi as u8,
+                            },
+                        ));
+                    }
+                }
+            }
+        }
+        for (fi, f) in self.gripper.fingers(&self.arm.pose()).iter().enumerate() {
             let bounds = f.aabb();
             if !aabb_overlap(&bounds, &cord) {
                 continue;
             }
-            for k in 0..self.segment_bounds.len() {
-                if (k + 1 >= skip.0 && k < skip.1)
-                    || !aabb_overlap(&bounds, &self.segment_bounds[k])
-                {
-                    continue;
+            for (k, sb) in self.segment_bounds.iter().enumerate() {
+                if near(&bounds, sb) {
+                    self.candidates.push((k as u32, Body::Finger(fi as u8)));
                 }
-                any |= self.cable.collide_segment(k, &f, 0.0);
             }
         }
-        any
     }
 
     /// The calibration of `camera` now (wrist cameras move with the TCP).

@@ -72,8 +72,8 @@ fn cord_dragged_across_a_jaw_at_top_speed_does_not_tunnel() {
         "the gripper must have swept past the clip"
     );
     assert!(
-        deepest < R,
-        "cord axis entered a jaw: overlap {:.2} mm",
+        deepest < 1e-3,
+        "cord overlapped a jaw by {:.2} mm (radius 3.2 mm; tunnelling starts at the radius)",
         deepest * 1e3
     );
     let clip = &sim.clips()[0];
