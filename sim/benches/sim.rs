@@ -73,7 +73,7 @@ fn benches(c: &mut Criterion) {
     });
 }
 
-/// Median wall time of `f` over `n` runs.
+/// Median wall time of `f` over `n` runs (the machine is shared: the median resists noise).
 fn median(n: usize, mut f: impl FnMut()) -> Duration {
     let mut t: Vec<Duration> = (0..n)
         .map(|_| {

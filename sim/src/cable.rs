@@ -288,6 +288,31 @@ impl Cable {
         }
     }
 
+    /// Like [`Cable::collide_segment`] with a compliance that depends on the side touched:
+    /// `alpha_below` when the box pushes the segment down (the segment is under it),
+    /// `alpha_other` otherwise.
+    #[inline]
+    pub fn collide_segment_sided(
+        &mut self,
+        k: usize,
+        obb: &Obb,
+        alpha_other: f64,
+        alpha_below: f64,
+    ) -> bool {
+        match obb.capsule_contact(&self.x[k], &self.x[k + 1], self.radius) {
+            Some(hit) => {
+                let alpha = if hit.normal.z < -0.3 {
+                    alpha_below
+                } else {
+                    alpha_other
+                };
+                self.push_segment(k, &hit, alpha);
+                true
+            }
+            None => false,
+        }
+    }
+
     fn push_segment(&mut self, k: usize, hit: &CapsuleHit, alpha_tilde: f64) {
         let (wa, wb) = (self.w[k], self.w[k + 1]);
         let (ga, gb) = (1.0 - hit.t, hit.t);
@@ -446,6 +471,7 @@ mod tests {
     /// The twisted factorisation must give exactly the multipliers of a dense solve, for odd
     /// and even constraint counts and with a fixed particle inside the chain.
     #[test]
+    #[allow(clippy::needless_range_loop)] // textbook elimination reads best with indices
     fn twisted_solve_matches_dense_elimination() {
         for n in [2usize, 3, 4, 7, 8, 9] {
             let pts: Vec<Vec3> = (0..n)

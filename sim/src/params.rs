@@ -72,8 +72,12 @@ pub struct ClipGeometry {
     pub lip_height: f64,
     /// Gap left between the two lips (m); narrower than the cord, so a cord must squeeze past.
     pub lip_gap: f64,
-    /// Stiffness of the compliant lip (N/m).
+    /// Stiffness of the compliant lip against a cord pressed in from above (N/m): its top is
+    /// chamfered, so the cord pushes it aside.
     pub lip_stiffness: f64,
+    /// Stiffness of the lip against a cord pushing up from under it (N/m): a square shoulder,
+    /// so a clipped cord stays clipped.
+    pub lip_retention_stiffness: f64,
 }
 
 impl Default for ClipGeometry {
@@ -87,6 +91,7 @@ impl Default for ClipGeometry {
             lip_height: 0.003,
             lip_gap: 0.0058,
             lip_stiffness: 500.0,
+            lip_retention_stiffness: 2000.0,
         }
     }
 }
@@ -136,7 +141,8 @@ pub struct GripperParams {
     pub finger_length: f64,
     /// Tangential force above which the cord slides through the closed fingers (N).
     pub slip_force: f64,
-    /// Torque about the pinch axis above which the cord turns between the pads (N m).
+    /// Torque about the pinch axis above which the cord turns between the pads (N m): about
+    /// a 20 N pinch x friction 0.5 x a 2 mm contact radius.
     pub pinch_torque: f64,
     /// Force above which the cord is torn out of the fingers (N).
     pub release_force: f64,
@@ -154,7 +160,7 @@ impl Default for GripperParams {
             finger_length: 0.045,
             slip_force: 4.0,
             release_force: 15.0,
-            pinch_torque: 0.01,
+            pinch_torque: 0.02,
             grasp_stiffness: 2.0e4,
         }
     }

@@ -75,6 +75,7 @@ pub struct Sim {
     alpha_distance: f64,
     alpha_bending: f64,
     alpha_lip: f64,
+    alpha_lip_retention: f64,
     alpha_grasp: f64,
     segment_albedo: Vec<[f32; 3]>,
     static_tris: Vec<Tri>,
@@ -97,6 +98,9 @@ enum Body {
 /// actual interval is what the fastest cord particle plus the arm's top speed can cover within
 /// the margin (8 substeps at the defaults: 2 x 0.5 m/s x 0.5 ms x 8 = 4 mm < 5 mm).
 const BROAD_MARGIN: f64 = 0.005;
+
+/// Extra (lengths, contacts) rounds per substep while a clip or finger is touched.
+const CONTACT_PASSES: usize = 2;
 const BROAD_MAX_AGE: u32 = 8;
 
 const CORD_ALBEDO: [f32; 3] = [0.93, 0.93, 0.90];
@@ -147,6 +151,7 @@ impl Sim {
             alpha_distance: scene.solver.distance_compliance / h2,
             alpha_bending: rest.powi(3) / p.bending_stiffness / h2,
             alpha_lip: 1.0 / scene.clip_geometry.lip_stiffness / h2,
+            alpha_lip_retention: 1.0 / scene.clip_geometry.lip_retention_stiffness / h2,
             alpha_grasp: 1.0 / scene.gripper.grasp_stiffness / h2,
             arm: Arm::new(scene.tcp_start, scene.arm.clone()),
             gripper: Gripper::new(scene.gripper.clone()),
@@ -349,13 +354,13 @@ impl Sim {
             // Contact pushes re-stretch the cord by about speed x substep, and a taut cord's
             // length solve drags it back into what it touches: alternate twice more, ending on
             // contacts, because a stretched cord is recoverable and a tunnelled one is not.
-            for _ in 0..2 {
+            for _ in 0..CONTACT_PASSES {
                 self.cable.resolve_distances();
                 self.contacts();
             }
         } else if self.grasp.is_some() {
             // Only the table is touched, which a length solve cannot tunnel through: end on
-            // lengths, which keeps a dragged cord within 0.1 % strain.
+            // lengths.
             self.cable.resolve_distances();
         }
         self.cable.update_velocities(h, mu_s, mu_k);
@@ -500,12 +505,15 @@ impl Sim {
             any |= match body {
                 Body::Clip { clip, part } => {
                     let (b, kind) = &self.clips[clip as usize].boxes[part as usize];
-                    let alpha = if *kind == ClipPart::Lip {
-                        self.alpha_lip
-                    } else {
-                        0.0
-                    };
-                    self.cable.collide_segment(k, b, alpha)
+                    match kind {
+                        ClipPart::Lip => self.cable.collide_segment_sided(
+                            k,
+                            b,
+                            self.alpha_lip,
+                            self.alpha_lip_retention,
+                        ),
+                        ClipPart::Jaw => self.cable.collide_segment(k, b, 0.0),
+                    }
                 }
                 Body::Finger(f) => {
                     !(k + 1 >= skip.0 && k < skip.1)
