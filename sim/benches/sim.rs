@@ -13,17 +13,14 @@ use tether_sim::{CameraId, CameraRig, Scene, Sim, Twist4};
 /// Seconds of simulated time per control step (the paper's 5 Hz).
 const CONTROL: f64 = 0.2;
 
-/// The default 3-clip task with `segments` segments (cord length adjusted to keep segments
-/// within 6.5-12.5 mm), cord grasped, wrist/side cameras at `res` pixels.
+/// The default 3-clip task with `segments` segments (the cord's length adjusted where needed
+/// to keep segments within 6.5-12 mm), cord grasped, wrist/side cameras at `res` pixels.
 fn sim_with(segments: usize, res: usize) -> Sim {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut scene = Scene::sample_layout(3, &mut rng);
     scene.cord.params.segments = segments;
-    scene.cord.params.length = match segments {
-        0..=40 => 0.5,
-        41..=80 => 1.0,
-        _ => 0.0065 * segments as f64,
-    };
+    scene.cord.params.length =
+        (scene.cord.params.length / segments as f64).clamp(0.0065, 0.012) * segments as f64;
     scene.cameras = CameraRig::default_with_resolution(res, res);
     let scene = scene.with_grasp_at(0.4);
     let mut sim = Sim::new(scene, 7).expect("bench scene");
@@ -46,7 +43,7 @@ fn control_step(sim: &mut Sim, k: &mut u64) {
 
 fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("physics_control_step_0.2s");
-    for segments in [40, 80, 160] {
+    for segments in [40, 80, 84, 160] {
         let mut sim = sim_with(segments, 128);
         let mut k = 0;
         g.bench_with_input(BenchmarkId::from_parameter(segments), &segments, |b, _| {
@@ -93,7 +90,7 @@ fn summary() {
         "{:>9} {:>12} {:>14} {:>10}",
         "segments", "seg length", "us/substep", "RTF"
     );
-    for segments in [40, 80, 160] {
+    for segments in [40, 80, 84, 160] {
         let mut sim = sim_with(segments, 128);
         let mut k = 0;
         let substeps = (CONTROL / sim.substep()).round();

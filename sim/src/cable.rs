@@ -28,6 +28,9 @@ pub struct Cable {
     lambda: Vec<f64>,
     /// Sum of contact corrections per particle this substep (drives friction).
     contact: Vec<Vec3>,
+    /// Whether the particle touched a rigid body (clip, finger) this substep.
+    touched: Vec<bool>,
+    w_saved: Vec<f64>,
 }
 
 impl Cable {
@@ -53,6 +56,8 @@ impl Cable {
             inv: vec![0.0; m],
             lambda: vec![0.0; m],
             contact: vec![Vec3::zeros(); np],
+            touched: vec![false; np],
+            w_saved: Vec::with_capacity(np),
         }
     }
 
@@ -77,6 +82,7 @@ impl Cable {
         for i in 0..self.x.len() {
             self.prev[i] = self.x[i];
             self.contact[i] = Vec3::zeros();
+            self.touched[i] = false;
             if self.w[i] > 0.0 {
                 let v = &mut self.v[i];
                 v.z -= gravity * h;
@@ -111,6 +117,21 @@ impl Cable {
         }
         self.factor();
         self.substitute_and_apply();
+    }
+
+    /// A final length solve in which particles that touched a clip or finger this substep
+    /// count as `heavier` times their mass: the free cord takes up the length correction, so
+    /// the solve neither re-stretches the cord nor drags it back into what it touches (mass
+    /// scaling, as for stacks in position-based dynamics).
+    pub fn solve_distances_contacts_heavy(&mut self, alpha_tilde: f64, heavier: f64) {
+        self.w_saved.clone_from(&self.w);
+        for (w, &t) in self.w.iter_mut().zip(&self.touched) {
+            if t {
+                *w /= heavier;
+            }
+        }
+        self.solve_distances(alpha_tilde);
+        std::mem::swap(&mut self.w, &mut self.w_saved);
     }
 
     /// Another pass on the lengths within the same substep, reusing the last factorisation
@@ -327,6 +348,8 @@ impl Cable {
         self.x[k + 1] += db;
         self.contact[k] += da;
         self.contact[k + 1] += db;
+        self.touched[k] |= ga > 0.0;
+        self.touched[k + 1] |= gb > 0.0;
     }
 
     /// Derives velocities from the position change and applies Coulomb friction along each

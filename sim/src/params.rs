@@ -10,7 +10,7 @@ pub struct CordParams {
     pub length: f64,
     /// Diameter (m); collisions use half of it as the capsule radius.
     pub diameter: f64,
-    /// Number of segments; their length must lie in [6.5 mm, 12.5 mm].
+    /// Number of segments; their length must lie in [6.5 mm, 12 mm] (84 on 1 m: 11.9 mm).
     pub segments: usize,
     /// Mass per length (kg/m).
     pub linear_density: f64,
@@ -31,7 +31,7 @@ impl Default for CordParams {
         Self {
             length: 1.0,
             diameter: 0.00635,
-            segments: 80,
+            segments: 84,
             linear_density: 0.04,
             bending_stiffness: 5e-4,
             damping: 1.0,

@@ -191,9 +191,9 @@ impl Scene {
     pub fn validate(&self) -> Result<(), SimError> {
         let p = &self.cord.params;
         let seg = p.segment_length();
-        if !(0.0065 - 1e-9..=0.0125 + 1e-9).contains(&seg) {
+        if !(0.0065 - 1e-9..=0.012 + 1e-9).contains(&seg) {
             return Err(SimError::InvalidScene(format!(
-                "segment length {:.2} mm (length {} m / {} segments) is outside 6.5-12.5 mm: shorter segments \
+                "segment length {:.2} mm (length {} m / {} segments) is outside 6.5-12 mm: shorter segments \
                  are unstable, longer ones cannot resolve the 1 cm slot",
                 seg * 1e3,
                 p.length,

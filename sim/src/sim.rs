@@ -101,6 +101,9 @@ const BROAD_MARGIN: f64 = 0.005;
 
 /// Extra (lengths, contacts) rounds per substep while a clip or finger is touched.
 const CONTACT_PASSES: usize = 2;
+
+/// How much heavier touching particles count in the substep's last length solve.
+const CONTACT_MASS_SCALE: f64 = 20.0;
 const BROAD_MAX_AGE: u32 = 8;
 
 const CORD_ALBEDO: [f32; 3] = [0.93, 0.93, 0.90];
@@ -358,6 +361,8 @@ impl Sim {
                 self.cable.resolve_distances();
                 self.contacts();
             }
+            self.cable
+                .solve_distances_contacts_heavy(self.alpha_distance, CONTACT_MASS_SCALE);
         } else if self.grasp.is_some() {
             // Only the table is touched, which a length solve cannot tunnel through: end on
             // lengths.

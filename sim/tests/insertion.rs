@@ -132,24 +132,25 @@ fn the_lip_is_what_holds_the_cord_against_a_small_lift() {
 /// This is what leaves room for a learned policy to beat the scripted one.
 #[test]
 fn a_skilled_insertion_routes_at_every_yaw_up_to_45_degrees() {
-    for phi in [0.0f64, 15.0, 30.0, 45.0] {
-        let yaw = phi.to_radians();
-        let clip = Pose4::new(0.0, 0.0, 0.0, yaw);
-        let hold = clip.to_world(&Vec3::new(0.04, 0.0, 0.03));
-        let scene = cord_past_clip(yaw, hold, 0.02);
-        let mut sim = Sim::new(scene, 1).expect("scene");
-        for wp in [
-            hold,
-            clip.to_world(&Vec3::new(0.04, 0.0, 0.003)),
-            clip.to_world(&Vec3::new(0.08, 0.0, 0.003)),
-        ] {
-            sim.move_to(Pose4 { position: wp, yaw });
-            sim.settle_motion(3.0);
+    for slack in [0.02, 0.03] {
+        for phi in [0.0f64, 15.0, 30.0, 45.0] {
+            let yaw = phi.to_radians();
+            let clip = Pose4::new(0.0, 0.0, 0.0, yaw);
+            let hold = clip.to_world(&Vec3::new(0.03, 0.0, 0.03));
+            let mut sim = Sim::new(cord_past_clip(yaw, hold, slack), 1).expect("scene");
+            for wp in [
+                hold,
+                clip.to_world(&Vec3::new(0.03, 0.0, 0.003)),
+                clip.to_world(&Vec3::new(0.07, 0.0, 0.003)),
+            ] {
+                sim.move_to(Pose4 { position: wp, yaw });
+                sim.settle_motion(3.0);
+            }
+            sim.step_for(0.3);
+            assert!(
+                sim.truth().routed[0],
+                "skilled insertion failed at {phi} degrees with {slack} m slack"
+            );
         }
-        sim.step_for(0.3);
-        assert!(
-            sim.truth().routed[0],
-            "skilled insertion failed at {phi} degrees"
-        );
     }
 }

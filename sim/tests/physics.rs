@@ -32,6 +32,7 @@ fn cord_stays_inextensible_when_dragged_at_top_speed() {
         }
         worst = worst.max(sim.cable().max_strain());
     }
+    eprintln!("drag: worst strain {:.4} %", worst * 100.0);
     assert!(
         max_speed > 0.99 * top,
         "the drag must reach top speed, got {max_speed}"
@@ -67,6 +68,7 @@ fn cord_dragged_across_a_jaw_at_top_speed_does_not_tunnel() {
     }
     sim.stop();
     sim.step_for(0.5);
+    eprintln!("sweep: deepest jaw overlap {:.3} mm", deepest * 1e3);
     assert!(
         sim.tcp_pose().position.y > 0.15,
         "the gripper must have swept past the clip"
@@ -166,6 +168,11 @@ fn hanging_cord_matches_the_catenary() {
     let a = 0.5 * (lo + hi);
     let expected = a * ((span / (2.0 * a)).cosh() - 1.0);
     let err = (sag - expected).abs() / expected;
+    eprintln!(
+        "catenary: sag {:.1} mm, analytic {:.1} mm",
+        sag * 1e3,
+        expected * 1e3
+    );
     assert!(
         err < 0.05,
         "sag {:.1} mm vs catenary {:.1} mm ({:.1} %)",
@@ -213,26 +220,4 @@ fn move_to_is_deterministic_and_reaches_the_pose() {
     sim.move_to(target);
     assert!(sim.settle_motion(3.0));
     assert!((sim.tcp_pose().position - target.position).norm() < 1e-3);
-}
-
-#[test]
-fn dbg_cantilever() {
-    for &n in &[8usize, 12, 16] {
-        let len = n as f64 * 0.0125;
-        let mut scene = Scene::new(vec![], vec![[0.0, 0.0, 0.5], [len, 0.0, 0.5]]);
-        scene.cord.params.length = len;
-        scene.cord.params.segments = n;
-        let mut sim = Sim::new(scene, 1).expect("scene");
-        sim.fix_particle(1);
-        sim.step_for(10.0);
-        let free = len - 0.0125;
-        let q = 0.04 * 9.81;
-        let expect = q * free.powi(4) / (8.0 * 5e-4);
-        let p = sim.cable().x[n];
-        eprintln!(
-            "free {free}: tip drop {:.2} mm, linear theory {:.2} mm",
-            (0.5 - p.z) * 1e3,
-            expect * 1e3
-        );
-    }
 }

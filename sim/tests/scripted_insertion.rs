@@ -9,9 +9,9 @@ use tether_sim::{CordShape, Pose4, Scene, Sim, Vec3};
 /// Waypoints relative to the true clip pose, then a Gaussian wiggle around the press point.
 /// It never looks at the cord.
 fn scripted_insertion(sim: &mut Sim, rng: &mut impl Rng) -> bool {
-    // Press point 6.5 cm beyond the clip along its slot: tight enough to pull the cord into
-    // the slot, loose enough that the cord's shape near the grasp still matters.
-    let px = 0.065;
+    // Press point 6 cm beyond the clip along its slot: tight enough to pull the cord into the
+    // slot, loose enough that the cord's shape near the grasp still matters.
+    let px = 0.06;
     let clip = sim.truth().clips[0];
     let at = |x: f64, y: f64, z: f64| Pose4 {
         position: clip.to_world(&Vec3::new(x, y, z)),
@@ -70,7 +70,7 @@ fn scripted_insertion_is_easier_on_the_easy_shape() {
     );
     // The paper's scripted baseline: 7/25 easy, 3/25 hard.
     assert!(
-        easy >= 3 * hard && easy >= hard + 8,
+        easy >= 2 * hard && easy >= hard + 10,
         "easy {easy}/50 must clearly beat hard {hard}/50"
     );
 }
