@@ -109,11 +109,11 @@ fn summary() {
         let mut sim = Sim::new(Scene::sample_layout(3, &mut rng), 7).expect("bench scene");
         sim.step_for(0.5);
         let substeps = (CONTROL / sim.substep()).round();
-        let t = median(15, || sim.step_for(CONTROL));
+        let t = median(41, || sim.step_for(CONTROL));
         println!(
-            "{:>9} {:>12} {:>14.2} {:>9.0}x   (cord at rest on the table, gripper away)",
-            80,
-            "12.50mm",
+            "{:>9} {:>10.2}mm {:>14.2} {:>9.0}x   (cord at rest on the table, gripper away)",
+            sim.cable().len() - 1,
+            sim.cable().rest * 1e3,
             t.as_secs_f64() * 1e6 / substeps,
             CONTROL / t.as_secs_f64()
         );

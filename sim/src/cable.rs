@@ -151,34 +151,33 @@ impl Cable {
     fn factor(&mut self) {
         let m = self.n.len();
         let k = m / 2;
+        let (diag, off) = (&self.diag[..m], &self.off[..m]);
+        let (inv, cp) = (&mut self.inv[..m], &mut self.cp[..m]);
+        // The previous row's value is carried in a local: reading it back from memory would put
+        // store-to-load forwarding on the critical path.
+        let (mut cp_top, mut cp_bottom) = (0.0, 0.0);
         for t in 0..k {
             let i = t;
-            let prev = if i > 0 {
-                self.off[i - 1] * self.cp[i - 1]
-            } else {
-                0.0
-            };
-            self.inv[i] = 1.0 / (self.diag[i] - prev);
-            self.cp[i] = self.off[i] * self.inv[i];
+            let prev = if i > 0 { off[i - 1] * cp_top } else { 0.0 };
+            inv[i] = 1.0 / (diag[i] - prev);
+            cp_top = off[i] * inv[i];
+            cp[i] = cp_top;
             let j = m - 1 - t;
             if j > k {
-                let next = if j + 1 < m {
-                    self.off[j] * self.cp[j + 1]
-                } else {
-                    0.0
-                };
-                self.inv[j] = 1.0 / (self.diag[j] - next);
-                self.cp[j] = self.off[j - 1] * self.inv[j];
+                let next = if j + 1 < m { off[j] * cp_bottom } else { 0.0 };
+                inv[j] = 1.0 / (diag[j] - next);
+                cp_bottom = off[j - 1] * inv[j];
+                cp[j] = cp_bottom;
             }
         }
-        let mut d = self.diag[k];
+        let mut d = diag[k];
         if k > 0 {
-            d -= self.off[k - 1] * self.cp[k - 1];
+            d -= off[k - 1] * cp[k - 1];
         }
         if k + 1 < m {
-            d -= self.off[k] * self.cp[k + 1];
+            d -= off[k] * cp[k + 1];
         }
-        self.inv[k] = 1.0 / d;
+        inv[k] = 1.0 / d;
     }
 
     /// Solves with the factorisation for the current `rhs` and moves the particles.
@@ -188,41 +187,45 @@ impl Cable {
             return;
         }
         let k = m / 2;
-        let l = &mut self.lambda;
+        let (rhs, off, inv, cp) = (
+            &self.rhs[..m],
+            &self.off[..m],
+            &self.inv[..m],
+            &self.cp[..m],
+        );
+        let l = &mut self.lambda[..m];
+        let (mut top, mut bottom) = (0.0, 0.0);
         for t in 0..k {
             let i = t;
-            let prev = if i > 0 {
-                self.off[i - 1] * l[i - 1]
-            } else {
-                0.0
-            };
-            l[i] = (self.rhs[i] - prev) * self.inv[i];
+            let prev = if i > 0 { off[i - 1] * top } else { 0.0 };
+            top = (rhs[i] - prev) * inv[i];
+            l[i] = top;
             let j = m - 1 - t;
             if j > k {
-                let next = if j + 1 < m {
-                    self.off[j] * l[j + 1]
-                } else {
-                    0.0
-                };
-                l[j] = (self.rhs[j] - next) * self.inv[j];
+                let next = if j + 1 < m { off[j] * bottom } else { 0.0 };
+                bottom = (rhs[j] - next) * inv[j];
+                l[j] = bottom;
             }
         }
-        let mut r = self.rhs[k];
+        let mut r = rhs[k];
         if k > 0 {
-            r -= self.off[k - 1] * l[k - 1];
+            r -= off[k - 1] * l[k - 1];
         }
         if k + 1 < m {
-            r -= self.off[k] * l[k + 1];
+            r -= off[k] * l[k + 1];
         }
-        l[k] = r * self.inv[k];
+        l[k] = r * inv[k];
+        let (mut down, mut up) = (l[k], l[k]);
         for t in 1..=k.max(m - 1 - k) {
             if t <= k {
                 let i = k - t;
-                l[i] -= self.cp[i] * l[i + 1];
+                down = l[i] - cp[i] * down;
+                l[i] = down;
             }
             let j = k + t;
             if j < m {
-                l[j] -= self.cp[j] * l[j - 1];
+                up = l[j] - cp[j] * up;
+                l[j] = up;
             }
         }
         for j in 0..self.x.len() {
