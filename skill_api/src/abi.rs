@@ -7,7 +7,9 @@ use abi_stable::sabi_types::{RMut, VersionStrings};
 use abi_stable::std_types::{RBox, ROption, RResult, RSlice, RStr, RString, RVec};
 use abi_stable::{declare_root_module_statics, sabi_trait, StableAbi};
 
-use crate::types::{CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4};
+use crate::types::{
+    CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4,
+};
 
 /// The host's side of the hardware, implemented by the runtime over a backend.
 #[sabi_trait]
@@ -75,7 +77,11 @@ pub trait PrimitiveAbi: Send {
 #[sabi_trait]
 pub trait SelectorAbi: Send {
     fn reset(&mut self, task: &TaskInfo) -> RResult<(), SkillError>;
-    fn decide(&mut self, view: SelectorViewAbi<'_>, hw: HardwareMut<'_>) -> RResult<DecisionAbi_NE, SkillError>;
+    fn decide(
+        &mut self,
+        view: SelectorViewAbi<'_>,
+        hw: HardwareMut<'_>,
+    ) -> RResult<DecisionAbi_NE, SkillError>;
     #[sabi(last_prefix_field)]
     fn observe_outcome(&mut self, primitive: RStr<'_>, succeeded: bool);
 }
@@ -118,5 +124,7 @@ impl RootModule for SkillLib_Ref {
     declare_root_module_statics! {SkillLib_Ref}
     const BASE_NAME: &'static str = "tether_skills";
     const NAME: &'static str = crate::ROOT_MODULE_NAME;
-    const VERSION_STRINGS: VersionStrings = VersionStrings { version: RStr::from_str(crate::ABI_VERSION) };
+    const VERSION_STRINGS: VersionStrings = VersionStrings {
+        version: RStr::from_str(crate::ABI_VERSION),
+    };
 }

@@ -7,9 +7,14 @@ use abi_stable::library::{lib_header_from_path, LibraryError, RootModule};
 use abi_stable::sabi_trait::TD_Opaque;
 use abi_stable::std_types::{ROption, RResult, RStr, RString, RVec};
 
-use crate::abi::{DecisionAbi, HardwareAbi, HardwareAbi_TO, HardwareMut, PrimitiveBox, PrimitiveFactory, SelectorBox, SelectorFactory, SelectorViewAbi, SkillLib_Ref, TickStatusAbi};
+use crate::abi::{
+    DecisionAbi, HardwareAbi, HardwareAbi_TO, HardwareMut, PrimitiveBox, PrimitiveFactory,
+    SelectorBox, SelectorFactory, SelectorViewAbi, SkillLib_Ref, TickStatusAbi,
+};
 use crate::plugin::{Decision, Status};
-use crate::types::{CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4};
+use crate::types::{
+    CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4,
+};
 use crate::{ABI_VERSION, ROOT_MODULE_NAME};
 
 /// The hardware as the host implements it; lent to plugins as a `Hardware` for each call.
@@ -136,7 +141,14 @@ impl SelectorHandle {
     }
 
     /// Asks the selector for its next decision.
-    pub fn decide(&mut self, clip_index: usize, clip_count: usize, history: &[String], tcp_z: f64, hw: &mut dyn HostHardware) -> Result<Decision, SkillError> {
+    pub fn decide(
+        &mut self,
+        clip_index: usize,
+        clip_count: usize,
+        history: &[String],
+        tcp_z: f64,
+        hw: &mut dyn HostHardware,
+    ) -> Result<Decision, SkillError> {
         let history: Vec<RString> = history.iter().map(|s| RString::from(s.as_str())).collect();
         let view = SelectorViewAbi {
             clip_index: clip_index as u32,
@@ -155,7 +167,8 @@ impl SelectorHandle {
 
     /// Tells the selector how the primitive it chose ended.
     pub fn observe_outcome(&mut self, primitive: &str, succeeded: bool) {
-        self.inner.observe_outcome(RStr::from_str(primitive), succeeded)
+        self.inner
+            .observe_outcome(RStr::from_str(primitive), succeeded)
     }
 }
 
@@ -174,7 +187,9 @@ impl PrimitiveEntry {
     }
     /// Creates an instance from a TOML table (as text).
     pub fn create(&self, config_toml: &str) -> Result<PrimitiveHandle, SkillError> {
-        (self.0.create)(RStr::from_str(config_toml)).into_result().map(|inner| PrimitiveHandle { inner })
+        (self.0.create)(RStr::from_str(config_toml))
+            .into_result()
+            .map(|inner| PrimitiveHandle { inner })
     }
 }
 
@@ -193,7 +208,9 @@ impl SelectorEntry {
     }
     /// Creates an instance from a TOML table (as text).
     pub fn create(&self, config_toml: &str) -> Result<SelectorHandle, SkillError> {
-        (self.0.create)(RStr::from_str(config_toml)).into_result().map(|inner| SelectorHandle { inner })
+        (self.0.create)(RStr::from_str(config_toml))
+            .into_result()
+            .map(|inner| SelectorHandle { inner })
     }
 }
 
@@ -269,26 +286,84 @@ pub fn abi_compatible(plugin: &str, host: &str) -> bool {
     }
 }
 
+/// Checks that `path` is a complete shared library before the system loader maps it: a
+/// truncated file would otherwise be mapped past its end and kill the process with SIGBUS
+/// when touched.
+fn check_complete(path: &Path) -> Result<(), LoadError> {
+    use object::{Object, ObjectSegment};
+    let open = |reason: String| LoadError::Open {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let data = std::fs::read(path).map_err(|e| open(e.to_string()))?;
+    let file = object::File::parse(&*data).map_err(|e| {
+        open(format!(
+            "not a valid shared library ({e}); truncated or corrupt?"
+        ))
+    })?;
+    let len = data.len() as u64;
+    for seg in file.segments() {
+        let (offset, size) = seg.file_range();
+        if offset.checked_add(size).is_none_or(|end| end > len) {
+            return Err(open(format!(
+                "truncated: a segment needs bytes {offset}..{} but the file has {len}; rebuild or re-copy it",
+                offset.saturating_add(size)
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Loads the plugin library at `path` and lists its skills.
 pub fn load_library(path: &Path) -> Result<PluginLibrary, LoadError> {
+    check_complete(path)?;
     let p = || path.to_path_buf();
     let header = lib_header_from_path(path).map_err(|e| match e {
-        LibraryError::OpenError { .. } => LoadError::Open { path: p(), reason: e.to_string() },
+        LibraryError::OpenError { .. } => LoadError::Open {
+            path: p(),
+            reason: e.to_string(),
+        },
         LibraryError::GetSymbolError { .. } => LoadError::NotAPlugin { path: p() },
-        other => LoadError::Layout { path: p(), reason: other.to_string() },
+        other => LoadError::Layout {
+            path: p(),
+            reason: other.to_string(),
+        },
     })?;
     let name = header.root_mod_consts().name().as_str();
     if name != <SkillLib_Ref as RootModule>::NAME {
-        return Err(LoadError::ForeignInterface { path: p(), name: name.to_string() });
+        return Err(LoadError::ForeignInterface {
+            path: p(),
+            name: name.to_string(),
+        });
     }
     let theirs = header.version_strings().version.as_str().to_string();
     if !abi_compatible(&theirs, ABI_VERSION) {
-        return Err(LoadError::IncompatibleAbi { path: p(), plugin: theirs, host: ABI_VERSION.to_string() });
+        return Err(LoadError::IncompatibleAbi {
+            path: p(),
+            plugin: theirs,
+            host: ABI_VERSION.to_string(),
+        });
     }
-    let module = header.init_root_module::<SkillLib_Ref>().map_err(|e| LoadError::Layout { path: p(), reason: e.to_string() })?;
-    let primitives = module.primitives()().into_iter().map(PrimitiveEntry).collect();
-    let selectors = module.selectors()().into_iter().map(SelectorEntry).collect();
-    Ok(PluginLibrary { path: p(), abi_version: theirs, primitives, selectors })
+    let module = header
+        .init_root_module::<SkillLib_Ref>()
+        .map_err(|e| LoadError::Layout {
+            path: p(),
+            reason: e.to_string(),
+        })?;
+    let primitives = module.primitives()()
+        .into_iter()
+        .map(PrimitiveEntry)
+        .collect();
+    let selectors = module.selectors()()
+        .into_iter()
+        .map(SelectorEntry)
+        .collect();
+    Ok(PluginLibrary {
+        path: p(),
+        abi_version: theirs,
+        primitives,
+        selectors,
+    })
 }
 
 #[cfg(test)]
@@ -300,9 +375,15 @@ mod tests {
         assert!(abi_compatible("0.1.0", "0.1.3"));
         assert!(abi_compatible("0.1.7", "0.1.0"), "patches never break");
         assert!(!abi_compatible("0.2.0", "0.1.0"));
-        assert!(!abi_compatible("0.1.0", "0.2.0"), "before 1.0 the minor is the major");
+        assert!(
+            !abi_compatible("0.1.0", "0.2.0"),
+            "before 1.0 the minor is the major"
+        );
         assert!(abi_compatible("1.2.0", "1.4.0"));
-        assert!(!abi_compatible("1.5.0", "1.4.0"), "a plugin may not need a newer host");
+        assert!(
+            !abi_compatible("1.5.0", "1.4.0"),
+            "a plugin may not need a newer host"
+        );
         assert!(!abi_compatible("2.0.0", "1.4.0"));
         assert!(!abi_compatible("garbage", "0.1.0"));
     }

@@ -78,17 +78,27 @@
 //! Build it with `cargo build --release` and point the runtime at it:
 //! `tether plugins --plugin-dir target/release`.
 
-pub mod types;
-#[allow(unsafe_code, non_local_definitions)] // abi_stable's derives: unsafe code and impls in consts; this module only.
+#[allow(unsafe_code, non_local_definitions)]
+// abi_stable's derives: unsafe code and impls in consts; this module only.
 pub mod abi;
 pub mod host;
 pub mod plugin;
+pub mod types;
 
 pub use plugin::{Decision, Hardware, Primitive, Selector, SelectorView, Status};
-pub use types::{CameraCalibration, ClipEstimate, ErrorKind, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4};
+pub use types::{
+    CameraCalibration, ClipEstimate, ErrorKind, GripperCommand, Image, Pose, SkillError, TaskInfo,
+    Twist4,
+};
 
 /// The semver version of this ABI. Loading refuses a plugin built against an incompatible one.
-pub const ABI_VERSION: &str = "0.1.0";
+///
+/// `TETHER_SKILL_API_TEST_ABI_VERSION`, set at compile time, overrides it: the loader's tests use
+/// it to build a plugin "from the future". Never set it otherwise.
+pub const ABI_VERSION: &str = match option_env!("TETHER_SKILL_API_TEST_ABI_VERSION") {
+    Some(v) => v,
+    None => "0.1.0",
+};
 
 /// The name of the root module every tether plugin exports.
 pub const ROOT_MODULE_NAME: &str = "tether_skills";
@@ -106,13 +116,21 @@ pub mod __private {
     use crate::{Primitive, Selector, SkillError};
 
     /// Runs a plugin's primitive constructor behind the panic guard.
-    pub fn create_primitive<P: Primitive>(cfg: RStr<'_>, ctor: impl FnOnce(&str) -> Result<P, SkillError>) -> RResult<PrimitiveBox, SkillError> {
-        guard("create", || ctor(cfg.as_str())).map(|p| PrimitiveAbi_TO::from_value(GuardedPrimitive(p), TD_Opaque))
+    pub fn create_primitive<P: Primitive>(
+        cfg: RStr<'_>,
+        ctor: impl FnOnce(&str) -> Result<P, SkillError>,
+    ) -> RResult<PrimitiveBox, SkillError> {
+        guard("create", || ctor(cfg.as_str()))
+            .map(|p| PrimitiveAbi_TO::from_value(GuardedPrimitive(p), TD_Opaque))
     }
 
     /// Runs a plugin's selector constructor behind the panic guard.
-    pub fn create_selector<S: Selector>(cfg: RStr<'_>, ctor: impl FnOnce(&str) -> Result<S, SkillError>) -> RResult<SelectorBox, SkillError> {
-        guard("create", || ctor(cfg.as_str())).map(|s| SelectorAbi_TO::from_value(GuardedSelector(s), TD_Opaque))
+    pub fn create_selector<S: Selector>(
+        cfg: RStr<'_>,
+        ctor: impl FnOnce(&str) -> Result<S, SkillError>,
+    ) -> RResult<SelectorBox, SkillError> {
+        guard("create", || ctor(cfg.as_str()))
+            .map(|s| SelectorAbi_TO::from_value(GuardedSelector(s), TD_Opaque))
     }
 }
 
@@ -178,6 +196,9 @@ macro_rules! export_plugin {
 mod tests {
     #[test]
     fn export_macro_uses_abi_stables_symbol_name() {
-        assert_eq!(abi_stable::library::ROOT_MODULE_LOADER_NAME, "_1as_0lib_1header_0root_bmodule_bloader");
+        assert_eq!(
+            abi_stable::library::ROOT_MODULE_LOADER_NAME,
+            "_1as_0lib_1header_0root_bmodule_bloader"
+        );
     }
 }

@@ -5,8 +5,14 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use abi_stable::std_types::{RErr, ROk, RResult, RStr, RString};
 
-use crate::abi::{DecisionAbi, DecisionAbi_NE, HardwareMut, PrimitiveAbi, SelectorAbi, SelectorViewAbi, TickStatusAbi, TickStatusAbi_NE};
-use crate::types::{CameraCalibration, ClipEstimate, ErrorKind, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4};
+use crate::abi::{
+    DecisionAbi, DecisionAbi_NE, HardwareMut, PrimitiveAbi, SelectorAbi, SelectorViewAbi,
+    TickStatusAbi, TickStatusAbi_NE,
+};
+use crate::types::{
+    CameraCalibration, ClipEstimate, ErrorKind, GripperCommand, Image, Pose, SkillError, TaskInfo,
+    Twist4,
+};
 
 /// The state of a primitive after a tick.
 #[derive(Clone, Debug, PartialEq)]
@@ -68,7 +74,11 @@ pub trait Selector: Send + 'static {
         Ok(())
     }
     /// The next decision.
-    fn decide(&mut self, view: &SelectorView<'_>, hw: &mut Hardware<'_>) -> Result<Decision, SkillError>;
+    fn decide(
+        &mut self,
+        view: &SelectorView<'_>,
+        hw: &mut Hardware<'_>,
+    ) -> Result<Decision, SkillError>;
     /// How the last primitive it chose ended.
     fn observe_outcome(&mut self, _primitive: &str, _succeeded: bool) {}
 }
@@ -142,7 +152,10 @@ impl<'a> Hardware<'a> {
     }
     /// The latest encoder features of `camera` on the blackboard, if any.
     pub fn features(&self, camera: &str) -> Option<Vec<f32>> {
-        self.inner.features(RStr::from_str(camera)).into_option().map(|v| v.into_vec())
+        self.inner
+            .features(RStr::from_str(camera))
+            .into_option()
+            .map(|v| v.into_vec())
     }
     /// Writes a message to the host's log, attributed to the running plugin.
     pub fn log(&self, message: &str) {
@@ -160,11 +173,17 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 
 /// Runs `f`, turning a panic into a `SkillError` (abi_stable aborts on a panic that crosses
 /// the boundary; we never let one reach it).
-pub(crate) fn guard<T>(what: &str, f: impl FnOnce() -> Result<T, SkillError>) -> RResult<T, SkillError> {
+pub(crate) fn guard<T>(
+    what: &str,
+    f: impl FnOnce() -> Result<T, SkillError>,
+) -> RResult<T, SkillError> {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(v)) => ROk(v),
         Ok(Err(e)) => RErr(e),
-        Err(payload) => RErr(SkillError::new(ErrorKind::Panic, format!("panicked in {what}: {}", panic_message(&*payload)))),
+        Err(payload) => RErr(SkillError::new(
+            ErrorKind::Panic,
+            format!("panicked in {what}: {}", panic_message(&*payload)),
+        )),
     }
 }
 
@@ -178,11 +197,13 @@ impl<P: Primitive> PrimitiveAbi for GuardedPrimitive<P> {
     }
     fn tick(&mut self, hw: HardwareMut<'_>) -> RResult<TickStatusAbi_NE, SkillError> {
         guard("tick", || {
-            Ok(TickStatusAbi_NE::new(match self.0.tick(&mut Hardware::new(hw))? {
-                Status::Running => TickStatusAbi::Running,
-                Status::Succeeded => TickStatusAbi::Succeeded,
-                Status::Failed(why) => TickStatusAbi::Failed(why.into()),
-            }))
+            Ok(TickStatusAbi_NE::new(
+                match self.0.tick(&mut Hardware::new(hw))? {
+                    Status::Running => TickStatusAbi::Running,
+                    Status::Succeeded => TickStatusAbi::Succeeded,
+                    Status::Failed(why) => TickStatusAbi::Failed(why.into()),
+                },
+            ))
         })
     }
     fn abort(&mut self, hw: HardwareMut<'_>) {
@@ -201,7 +222,11 @@ impl<S: Selector> SelectorAbi for GuardedSelector<S> {
     fn reset(&mut self, task: &TaskInfo) -> RResult<(), SkillError> {
         guard("reset", || self.0.reset(task))
     }
-    fn decide(&mut self, view: SelectorViewAbi<'_>, hw: HardwareMut<'_>) -> RResult<DecisionAbi_NE, SkillError> {
+    fn decide(
+        &mut self,
+        view: SelectorViewAbi<'_>,
+        hw: HardwareMut<'_>,
+    ) -> RResult<DecisionAbi_NE, SkillError> {
         guard("decide", || {
             let v = SelectorView {
                 clip_index: view.clip_index as usize,
@@ -209,11 +234,13 @@ impl<S: Selector> SelectorAbi for GuardedSelector<S> {
                 history: view.history.as_slice(),
                 tcp_z: view.tcp_z,
             };
-            Ok(DecisionAbi_NE::new(match self.0.decide(&v, &mut Hardware::new(hw))? {
-                Decision::Run(name) => DecisionAbi::Run(name.into()),
-                Decision::Act(t, g) => DecisionAbi::Act(t, g),
-                Decision::Finish => DecisionAbi::Finish,
-            }))
+            Ok(DecisionAbi_NE::new(
+                match self.0.decide(&v, &mut Hardware::new(hw))? {
+                    Decision::Run(name) => DecisionAbi::Run(name.into()),
+                    Decision::Act(t, g) => DecisionAbi::Act(t, g),
+                    Decision::Finish => DecisionAbi::Finish,
+                },
+            ))
         })
     }
     fn observe_outcome(&mut self, primitive: RStr<'_>, succeeded: bool) {

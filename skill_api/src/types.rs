@@ -17,7 +17,10 @@ impl Pose {
     /// A pose at `(x, y, z)` rotated by `yaw` (rad) about +z.
     pub fn from_xyz_yaw(x: f64, y: f64, z: f64, yaw: f64) -> Self {
         let (s, c) = (0.5 * yaw).sin_cos();
-        Self { position: [x, y, z], orientation: [0.0, 0.0, s, c] }
+        Self {
+            position: [x, y, z],
+            orientation: [0.0, 0.0, s, c],
+        }
     }
 
     /// Rotation about +z (rad), for the 4-DoF poses this system uses.
@@ -39,7 +42,10 @@ impl Pose {
     pub fn from_isometry(iso: &nalgebra::Isometry3<f64>) -> Self {
         let t = iso.translation.vector;
         let q = iso.rotation.coords; // (i, j, k, w)
-        Self { position: [t.x, t.y, t.z], orientation: [q.x, q.y, q.z, q.w] }
+        Self {
+            position: [t.x, t.y, t.z],
+            orientation: [q.x, q.y, q.z, q.w],
+        }
     }
 }
 
@@ -167,7 +173,10 @@ pub struct SkillError {
 impl SkillError {
     /// An error of `kind` with `message`.
     pub fn new(kind: ErrorKind, message: impl Into<String>) -> Self {
-        Self { kind, message: RString::from(message.into()) }
+        Self {
+            kind,
+            message: RString::from(message.into()),
+        }
     }
 
     /// A configuration error.

@@ -1,0 +1,6 @@
+//! # tether-runtime
+//!
+//! The tether host: loads primitives and selectors from plugin libraries, runs episodes on a
+//! hardware backend (the simulator by default), and evaluates selectors.
+
+pub mod registry;

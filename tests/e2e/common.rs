@@ -1,0 +1,82 @@
+//! Builds the test plugins (once per test run) and runs the `tether` binary.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("runtime/ has a parent")
+        .to_path_buf()
+}
+
+fn cargo_build(target_dir: &Path, abi_override: Option<&str>, package: Option<&str>) -> PathBuf {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.arg("build")
+        .arg("--manifest-path")
+        .arg(root().join("tests/plugins/Cargo.toml"))
+        .arg("--target-dir")
+        .arg(target_dir);
+    if let Some(p) = package {
+        cmd.args(["-p", p]);
+    }
+    match abi_override {
+        Some(v) => cmd.env("TETHER_SKILL_API_TEST_ABI_VERSION", v),
+        None => cmd.env_remove("TETHER_SKILL_API_TEST_ABI_VERSION"),
+    };
+    let out = cmd.output().expect("cargo runs");
+    assert!(
+        out.status.success(),
+        "building test plugins failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    target_dir.join("debug")
+}
+
+/// Directory holding libhello_skill.so, libpanicky_skill.so, libdup_skill.so.
+pub fn test_plugins() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| cargo_build(&root().join("target/test-plugins"), None, None))
+}
+
+/// libhello_skill.so built against skill ABI 0.2.0.
+pub fn future_abi_plugin() -> &'static Path {
+    static FILE: OnceLock<PathBuf> = OnceLock::new();
+    FILE.get_or_init(|| {
+        cargo_build(
+            &root().join("target/test-plugins-abi"),
+            Some("0.2.0"),
+            Some("hello_skill"),
+        )
+        .join("libhello_skill.so")
+    })
+}
+
+/// A directory with only the given files copied in, under the names given.
+pub fn plugin_dir(files: &[(&str, &Path)]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for (name, src) in files {
+        std::fs::copy(src, dir.path().join(name)).expect("copy plugin");
+    }
+    dir
+}
+
+/// Runs `tether` with `args`, with no plugin path from the environment.
+pub fn tether(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(args)
+        .env_remove("TETHER_PLUGIN_PATH")
+        .output()
+        .expect("tether runs")
+}
+
+/// Stdout and stderr as text.
+pub fn text(out: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}

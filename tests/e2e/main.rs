@@ -1,0 +1,4 @@
+//! End-to-end tests: the real `tether` binary and real plugin libraries, built here.
+
+mod common;
+mod plugins;
