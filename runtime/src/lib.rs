@@ -3,4 +3,8 @@
 //! The tether host: loads primitives and selectors from plugin libraries, runs episodes on a
 //! hardware backend (the simulator by default), and evaluates selectors.
 
+pub mod backend;
 pub mod registry;
+pub mod safety;
+pub mod scheduler;
+pub mod task;

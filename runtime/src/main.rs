@@ -4,7 +4,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use tether_runtime::backend::SimBackend;
 use tether_runtime::registry::Registry;
+use tether_runtime::scheduler::run_episode;
+use tether_runtime::task::Task;
 
 /// Multi-stage manipulation from scripted and learned skills.
 #[derive(Parser)]
@@ -14,6 +17,9 @@ struct Cli {
     /// TETHER_PLUGIN_PATH). May be repeated.
     #[arg(long, global = true)]
     plugin_dir: Vec<PathBuf>,
+    /// Log format on stderr (level from RUST_LOG, default warn).
+    #[arg(long, global = true, value_enum, default_value = "pretty")]
+    log: LogFormat,
     #[command(subcommand)]
     command: Command,
 }
@@ -22,13 +28,35 @@ struct Cli {
 enum Command {
     /// Lists the loaded plugin libraries, their skills, and any library that was skipped.
     Plugins,
+    /// Checks a task file and prints what it describes.
+    Check {
+        /// The task file (TOML).
+        task: PathBuf,
+    },
+    /// Runs one episode of a task in the simulator.
+    Run {
+        /// The task file (TOML).
+        task: PathBuf,
+        /// Selector to run (default: the task's).
+        #[arg(long)]
+        selector: Option<String>,
+        /// Seed of the episode (cord shape, estimation error, plugin randomness).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print the episode record as one JSON line instead of a summary.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Log format on stderr.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LogFormat {
+    Pretty,
+    Json,
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .init();
     let version = format!(
         "{} (skill ABI {})",
         env!("CARGO_PKG_VERSION"),
@@ -39,9 +67,96 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
-    match cli.command {
-        Command::Plugins => plugins(&cli.plugin_dir),
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let logs = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(filter);
+    match cli.log {
+        LogFormat::Pretty => logs.init(),
+        LogFormat::Json => logs.json().init(),
     }
+    let result = match &cli.command {
+        Command::Plugins => return plugins(&cli.plugin_dir),
+        Command::Check { task } => check(task),
+        Command::Run {
+            task,
+            selector,
+            seed,
+            json,
+        } => run(&cli.plugin_dir, task, selector.as_deref(), *seed, *json),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn check(path: &std::path::Path) -> anyhow::Result<ExitCode> {
+    let task = Task::load(path)?;
+    task.scene(0)?;
+    let f = &task.file;
+    println!(
+        "{}: {} clip(s), selector {}",
+        path.display(),
+        f.clips.len(),
+        f.selector.name
+    );
+    for (i, c) in f.clips.iter().enumerate() {
+        println!(
+            "  clip {i}: ({:.3}, {:.3}) m, yaw {:.1} deg, marker {:?}",
+            c.x, c.y, c.yaw_deg, c.marker
+        );
+    }
+    println!("  budgets: {:?}", f.budgets);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run(
+    dirs: &[PathBuf],
+    path: &std::path::Path,
+    selector: Option<&str>,
+    seed: u64,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    let task = Task::load(path)?;
+    let registry = Registry::discover(dirs);
+    for p in &registry.problems {
+        tracing::warn!("{p}");
+    }
+    let scene = task.scene(seed)?;
+    let sim = tether_sim::Sim::new(scene, seed)?;
+    let mut backend = SimBackend::new(sim, &task, seed);
+    let (name, config) = match selector {
+        Some(s) if s != task.file.selector.name => (s.to_string(), toml::Table::new()),
+        _ => (
+            task.file.selector.name.clone(),
+            task.file.selector.config.clone(),
+        ),
+    };
+    let result = run_episode(&registry, &task, &name, &config, seed, &mut backend)?;
+    if json {
+        println!("{}", serde_json::to_string(&result)?);
+    } else {
+        let primitives: Vec<&str> = result.primitives.iter().map(|p| p.name.as_str()).collect();
+        println!(
+            "{} {} seed {}: {} ({}) routed {:?}; primitives {}",
+            result.task,
+            result.selector,
+            result.seed,
+            if result.success { "SUCCESS" } else { "FAILURE" },
+            result.failure_class.as_deref().unwrap_or("-"),
+            result.routed,
+            primitives.join(" ")
+        );
+        if let Some(d) = &result.failure_detail {
+            println!("  {d}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn plugins(dirs: &[PathBuf]) -> ExitCode {

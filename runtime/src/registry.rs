@@ -122,7 +122,6 @@ impl Registry {
         let lib = match load_library(path) {
             Ok(lib) => lib,
             Err(e) => {
-                tracing::warn!(error = %e, "plugin skipped");
                 self.problems.push(e.into());
                 return;
             }

@@ -244,16 +244,38 @@ impl Scene {
                 yaw: rng.gen_range(0.0..45f64.to_radians()),
             })
             .collect();
-        let anchor = [first - 0.22, -0.02];
         let mut scene = Scene::new(clips, Vec::new());
-        scene.cord.shape = loop {
-            let shape = random_flat_shape(anchor, rng);
-            if scene.shape_is_clear(&shape) {
-                break shape;
-            }
-        };
-        scene.cord.markers = scene.default_markers();
+        let anchor = scene.default_anchor();
+        // In-distribution layouts always leave room in front of the clips.
+        if scene.lay_cord_flat(anchor, rng).is_err() {
+            scene.cord.shape = vec![[anchor[0], anchor[1], CordParams::default().radius()]];
+        }
         scene
+    }
+
+    /// Where the cord's fixed end goes by default: 22 cm left of the first clip, near the row.
+    pub fn default_anchor(&self) -> [f64; 2] {
+        let first = self.clips.iter().map(|c| c.x).fold(f64::INFINITY, f64::min);
+        let first = if first.is_finite() { first } else { 0.0 };
+        [first - 0.22, -0.02]
+    }
+
+    /// Lays the cord flat in front of the clips in a random smooth shape from `anchor`, as
+    /// the paper does before every trial, and puts one marker per clip on it. Fails if no
+    /// shape clear of the clips is found in 1000 tries (clips too far forward).
+    pub fn lay_cord_flat(&mut self, anchor: [f64; 2], rng: &mut impl Rng) -> Result<(), SimError> {
+        for _ in 0..1000 {
+            let shape = random_flat_shape(anchor, rng);
+            if self.shape_is_clear(&shape) {
+                self.cord.shape = shape;
+                self.cord.markers = self.default_markers();
+                return Ok(());
+            }
+        }
+        Err(SimError::InvalidScene(format!(
+            "no flat cord shape from ({:.2}, {:.2}) stays 4 cm clear of the clips; move the clips or the anchor",
+            anchor[0], anchor[1]
+        )))
     }
 
     /// One clip from the training distribution (the middle region), the cord grasped about

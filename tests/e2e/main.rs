@@ -1,4 +1,5 @@
 //! End-to-end tests: the real `tether` binary and real plugin libraries, built here.
 
 mod common;
+mod episodes;
 mod plugins;

@@ -2,12 +2,24 @@
 
 use tether_skill_api::{
     export_plugin, Decision, Hardware, Primitive, Selector, SelectorView, SkillError, Status,
+    Twist4,
 };
 
-struct Panicky;
+/// Starts the arm moving, then panics on the next tick.
+struct Panicky {
+    ticks: u32,
+}
 
 impl Primitive for Panicky {
-    fn tick(&mut self, _hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+    fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+        self.ticks += 1;
+        if self.ticks == 1 {
+            hw.send_twist(Twist4 {
+                vx: 0.1,
+                ..Twist4::default()
+            })?;
+            return Ok(Status::Running);
+        }
         panic!("deliberate panic in tick");
     }
 }
@@ -29,6 +41,6 @@ impl Selector for RunPanicky {
 }
 
 export_plugin! {
-    primitives: ["panicky": "panics on its first tick (test plugin)" => |_: &str| Ok(Panicky)],
+    primitives: ["panicky": "panics on its first tick (test plugin)" => |_: &str| Ok(Panicky { ticks: 0 })],
     selectors: ["run_panicky": "runs panicky once (test plugin)" => |_: &str| Ok(RunPanicky)],
 }

@@ -1,0 +1,406 @@
+//! Task files: one TOML file per clip layout (`configs/tasks/*.toml`), mapped onto a simulator
+//! scene and the scheduler's limits.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// A marker colour: a name (`red`, `green`, `blue`, `yellow`) or `[r, g, b]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Colour {
+    /// One of the default marker colours by name.
+    Named(String),
+    /// An RGB triple.
+    Rgb([u8; 3]),
+}
+
+impl Colour {
+    /// The RGB value, or `None` for an unknown name.
+    pub fn rgb(&self) -> Option<[u8; 3]> {
+        match self {
+            Colour::Rgb(c) => Some(*c),
+            Colour::Named(n) => match n.as_str() {
+                "red" => Some(tether_sim::scene::MARKER_COLOURS[0]),
+                "green" => Some(tether_sim::scene::MARKER_COLOURS[1]),
+                "blue" => Some(tether_sim::scene::MARKER_COLOURS[2]),
+                "yellow" => Some(tether_sim::scene::MARKER_COLOURS[3]),
+                _ => None,
+            },
+        }
+    }
+}
+
+/// A clip in a task file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClipEntry {
+    /// Slot centre x (m).
+    pub x: f64,
+    /// Slot centre y (m).
+    pub y: f64,
+    /// Slot yaw (degrees).
+    pub yaw_deg: f64,
+    /// Marker colour of this clip.
+    pub marker: Colour,
+}
+
+/// The workspace box the TCP must stay in (m, base frame).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Workspace {
+    /// Lower corner.
+    pub min: [f64; 3],
+    /// Upper corner.
+    pub max: [f64; 3],
+}
+
+impl Default for Workspace {
+    fn default() -> Self {
+        Self {
+            min: [-0.6, -0.45, 0.0],
+            max: [0.6, 0.4, 0.45],
+        }
+    }
+}
+
+/// Speed limits the host enforces on every command.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest commanded linear speed (m/s).
+    pub max_speed: f64,
+    /// Largest commanded yaw rate (rad/s).
+    pub max_yaw_rate: f64,
+    /// A command faster than this many times the limit is rejected as out of range, not clamped.
+    pub reject_factor: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_speed: 0.25,
+            max_yaw_rate: 1.0,
+            reject_factor: 10.0,
+        }
+    }
+}
+
+/// How long an episode may run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Budgets {
+    /// Most primitives run for one clip.
+    pub primitives_per_clip: u32,
+    /// Most primitives in one episode.
+    pub primitives_per_episode: u32,
+    /// Most control ticks of one primitive.
+    pub ticks_per_primitive: u32,
+}
+
+impl Default for Budgets {
+    fn default() -> Self {
+        Self {
+            primitives_per_clip: 10,
+            primitives_per_episode: 30,
+            ticks_per_primitive: 100,
+        }
+    }
+}
+
+/// The error of the clip estimates handed to primitives, as a detector would make.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Estimation {
+    /// Standard deviation of each position coordinate (m).
+    pub position_sigma: f64,
+    /// Standard deviation of the yaw (degrees).
+    pub yaw_sigma_deg: f64,
+}
+
+impl Default for Estimation {
+    fn default() -> Self {
+        Self {
+            position_sigma: 0.003,
+            yaw_sigma_deg: 3.0,
+        }
+    }
+}
+
+/// Which selector runs, with its configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelectorEntry {
+    /// Registered selector name.
+    pub name: String,
+    /// The table handed to the selector's constructor.
+    #[serde(default)]
+    pub config: toml::Table,
+}
+
+/// The cord, where a task changes the defaults.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CordEntry {
+    /// Fixed end on the table (m); default 22 cm left of the first clip.
+    pub anchor: Option<[f64; 2]>,
+    /// Physical parameters.
+    pub params: Option<tether_sim::CordParams>,
+}
+
+/// A task file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskFile {
+    /// One line about the layout.
+    #[serde(default)]
+    pub description: String,
+    /// Clips in routing order.
+    pub clips: Vec<ClipEntry>,
+    /// The cord.
+    #[serde(default)]
+    pub cord: CordEntry,
+    /// Cameras; the default rig when absent.
+    pub cameras: Option<tether_sim::CameraRig>,
+    /// The TCP's box.
+    #[serde(default)]
+    pub workspace: Workspace,
+    /// Command limits.
+    #[serde(default)]
+    pub limits: Limits,
+    /// Episode budgets.
+    #[serde(default)]
+    pub budgets: Budgets,
+    /// Clip estimation error.
+    #[serde(default)]
+    pub estimation: Estimation,
+    /// The default selector.
+    pub selector: SelectorEntry,
+    /// Per-primitive configuration tables, by primitive name.
+    #[serde(default)]
+    pub primitives: BTreeMap<String, toml::Table>,
+}
+
+/// A task file that failed to load.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or does not match the format.
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong, naming the key.
+        message: String,
+    },
+    /// Well-formed but not a task the system can run.
+    #[error("{}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+}
+
+/// A task loaded from a file.
+#[derive(Clone, Debug)]
+pub struct Task {
+    /// The file's stem.
+    pub name: String,
+    /// The file.
+    pub path: PathBuf,
+    /// Its content.
+    pub file: TaskFile,
+}
+
+impl Task {
+    /// Reads and checks a task file.
+    pub fn load(path: &Path) -> Result<Self, TaskError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Parses task text; `path` names it in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, TaskError> {
+        let file: TaskFile = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
+            TaskError::Parse {
+                path: path.to_path_buf(),
+                line,
+                column,
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        let invalid = |message: String| TaskError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        if file.clips.is_empty() {
+            return Err(invalid("no clips: add at least one [[clips]] table".into()));
+        }
+        for (i, c) in file.clips.iter().enumerate() {
+            if c.marker.rgb().is_none() {
+                return Err(invalid(format!(
+                    "clips[{i}].marker {:?}: use red, green, blue, yellow or [r, g, b]",
+                    c.marker
+                )));
+            }
+            if !(c.x.is_finite() && c.y.is_finite() && c.yaw_deg.is_finite()) {
+                return Err(invalid(format!(
+                    "clips[{i}]: coordinates must be finite numbers"
+                )));
+            }
+        }
+        let w = &file.workspace;
+        #[allow(clippy::neg_cmp_op_on_partial_ord)] // written so that NaN bounds are refused too
+        if (0..3).any(|k| !(w.min[k] < w.max[k])) {
+            return Err(invalid(format!(
+                "workspace: min {:?} must be below max {:?} on every axis",
+                w.min, w.max
+            )));
+        }
+        if !(file.limits.max_speed > 0.0 && file.limits.max_yaw_rate > 0.0) {
+            return Err(invalid(
+                "limits: max_speed and max_yaw_rate must be positive".into(),
+            ));
+        }
+        let name = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("task")
+            .to_string();
+        Ok(Self {
+            name,
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    /// The simulator scene for one episode: the task's clips, the cord laid flat from `seed`.
+    pub fn scene(&self, seed: u64) -> Result<tether_sim::Scene, TaskError> {
+        use rand::SeedableRng;
+        let clips = self
+            .file
+            .clips
+            .iter()
+            .map(|c| tether_sim::ClipSpec {
+                x: c.x,
+                y: c.y,
+                yaw: c.yaw_deg.to_radians(),
+            })
+            .collect();
+        let mut scene = tether_sim::Scene::new(clips, Vec::new());
+        if let Some(p) = &self.file.cord.params {
+            scene.cord.params = p.clone();
+        }
+        if let Some(rig) = &self.file.cameras {
+            scene.cameras = rig.clone();
+        }
+        let anchor = self
+            .file
+            .cord
+            .anchor
+            .unwrap_or_else(|| scene.default_anchor());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5ce4e);
+        scene
+            .lay_cord_flat(anchor, &mut rng)
+            .map_err(|e| TaskError::Invalid {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })?;
+        for (m, c) in scene.cord.markers.iter_mut().zip(&self.file.clips) {
+            m.colour = c.marker.rgb().unwrap_or(m.colour);
+        }
+        scene.validate().map_err(|e| TaskError::Invalid {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(scene)
+    }
+}
+
+/// 1-based line and column of byte `offset` in `text`.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+description = "one clip"
+[[clips]]
+x = 0.0
+y = 0.0
+yaw_deg = 10.0
+marker = "red"
+[selector]
+name = "state_machine"
+"#;
+
+    fn check(text: &str) -> Result<Task, TaskError> {
+        Task::parse(Path::new("configs/tasks/t.toml"), text)
+    }
+
+    #[test]
+    fn good_task_parses_with_defaults() {
+        let t = check(GOOD).expect("valid");
+        assert_eq!(t.name, "t");
+        assert_eq!(t.file.budgets, Budgets::default());
+        let scene = t.scene(1).expect("scene");
+        assert_eq!(scene.clips.len(), 1);
+        assert_eq!(
+            scene.cord.markers[0].colour,
+            tether_sim::scene::MARKER_COLOURS[0]
+        );
+    }
+
+    #[test]
+    fn errors_name_file_line_column_and_key() {
+        let cases = [
+            (
+                GOOD.replace("yaw_deg = 10.0", "yaw_deg = 10.0\nyaw = 3"),
+                "unknown field `yaw`",
+                7,
+            ),
+            (GOOD.replace("x = 0.0", "x = \"left\""), "invalid type", 4),
+            (
+                GOOD.replace("[selector]", "[selector"),
+                "invalid table header",
+                8,
+            ),
+        ];
+        for (text, needle, line) in cases {
+            let e = check(&text).expect_err("must fail").to_string();
+            assert!(
+                e.starts_with(&format!("configs/tasks/t.toml:{line}:")),
+                "{e}"
+            );
+            assert!(e.contains(needle), "{e}");
+        }
+        let e = check(&GOOD.replace("\"red\"", "\"mauve\""))
+            .expect_err("bad colour")
+            .to_string();
+        assert!(e.contains("clips[0].marker") && e.contains("mauve"), "{e}");
+    }
+}

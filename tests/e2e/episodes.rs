@@ -1,0 +1,123 @@
+//! Episodes in the simulator with real plugins.
+
+use crate::common::{plugin_dir, root, test_plugins, tether, text};
+
+fn run_json(
+    selector: &str,
+    seed: u64,
+    dir: &std::path::Path,
+) -> (std::process::Output, serde_json::Value) {
+    let task = root().join("configs/tasks/one_clip_a.toml");
+    let out = tether(&[
+        "run",
+        task.to_str().expect("utf8"),
+        "--selector",
+        selector,
+        "--seed",
+        &seed.to_string(),
+        "--json",
+        "--plugin-dir",
+        dir.to_str().expect("utf8"),
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "tether run failed: {stderr}");
+    let line = stdout
+        .lines()
+        .last()
+        .unwrap_or_else(|| panic!("no output; stderr: {stderr}"));
+    (
+        out.clone(),
+        serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}")),
+    )
+}
+
+fn hello_and_panicky() -> tempfile::TempDir {
+    plugin_dir(&[
+        (
+            "libhello_skill.so",
+            &test_plugins().join("libhello_skill.so"),
+        ),
+        (
+            "libpanicky_skill.so",
+            &test_plugins().join("libpanicky_skill.so"),
+        ),
+    ])
+}
+
+#[test]
+fn an_episode_completes_with_the_simulators_verdict() {
+    let dir = hello_and_panicky();
+    let (_, r) = run_json("wave_twice", 3, dir.path());
+    assert_eq!(r["success"], false, "nothing routes a cable by waving: {r}");
+    assert_eq!(r["routed"], serde_json::json!([false]));
+    assert_eq!(r["failure_class"], "not_routed");
+    let names: Vec<&str> = r["primitives"]
+        .as_array()
+        .expect("list")
+        .iter()
+        .map(|p| p["name"].as_str().expect("name"))
+        .collect();
+    assert_eq!(names, ["wave", "wave"], "the selector saw its history: {r}");
+    assert!(r["primitives"][0]["ticks"].as_u64().expect("ticks") > 1);
+    assert!(
+        r["duration"].as_f64().expect("duration") > 0.5,
+        "simulated time passed: {r}"
+    );
+}
+
+#[test]
+fn the_same_seed_replays_the_same_episode() {
+    let dir = hello_and_panicky();
+    let (_, a) = run_json("wave_twice", 11, dir.path());
+    let (_, b) = run_json("wave_twice", 11, dir.path());
+    let (_, c) = run_json("wave_twice", 12, dir.path());
+    assert_eq!(a, b, "same seed, same record");
+    assert!(a["state_digest"].is_string());
+    assert_ne!(
+        a["state_digest"], c["state_digest"],
+        "another seed lays the cord differently"
+    );
+}
+
+#[test]
+fn a_panicking_plugin_leaves_the_host_alive_the_arm_stopped_and_the_episode_failed() {
+    let dir = hello_and_panicky();
+    let (_, r) = run_json("run_panicky", 1, dir.path());
+    assert_eq!(r["success"], false);
+    assert_eq!(r["failure_class"], "plugin_error");
+    assert!(
+        r["failure_detail"]
+            .as_str()
+            .expect("detail")
+            .contains("deliberate panic in tick"),
+        "{r}"
+    );
+    assert_eq!(r["primitives"][0]["name"], "panicky");
+    assert_eq!(
+        r["final_tcp_speed"].as_f64().expect("speed"),
+        0.0,
+        "the arm was moving when it panicked and must be stopped: {r}"
+    );
+}
+
+#[test]
+fn malformed_task_files_are_reported_with_file_line_and_column() {
+    let dir = tempfile::tempdir().expect("temp");
+    let cases = [
+        ("unknown_key.toml", "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\nspeed = 3\n[selector]\nname = \"s\"\n", ":6:1:", "unknown field `speed`"),
+        ("bad_syntax.toml", "[[clips]\nx = 0.0\n", ":1:", "invalid table header"),
+        ("wrong_type.toml", "[[clips]]\nx = \"far\"\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\n[selector]\nname = \"s\"\n", ":2:5:", "invalid type"),
+    ];
+    for (name, body, position, message) in cases {
+        let path = dir.path().join(name);
+        std::fs::write(&path, body).expect("write");
+        let out = tether(&["check", path.to_str().expect("utf8")]);
+        let (_, stderr) = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        let expected = format!("{}{position}", path.display());
+        assert!(
+            stderr.contains(&expected) && stderr.contains(message),
+            "{name}: wanted {expected} and {message:?} in {stderr}"
+        );
+    }
+}
