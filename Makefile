@@ -1,13 +1,20 @@
-# The two commands the README promises. Both work on a fresh machine with the Rust toolchain.
-.PHONY: demo test bench
+# The two commands the README promises. Both work on a fresh Debian machine with Rust.
+.PHONY: demo test bench deps
 
-# Main job (until the runtime lands, issue #3): sample the default 3-clip layout, simulate a
-# scripted grasp-and-lift, and write the four camera views before and after to out/snapshot/.
-demo:
-	cargo run -p tether-sim --release --example snapshot -- --seed 3 --out out/snapshot
+# Installs OpenCV and clang if missing (idempotent).
+deps:
+	./scripts/install-deps.sh
 
-# Every test of the workspace (unit, integration, doc).
-test:
+# Main job: evaluate the paper's state machine on the default 3-clip layout in the simulator,
+# 10 seeded trials, and print the success table (records in out/demo/).
+demo: deps
+	cargo build --release --workspace
+	./target/release/tether eval configs/tasks/three_clips_a.toml --selectors state_machine --trials 10 --seed 0 --out out/demo
+
+# Every test of the workspace (unit, integration, doc). The end-to-end tests run the real
+# `tether` binary, which loads the plugins built next to it: build them first.
+test: deps
+	cargo build --workspace
 	cargo test --workspace
 
 bench:

@@ -16,6 +16,10 @@ use crate::task::Task;
 /// Control period of primitives that send twists (s): the paper's 5 Hz.
 pub const CONTROL_PERIOD: f64 = 0.2;
 
+/// Time the laid cord is given to come to rest before an episode starts (s): a freshly laid
+/// curve springs open by several centimetres in the first half second.
+pub const SETTLE_TIME: f64 = 2.0;
+
 /// What the scheduler needs from a backend beyond what plugins see.
 pub trait Backend: HostHardware {
     /// Stops the arm at once (zero twist): after any error or panic.
@@ -47,8 +51,9 @@ pub struct SimBackend {
 
 impl SimBackend {
     /// A backend over `sim` for `task`; `seed` drives the clip estimation error and the
-    /// randomness handed to plugins.
-    pub fn new(sim: Sim, task: &Task, seed: u64) -> Self {
+    /// randomness handed to plugins. The cord is first left to come to rest.
+    pub fn new(mut sim: Sim, task: &Task, seed: u64) -> Self {
+        sim.step_for(SETTLE_TIME);
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xe57);
         let est = &task.file.estimation;
         let pos = Normal::new(0.0, est.position_sigma.max(0.0))

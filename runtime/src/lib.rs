@@ -4,6 +4,7 @@
 //! hardware backend (the simulator by default), and evaluates selectors.
 
 pub mod backend;
+pub mod eval;
 pub mod registry;
 pub mod safety;
 pub mod scheduler;

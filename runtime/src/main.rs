@@ -47,6 +47,37 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Runs seeded trials of tasks with selectors; prints a success table and writes
+    /// summary.csv, trials.csv (and .json) to --out.
+    Eval {
+        /// Task files.
+        #[arg(required = true)]
+        tasks: Vec<PathBuf>,
+        /// Selectors to compare, comma-separated (default: each task's own).
+        #[arg(long, value_delimiter = ',')]
+        selectors: Vec<String>,
+        /// Trials per task and selector.
+        #[arg(long, default_value_t = 10)]
+        trials: u32,
+        /// Seed of the first trial; trial k uses seed + k.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Directory for the records.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Prints a task file with a clip layout sampled from the paper's distribution.
+    SampleTask {
+        /// Number of clips.
+        #[arg(long)]
+        clips: usize,
+        /// Seed of the layout.
+        #[arg(long)]
+        seed: u64,
+        /// Sample out of distribution (clip yaw 55-85 degrees instead of 0-45).
+        #[arg(long)]
+        ood: bool,
+    },
 }
 
 /// Log format on stderr.
@@ -85,6 +116,14 @@ fn main() -> ExitCode {
             seed,
             json,
         } => run(&cli.plugin_dir, task, selector.as_deref(), *seed, *json),
+        Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
+        Command::Eval {
+            tasks,
+            selectors,
+            trials,
+            seed,
+            out,
+        } => eval(&cli.plugin_dir, tasks, selectors, *trials, *seed, out),
     };
     match result {
         Ok(code) => code,
@@ -93,6 +132,79 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+fn eval(
+    dirs: &[PathBuf],
+    paths: &[PathBuf],
+    selectors: &[String],
+    trials: u32,
+    seed: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<ExitCode> {
+    use tether_runtime::eval::{evaluate, summarise, table, write_records};
+    let tasks = paths
+        .iter()
+        .map(|p| Task::load(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let registry = Registry::discover(dirs);
+    for p in &registry.problems {
+        tracing::warn!("{p}");
+    }
+    let mut rows = Vec::new();
+    let groups: Vec<(Task, Vec<String>)> = tasks
+        .into_iter()
+        .map(|t| {
+            let s = if selectors.is_empty() {
+                vec![t.file.selector.name.clone()]
+            } else {
+                selectors.to_vec()
+            };
+            (t, s)
+        })
+        .collect();
+    let total: u64 = groups
+        .iter()
+        .map(|(_, s)| s.len() as u64 * trials as u64)
+        .sum();
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} trials, {elapsed} elapsed, ETA {eta}  {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    for (task, sels) in &groups {
+        rows.extend(evaluate(
+            &registry,
+            std::slice::from_ref(task),
+            sels,
+            trials,
+            seed,
+            |r| {
+                bar.set_message(format!("{} {}", r.task, r.selector));
+                bar.inc(1);
+            },
+        )?);
+    }
+    bar.finish_and_clear();
+    let summary = summarise(&rows);
+    print!("{}", table(&summary));
+    write_records(out, &rows)?;
+    println!("records: {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn sample(clips: usize, seed: u64, ood: bool) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        (1..=4).contains(&clips),
+        "--clips {clips}: the layout has room for 1 to 4 clips"
+    );
+    print!(
+        "{}",
+        toml::to_string(&tether_runtime::task::sample_task(clips, seed, ood))?
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn check(path: &std::path::Path) -> anyhow::Result<ExitCode> {

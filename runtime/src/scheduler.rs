@@ -235,16 +235,31 @@ pub fn run_episode(
     let (failure_class, failure_detail) = match (&end, success) {
         (End::Failed(class, detail), _) => (Some(class.to_string()), Some(detail.clone())),
         (End::Finished, true) => (None, None),
-        (End::Finished, false) => match unrouted_go_next {
-            Some(c) => (
-                Some("go_next_unrouted".into()),
-                Some(format!("go_next while clip {c} was not routed")),
-            ),
-            None => (
-                Some("not_routed".into()),
-                Some(format!("routed {routed:?}")),
-            ),
-        },
+        (End::Finished, false) => {
+            // The first clip left unrouted says what went wrong: no cable in hand, or moving on.
+            let first = routed.iter().position(|r| !r).unwrap_or(0);
+            let on_first: Vec<&PrimitiveRun> = runs.iter().filter(|p| p.clip == first).collect();
+            let picked = on_first
+                .iter()
+                .any(|p| p.name == "pickup" && p.outcome == "succeeded");
+            let tried = on_first.iter().any(|p| p.name == "pickup");
+            if tried && !picked {
+                (
+                    Some("pickup_missed".into()),
+                    Some(format!("no pickup succeeded on clip {first}")),
+                )
+            } else if let Some(c) = unrouted_go_next {
+                (
+                    Some("go_next_unrouted".into()),
+                    Some(format!("go_next while clip {c} was not routed")),
+                )
+            } else {
+                (
+                    Some("not_routed".into()),
+                    Some(format!("routed {routed:?}")),
+                )
+            }
+        }
     };
     let result = EpisodeResult {
         task: task.name.clone(),

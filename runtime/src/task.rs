@@ -335,6 +335,53 @@ impl Task {
     }
 }
 
+/// Samples a task file: `n` clips from the paper's distribution (regions 12.5 x 15 cm, 7.5 cm
+/// apart, yaw 0-45 degrees), or out of distribution (yaw 55-85 degrees) when `ood` is set.
+pub fn sample_task(n: usize, seed: u64, ood: bool) -> TaskFile {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let scene = tether_sim::Scene::sample_layout(n, &mut rng);
+    let names = ["red", "green", "blue", "yellow"];
+    let clips = scene
+        .clips
+        .iter()
+        .enumerate()
+        .map(|(i, c)| ClipEntry {
+            x: (c.x * 1e3).round() / 1e3,
+            y: (c.y * 1e3).round() / 1e3,
+            yaw_deg: if ood {
+                rng.gen_range(55.0f64..85.0).round()
+            } else {
+                c.yaw.to_degrees().round()
+            },
+            marker: Colour::Named(names[i % names.len()].to_string()),
+        })
+        .collect();
+    TaskFile {
+        description: format!(
+            "{n} clip(s), {} layout sampled with `tether sample-task --clips {n} --seed {seed}{}`",
+            if ood {
+                "out-of-distribution"
+            } else {
+                "in-distribution"
+            },
+            if ood { " --ood" } else { "" }
+        ),
+        clips,
+        cord: CordEntry::default(),
+        cameras: None,
+        workspace: Workspace::default(),
+        limits: Limits::default(),
+        budgets: Budgets::default(),
+        estimation: Estimation::default(),
+        selector: SelectorEntry {
+            name: "state_machine".into(),
+            config: toml::Table::new(),
+        },
+        primitives: BTreeMap::new(),
+    }
+}
+
 /// 1-based line and column of byte `offset` in `text`.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];

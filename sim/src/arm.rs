@@ -46,6 +46,8 @@ pub struct Arm {
     velocity: Twist4,
     mode: Mode,
     limits: ArmLimits,
+    /// The floor in force at the last step: a target below it is reached at the floor.
+    floor_z: f64,
 }
 
 impl Arm {
@@ -56,6 +58,7 @@ impl Arm {
             velocity: Twist4::default(),
             mode: Mode::Hold,
             limits,
+            floor_z: f64::NEG_INFINITY,
         }
     }
 
@@ -95,11 +98,13 @@ impl Arm {
     }
 
     /// Whether a `move_to` has arrived (within 0.5 mm and 0.5 degrees, nearly at rest), or no
-    /// motion is under way.
+    /// motion is under way. A target below what the fingers rest on counts as reached on it,
+    /// as an impedance controller stops on contact.
     pub fn is_idle(&self) -> bool {
         let slow = self.velocity.linear.norm() < 1e-3 && self.velocity.yaw_rate.abs() < 1e-2;
         match self.mode {
-            Mode::MoveTo { target } => {
+            Mode::MoveTo { mut target } => {
+                target.position.z = target.position.z.max(self.floor_z);
                 slow && (target.position - self.pose.position).norm() < 5e-4
                     && wrap_angle(target.yaw - self.pose.yaw).abs() < 0.0087
             }
@@ -111,6 +116,7 @@ impl Arm {
     /// Advances the controller by `h` seconds; `floor_z` is the lowest TCP height allowed
     /// (table or clip tops under the fingers): the fingers stop on what they touch.
     pub fn step(&mut self, h: f64, floor_z: f64) {
+        self.floor_z = floor_z;
         let lim = &self.limits;
         let (want, want_yaw) = match &mut self.mode {
             Mode::Hold => (Vec3::zeros(), 0.0),
@@ -264,6 +270,17 @@ mod tests {
         }
         assert!(arm.is_idle(), "not arrived after {t} s: {:?}", arm.pose());
         assert!((arm.pose().position - target.position).norm() < 5e-4);
+    }
+
+    #[test]
+    fn a_move_blocked_by_the_floor_arrives_on_it() {
+        let mut arm = Arm::new(Pose4::new(0.0, 0.0, 0.05, 0.0), ArmLimits::default());
+        arm.move_to(Pose4::new(0.01, 0.0, 0.0, 0.0));
+        for _ in 0..4000 {
+            arm.step(0.0005, 0.016);
+        }
+        assert!(arm.is_idle(), "stopped on the clip top: {:?}", arm.pose());
+        assert!((arm.pose().position.z - 0.016).abs() < 1e-9);
     }
 
     #[test]

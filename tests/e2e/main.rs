@@ -3,3 +3,4 @@
 mod common;
 mod episodes;
 mod plugins;
+mod scripted;

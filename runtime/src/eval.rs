@@ -1,0 +1,221 @@
+//! `tether eval`: seeded trials of several tasks and selectors, with a success table and
+//! CSV/JSON records.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::backend::SimBackend;
+use crate::registry::Registry;
+use crate::scheduler::{run_episode, EpisodeResult, RunError};
+use crate::task::Task;
+
+/// One trial, as written to `trials.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrialRow {
+    /// Task name.
+    pub task: String,
+    /// Selector name.
+    pub selector: String,
+    /// Episode seed.
+    pub seed: u64,
+    /// Routed through every clip.
+    pub success: bool,
+    /// What went wrong, or empty.
+    pub failure_class: String,
+    /// The primitives run, space-separated.
+    pub primitives: String,
+}
+
+/// Successes per task and selector, as written to `summary.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SummaryRow {
+    /// Task name.
+    pub task: String,
+    /// Selector name.
+    pub selector: String,
+    /// Successful trials.
+    pub successes: u32,
+    /// Trials run.
+    pub trials: u32,
+}
+
+/// Why an evaluation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// An episode could not start.
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// A task's scene could not be built.
+    #[error(transparent)]
+    Task(#[from] crate::task::TaskError),
+    /// The simulator refused the scene.
+    #[error(transparent)]
+    Sim(#[from] tether_sim::SimError),
+    /// Writing the records failed.
+    #[error("writing {}: {reason}", path.display())]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Runs one episode of `task` with `selector` from `seed`, in the simulator.
+pub fn run_trial(
+    registry: &Registry,
+    task: &Task,
+    selector: &str,
+    seed: u64,
+) -> Result<EpisodeResult, EvalError> {
+    let sim = tether_sim::Sim::new(task.scene(seed)?, seed)?;
+    let mut backend = SimBackend::new(sim, task, seed);
+    let config = if selector == task.file.selector.name {
+        task.file.selector.config.clone()
+    } else {
+        toml::Table::new()
+    };
+    Ok(run_episode(
+        registry,
+        task,
+        selector,
+        &config,
+        seed,
+        &mut backend,
+    )?)
+}
+
+/// Runs `trials` seeded trials (seeds `seed`, `seed + 1`, ...: the same for every selector, so
+/// that they meet the same cords) of every task with every selector; `on_trial` is called after
+/// each.
+pub fn evaluate(
+    registry: &Registry,
+    tasks: &[Task],
+    selectors: &[String],
+    trials: u32,
+    seed: u64,
+    mut on_trial: impl FnMut(&TrialRow),
+) -> Result<Vec<TrialRow>, EvalError> {
+    let mut rows = Vec::new();
+    for task in tasks {
+        for selector in selectors {
+            for k in 0..trials {
+                let r = run_trial(registry, task, selector, seed + k as u64)?;
+                let row = TrialRow {
+                    task: r.task.clone(),
+                    selector: r.selector.clone(),
+                    seed: r.seed,
+                    success: r.success,
+                    failure_class: r.failure_class.clone().unwrap_or_default(),
+                    primitives: r
+                        .primitives
+                        .iter()
+                        .map(|p| p.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                };
+                on_trial(&row);
+                rows.push(row);
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// Successes per (task, selector), in first-seen order.
+pub fn summarise(rows: &[TrialRow]) -> Vec<SummaryRow> {
+    let mut out: Vec<SummaryRow> = Vec::new();
+    for r in rows {
+        match out
+            .iter_mut()
+            .find(|s| s.task == r.task && s.selector == r.selector)
+        {
+            Some(s) => {
+                s.trials += 1;
+                s.successes += r.success as u32;
+            }
+            None => out.push(SummaryRow {
+                task: r.task.clone(),
+                selector: r.selector.clone(),
+                successes: r.success as u32,
+                trials: 1,
+            }),
+        }
+    }
+    out
+}
+
+/// The success table as text: one row per task, one column per selector.
+pub fn table(summary: &[SummaryRow]) -> String {
+    let mut selectors: Vec<&str> = Vec::new();
+    let mut tasks: Vec<&str> = Vec::new();
+    for s in summary {
+        if !selectors.contains(&s.selector.as_str()) {
+            selectors.push(&s.selector);
+        }
+        if !tasks.contains(&s.task.as_str()) {
+            tasks.push(&s.task);
+        }
+    }
+    let mut out = format!("{:<20}", "task");
+    for s in &selectors {
+        out += &format!(" {s:>16}");
+    }
+    out.push('\n');
+    let mut totals = vec![(0u32, 0u32); selectors.len()];
+    for t in &tasks {
+        out += &format!("{t:<20}");
+        for (i, s) in selectors.iter().enumerate() {
+            let cell = summary.iter().find(|r| r.task == *t && r.selector == *s);
+            match cell {
+                Some(r) => {
+                    totals[i].0 += r.successes;
+                    totals[i].1 += r.trials;
+                    out += &format!(" {:>16}", format!("{}/{}", r.successes, r.trials));
+                }
+                None => out += &format!(" {:>16}", "-"),
+            }
+        }
+        out.push('\n');
+    }
+    if tasks.len() > 1 {
+        out += &format!("{:<20}", "total");
+        for (s, n) in totals {
+            out += &format!(" {:>16}", format!("{s}/{n}"));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes `summary.csv`, `trials.csv`, `summary.json` and `trials.json` into `dir`.
+pub fn write_records(dir: &Path, rows: &[TrialRow]) -> Result<(), EvalError> {
+    let err = |path: &Path, e: &dyn std::fmt::Display| EvalError::Write {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| err(dir, &e))?;
+    let summary = summarise(rows);
+    fn csv_file<T: Serialize>(path: &Path, items: &[T]) -> Result<(), String> {
+        let mut w = csv::Writer::from_path(path).map_err(|e| e.to_string())?;
+        for it in items {
+            w.serialize(it).map_err(|e| e.to_string())?;
+        }
+        w.flush().map_err(|e| e.to_string())
+    }
+    let p = dir.join("summary.csv");
+    csv_file(&p, &summary).map_err(|e| err(&p, &e))?;
+    let p = dir.join("trials.csv");
+    csv_file(&p, rows).map_err(|e| err(&p, &e))?;
+    for (name, value) in [
+        ("summary.json", serde_json::to_value(&summary)),
+        ("trials.json", serde_json::to_value(rows)),
+    ] {
+        let p = dir.join(name);
+        let v = value.map_err(|e| err(&p, &e))?;
+        let text = serde_json::to_string_pretty(&v).map_err(|e| err(&p, &e))?;
+        std::fs::write(&p, text).map_err(|e| err(&p, &e))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,82 @@
+//! `go_next`: release the cable (or keep it, if configured), and move the TCP near the next
+//! clip with a random offset from the route start distribution.
+
+use serde::Deserialize;
+use tether_skill_api::{
+    export_plugin, GripperCommand, Hardware, Pose, Primitive, SkillError, Status,
+};
+
+/// Configuration (`[primitives.go_next]` in a task file).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Keep the cable in hand while moving (the paper notes its go_next did).
+    pub carry_cable: bool,
+    /// Centre of the start box: this far beyond the clip along its slot (m).
+    pub ahead: f64,
+    /// Centre of the start box: this high above the table (m).
+    pub height: f64,
+    /// Size of the start box (m): x, y (in the clip frame) and z.
+    pub box_size: [f64; 3],
+    /// Height to lift to before travelling (m).
+    pub travel_height: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            carry_cable: false,
+            ahead: 0.05,
+            height: 0.10,
+            box_size: [0.10, 0.10, 0.02],
+            travel_height: 0.12,
+        }
+    }
+}
+
+/// The go_next primitive.
+pub struct GoNext {
+    config: Config,
+}
+
+impl GoNext {
+    /// From the task file's table.
+    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
+        let config: Config =
+            toml::from_str(toml_text).map_err(|e| SkillError::config(format!("go_next: {e}")))?;
+        Ok(Self { config })
+    }
+}
+
+impl Primitive for GoNext {
+    fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+        let c = &self.config;
+        if !c.carry_cable {
+            hw.gripper(GripperCommand::Open)?;
+        }
+        let here = hw.tcp_pose();
+        hw.move_to(Pose::from_xyz_yaw(
+            here.position[0],
+            here.position[1],
+            here.position[2].max(c.travel_height),
+            here.yaw(),
+        ))?;
+        let next = hw.current_clip() + 1;
+        let Some(clip) = hw.clip(next) else {
+            return Ok(Status::Succeeded); // the last clip: release and lift is all
+        };
+        let (s, co) = clip.yaw.sin_cos();
+        let dx = c.ahead + (hw.random_unit() - 0.5) * c.box_size[0];
+        let dy = (hw.random_unit() - 0.5) * c.box_size[1];
+        let dz = (hw.random_unit() - 0.5) * c.box_size[2];
+        let x = clip.position[0] + co * dx - s * dy;
+        let y = clip.position[1] + s * dx + co * dy;
+        hw.move_to(Pose::from_xyz_yaw(x, y, c.height + dz, clip.yaw))?;
+        Ok(Status::Succeeded)
+    }
+}
+
+export_plugin! {
+    primitives: ["go_next": "release the cable and move near the next clip (random offset in the route start box)" => GoNext::create],
+    selectors: [],
+}

@@ -1,0 +1,68 @@
+//! The paper's scripted system, as shipped: real plugins loaded from next to the binary.
+
+use crate::common::{root, tether, text};
+
+fn episode(task: &str, seed: u64) -> serde_json::Value {
+    let path = root().join("configs/tasks").join(task);
+    let out = tether(&[
+        "run",
+        path.to_str().expect("utf8"),
+        "--seed",
+        &seed.to_string(),
+        "--json",
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{task}: {stderr}");
+    assert!(
+        !stderr.contains("no selector"),
+        "the shipped plugins must sit next to the tether binary (`cargo build --workspace`, which `make test` runs): {stderr}"
+    );
+    serde_json::from_str(stdout.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("{task}: {e}: {stdout} {stderr}"))
+}
+
+#[test]
+fn the_state_machine_completes_one_two_and_three_clip_episodes() {
+    for (task, clips) in [
+        ("one_clip_a.toml", 1),
+        ("two_clips_a.toml", 2),
+        ("three_clips_a.toml", 3),
+    ] {
+        let r = episode(task, 1);
+        assert!(r["success"].is_boolean(), "{task}: {r}");
+        assert_eq!(
+            r["routed"].as_array().map(Vec::len),
+            Some(clips),
+            "{task}: a verdict per clip"
+        );
+        let names: Vec<&str> = r["primitives"]
+            .as_array()
+            .expect("list")
+            .iter()
+            .filter_map(|p| p["name"].as_str())
+            .collect();
+        assert_eq!(
+            names.iter().filter(|n| **n == "go_next").count(),
+            clips,
+            "{task}: one go_next per clip: {names:?}"
+        );
+        assert!(
+            names.starts_with(&["pickup", "route_scripted", "route_scripted", "go_next"]),
+            "{task}: {names:?}"
+        );
+        assert_eq!(
+            names.iter().filter(|n| **n == "perturb").count(),
+            clips - 1,
+            "{task}: perturb before each later pickup"
+        );
+        assert_ne!(r["failure_class"], "plugin_error", "{task}: {r}");
+    }
+}
+
+#[test]
+fn scripted_episodes_replay_exactly() {
+    assert_eq!(
+        episode("two_clips_b.toml", 4),
+        episode("two_clips_b.toml", 4)
+    );
+}
