@@ -86,6 +86,11 @@ impl SimBackend {
         &self.sim
     }
 
+    /// The simulation, mutably (rendering outside an episode).
+    pub fn sim_mut(&mut self) -> &mut Sim {
+        &mut self.sim
+    }
+
     fn camera(name: &str) -> Result<CameraId, SkillError> {
         CameraId::from_name(name).ok_or_else(|| {
             SkillError::unavailable(format!(

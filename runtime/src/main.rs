@@ -66,6 +66,19 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Writes the four camera views of a task's episode start (after the cord has settled).
+    Render {
+        /// The task file (TOML).
+        task: PathBuf,
+        /// Seed of the episode.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory for wrist45.png, wrist225.png, top.png, side.png.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Prints the JSON schema of task files.
+    Schema,
     /// Prints a task file with a clip layout sampled from the paper's distribution.
     SampleTask {
         /// Number of clips.
@@ -117,6 +130,11 @@ fn main() -> ExitCode {
             json,
         } => run(&cli.plugin_dir, task, selector.as_deref(), *seed, *json),
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
+        Command::Render { task, seed, out } => render(task, *seed, out),
+        Command::Schema => {
+            print!("{}", tether_runtime::task::schema_json());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Eval {
             tasks,
             selectors,
@@ -192,6 +210,19 @@ fn eval(
     print!("{}", table(&summary));
     write_records(out, &rows)?;
     println!("records: {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn render(path: &std::path::Path, seed: u64, out: &std::path::Path) -> anyhow::Result<ExitCode> {
+    let task = Task::load(path)?;
+    let sim = tether_sim::Sim::new(task.scene(seed)?, seed)?;
+    let mut backend = SimBackend::new(sim, &task, seed);
+    std::fs::create_dir_all(out)?;
+    for id in tether_sim::CameraId::ALL {
+        let file = out.join(format!("{}.png", id.name()));
+        backend.sim_mut().render(id).save_png(&file)?;
+        println!("{}", file.display());
+    }
     Ok(ExitCode::SUCCESS)
 }
 

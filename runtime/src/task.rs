@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 /// A marker colour: a name (`red`, `green`, `blue`, `yellow`) or `[r, g, b]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum Colour {
     /// One of the default marker colours by name.
@@ -33,7 +33,7 @@ impl Colour {
 }
 
 /// A clip in a task file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ClipEntry {
     /// Slot centre x (m).
@@ -47,7 +47,7 @@ pub struct ClipEntry {
 }
 
 /// The workspace box the TCP must stay in (m, base frame).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Workspace {
     /// Lower corner.
@@ -66,7 +66,7 @@ impl Default for Workspace {
 }
 
 /// Speed limits the host enforces on every command.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
     /// Largest commanded linear speed (m/s).
@@ -88,7 +88,7 @@ impl Default for Limits {
 }
 
 /// How long an episode may run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Budgets {
     /// Most primitives run for one clip.
@@ -110,7 +110,7 @@ impl Default for Budgets {
 }
 
 /// The error of the clip estimates handed to primitives, as a detector would make.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Estimation {
     /// Standard deviation of each position coordinate (m).
@@ -129,18 +129,19 @@ impl Default for Estimation {
 }
 
 /// Which selector runs, with its configuration.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SelectorEntry {
     /// Registered selector name.
     pub name: String,
     /// The table handed to the selector's constructor.
     #[serde(default)]
+    #[schemars(with = "std::collections::BTreeMap<String, serde_json::Value>")]
     pub config: toml::Table,
 }
 
 /// The cord, where a task changes the defaults.
-#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CordEntry {
     /// Fixed end on the table (m); default 22 cm left of the first clip.
@@ -150,7 +151,7 @@ pub struct CordEntry {
 }
 
 /// A task file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TaskFile {
     /// One line about the layout.
@@ -179,6 +180,7 @@ pub struct TaskFile {
     pub selector: SelectorEntry,
     /// Per-primitive configuration tables, by primitive name.
     #[serde(default)]
+    #[schemars(with = "BTreeMap<String, BTreeMap<String, serde_json::Value>>")]
     pub primitives: BTreeMap<String, toml::Table>,
 }
 
@@ -335,6 +337,12 @@ impl Task {
     }
 }
 
+/// The JSON schema of task files (editors validate TOML against it, e.g. with taplo).
+pub fn schema_json() -> String {
+    let schema = schemars::schema_for!(TaskFile);
+    serde_json::to_string_pretty(&schema).unwrap_or_default() + "\n"
+}
+
 /// Samples a task file: `n` clips from the paper's distribution (regions 12.5 x 15 cm, 7.5 cm
 /// apart, yaw 0-45 degrees), or out of distribution (yaw 55-85 degrees) when `ood` is set.
 pub fn sample_task(n: usize, seed: u64, ood: bool) -> TaskFile {
@@ -407,6 +415,35 @@ name = "state_machine"
 
     fn check(text: &str) -> Result<Task, TaskError> {
         Task::parse(Path::new("configs/tasks/t.toml"), text)
+    }
+
+    /// The committed schema must be what the Rust types say (regenerate with
+    /// `tether schema > configs/task.schema.json`).
+    #[test]
+    fn committed_schema_is_current() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/task.schema.json");
+        let committed = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(
+            committed == schema_json(),
+            "{} is stale: run `tether schema > configs/task.schema.json`",
+            path.display()
+        );
+    }
+
+    #[test]
+    fn shipped_tasks_load() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).expect("configs/tasks") {
+            let p = e.expect("entry").path();
+            let t = Task::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            t.scene(0).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+        assert_eq!(
+            n, 16,
+            "4 x 1, 2, 3 clips, 3 out of distribution, one with 4 clips"
+        );
     }
 
     #[test]

@@ -47,6 +47,7 @@ impl CameraId {
 
 /// Where a camera is fixed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mount {
     /// Fixed in the work cell; `eye` and `target` are table coordinates.
@@ -57,6 +58,7 @@ pub enum Mount {
 
 /// How a camera is placed and what it sees.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct CameraSpec {
     /// What the camera is fixed to.

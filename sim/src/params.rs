@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// The cord: the paper's 1/4-inch poly cord, about 1 m long.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct CordParams {
     /// Total length (m).
@@ -56,6 +57,7 @@ impl CordParams {
 
 /// Clip geometry in the clip's own frame (x along the slot, z up), metres.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct ClipGeometry {
     /// Width of the slot between the jaws (m): the paper's 1 cm opening.
@@ -98,6 +100,7 @@ impl Default for ClipGeometry {
 
 /// Arm speed limits, as a Cartesian impedance controller would enforce them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmLimits {
     /// Top linear speed of the TCP (m/s).
@@ -127,6 +130,7 @@ impl Default for ArmLimits {
 
 /// The parallel gripper.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct GripperParams {
     /// Finger gap when open (m).
@@ -168,6 +172,7 @@ impl Default for GripperParams {
 
 /// Numerical settings of the solver.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverParams {
     /// Substep (s): 0.5 ms keeps the cord's travel per substep far below its radius.

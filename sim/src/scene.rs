@@ -54,6 +54,7 @@ pub struct CordSpec {
 
 /// The four cameras.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct CameraRig {
     /// Wrist camera at 45 degrees.

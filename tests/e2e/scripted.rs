@@ -66,3 +66,23 @@ fn scripted_episodes_replay_exactly() {
         episode("two_clips_b.toml", 4)
     );
 }
+
+#[test]
+fn render_writes_the_four_camera_views() {
+    let dir = tempfile::tempdir().expect("temp");
+    let task = root().join("configs/tasks/three_clips_a.toml");
+    let out = tether(&[
+        "render",
+        task.to_str().expect("utf8"),
+        "--seed",
+        "2",
+        "--out",
+        dir.path().to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    for name in ["wrist45", "wrist225", "top", "side"] {
+        let bytes = std::fs::read(dir.path().join(format!("{name}.png")))
+            .unwrap_or_else(|e| panic!("{name}.png: {e}"));
+        assert_eq!(&bytes[1..4], b"PNG", "{name}.png is a PNG");
+    }
+}
