@@ -231,6 +231,8 @@ fn sample(clips: usize, seed: u64, ood: bool) -> anyhow::Result<ExitCode> {
         (1..=4).contains(&clips),
         "--clips {clips}: the layout has room for 1 to 4 clips"
     );
+    // Editors that read taplo's directive validate the file against the committed schema.
+    println!("#:schema ../task.schema.json");
     print!(
         "{}",
         toml::to_string(&tether_runtime::task::sample_task(clips, seed, ood))?
