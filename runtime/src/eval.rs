@@ -83,6 +83,7 @@ pub fn run_trial(
         &config,
         seed,
         &mut backend,
+        &crate::scheduler::Hooks::default(),
     )?)
 }
 

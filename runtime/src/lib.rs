@@ -5,6 +5,7 @@
 
 pub mod backend;
 pub mod eval;
+pub mod record;
 pub mod registry;
 pub mod safety;
 pub mod scheduler;

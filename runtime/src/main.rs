@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use tether_runtime::backend::SimBackend;
 use tether_runtime::registry::Registry;
-use tether_runtime::scheduler::run_episode;
+use tether_runtime::scheduler::{run_episode, Hooks};
 use tether_runtime::task::Task;
 
 /// Multi-stage manipulation from scripted and learned skills.
@@ -46,6 +46,12 @@ enum Command {
         /// Print the episode record as one JSON line instead of a summary.
         #[arg(long)]
         json: bool,
+        /// Record the episode (decisions, ticks, outcome) as JSON lines into this directory.
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Put every decision to the operator at the terminal (accept, override, stop).
+        #[arg(long)]
+        operator: bool,
     },
     /// Runs seeded trials of tasks with selectors; prints a success table and writes
     /// summary.csv, trials.csv (and .json) to --out.
@@ -128,7 +134,17 @@ fn main() -> ExitCode {
             selector,
             seed,
             json,
-        } => run(&cli.plugin_dir, task, selector.as_deref(), *seed, *json),
+            record,
+            operator,
+        } => run(
+            &cli.plugin_dir,
+            task,
+            selector.as_deref(),
+            *seed,
+            *json,
+            record.as_deref(),
+            *operator,
+        ),
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
         Command::Render { task, seed, out } => render(task, *seed, out),
         Command::Schema => {
@@ -260,12 +276,15 @@ fn check(path: &std::path::Path) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+#[allow(clippy::too_many_arguments)] // one per command-line option
 fn run(
     dirs: &[PathBuf],
     path: &std::path::Path,
     selector: Option<&str>,
     seed: u64,
     json: bool,
+    record: Option<&std::path::Path>,
+    operator: bool,
 ) -> anyhow::Result<ExitCode> {
     let task = Task::load(path)?;
     let registry = Registry::discover(dirs);
@@ -282,7 +301,21 @@ fn run(
             task.file.selector.config.clone(),
         ),
     };
-    let result = run_episode(&registry, &task, &name, &config, seed, &mut backend)?;
+    let recorder = record
+        .map(tether_runtime::record::Recorder::start)
+        .transpose()?;
+    let op = operator.then(tether_runtime::record::terminal_operator);
+    let hooks = Hooks {
+        record: recorder.as_ref().map(|r| r.sender()),
+        operator: op.as_ref().map(|(link, _)| link),
+    };
+    let result = run_episode(&registry, &task, &name, &config, seed, &mut backend, &hooks)?;
+    drop(hooks);
+    if let Some(r) = recorder {
+        for f in r.finish().map_err(anyhow::Error::msg)? {
+            eprintln!("recorded {}", f.display());
+        }
+    }
     if json {
         println!("{}", serde_json::to_string(&result)?);
     } else {

@@ -7,9 +7,21 @@ use serde::Serialize;
 use tether_skill_api::host::{PrimitiveHandle, SelectorHandle};
 use tether_skill_api::{Decision, GripperCommand, SkillError, Status, TaskInfo};
 
+use crossbeam_channel::Sender;
+
 use crate::backend::Backend;
+use crate::record::{Event, OperatorLink, Proposal, Verdict};
 use crate::registry::Registry;
 use crate::task::Task;
+
+/// Optional companions of an episode: the recorder's channel and the operator's.
+#[derive(Default)]
+pub struct Hooks<'a> {
+    /// Events go to the recorder here.
+    pub record: Option<Sender<Event>>,
+    /// Each decision is put to this operator, who may accept, override or stop it.
+    pub operator: Option<&'a OperatorLink>,
+}
 
 /// Most primitives remembered per clip (the paper's history length).
 pub const HISTORY_LEN: usize = 6;
@@ -86,7 +98,14 @@ pub fn run_episode(
     selector_config: &toml::Table,
     seed: u64,
     backend: &mut dyn Backend,
+    hooks: &Hooks<'_>,
 ) -> Result<EpisodeResult, RunError> {
+    let emit = |ev: Event| {
+        if let Some(tx) = &hooks.record {
+            // The recorder going away must never stop the arm's owner.
+            let _ = tx.send(ev);
+        }
+    };
     let span = tracing::info_span!("episode", task = %task.name, selector = selector_name, seed);
     let _e = span.enter();
     let entry = registry
@@ -102,6 +121,12 @@ pub fn run_episode(
                 error,
             })?;
     let clip_count = backend.clip_count();
+    emit(Event::Start {
+        task: task.name.clone(),
+        selector: selector_name.to_string(),
+        seed,
+        clips: clip_count,
+    });
     let info = TaskInfo {
         name: task.name.as_str().into(),
         clips: (0..clip_count)
@@ -141,7 +166,7 @@ pub fn run_episode(
                     return End::Failed("plugin_error", format!("selector {selector_name}: {e}"))
                 }
             };
-            let name = match decision {
+            let proposed = match decision {
                 Decision::Finish => return End::Finished,
                 Decision::Act(twist, grip) => {
                     if let Err(e) = backend
@@ -161,6 +186,38 @@ pub fn run_episode(
                 }
                 Decision::Run(name) => name,
             };
+            let (name, by) = match hooks.operator {
+                None => (proposed.clone(), "selector"),
+                Some(op) => {
+                    let p = Proposal {
+                        clip,
+                        history: history.clone(),
+                        proposed: proposed.clone(),
+                    };
+                    match op
+                        .proposals
+                        .send(p)
+                        .ok()
+                        .and_then(|_| op.verdicts.recv().ok())
+                    {
+                        None | Some(Verdict::Accept) => (proposed.clone(), "selector"),
+                        Some(Verdict::Override(n)) => (n, "operator"),
+                        Some(Verdict::Stop) => {
+                            return End::Failed(
+                                "operator_stop",
+                                "the operator stopped the episode".into(),
+                            )
+                        }
+                    }
+                }
+            };
+            emit(Event::Decision {
+                clip,
+                history: history.clone(),
+                proposed,
+                chosen: name.clone(),
+                by,
+            });
             if !registry.primitives.contains_key(&name) {
                 return End::Failed(
                     "unknown_primitive",
@@ -188,11 +245,23 @@ pub fn run_episode(
             }
             let prim = primitives.get_mut(&name).expect("inserted above");
             let _p = tracing::info_span!("primitive", name = %name).entered();
-            let (ticks, outcome) = run_primitive(prim, &name, budgets.ticks_per_primitive, backend);
+            let (ticks, outcome) = run_primitive(
+                prim,
+                &name,
+                budgets.ticks_per_primitive,
+                backend,
+                hooks.record.as_ref(),
+            );
             drop(_p);
             let ok = outcome == "succeeded";
             let error = outcome.starts_with("error");
             runs.push(PrimitiveRun {
+                name: name.clone(),
+                clip,
+                ticks,
+                outcome: outcome.clone(),
+            });
+            emit(Event::Primitive {
                 name: name.clone(),
                 clip,
                 ticks,
@@ -275,6 +344,9 @@ pub fn run_episode(
         state_digest: backend.state_digest(),
     };
     tracing::info!(success = result.success, failure = ?result.failure_class, "episode done");
+    emit(Event::End {
+        result: result.clone(),
+    });
     Ok(result)
 }
 
@@ -285,6 +357,7 @@ fn run_primitive(
     name: &str,
     tick_budget: u32,
     backend: &mut dyn Backend,
+    record: Option<&Sender<Event>>,
 ) -> (u32, String) {
     if let Err(e) = prim.start(&mut *backend) {
         backend.stop_arm();
@@ -292,7 +365,17 @@ fn run_primitive(
     }
     for tick in 0..tick_budget {
         let _t = tracing::trace_span!("tick", n = tick).entered();
-        match prim.tick(&mut *backend) {
+        let status = prim.tick(&mut *backend);
+        if let Some(tx) = record {
+            let p = backend.tcp_pose();
+            let tcp = [p.position[0], p.position[1], p.position[2], p.yaw()];
+            let _ = tx.send(Event::Tick {
+                primitive: name.to_string(),
+                tick,
+                tcp,
+            });
+        }
+        match status {
             Ok(Status::Running) => continue,
             Ok(Status::Succeeded) => return (tick + 1, "succeeded".into()),
             Ok(Status::Failed(why)) => return (tick + 1, format!("failed: {why}")),

@@ -107,6 +107,18 @@ pub struct PrimitiveHandle {
 }
 
 impl PrimitiveHandle {
+    /// A handle over a primitive compiled into the host itself: every call takes the same
+    /// ABI path (trait object, panic guard, lent hardware) as one from a plugin library.
+    pub fn in_process<P: crate::Primitive>(primitive: P) -> Self {
+        use crate::abi::PrimitiveAbi_TO;
+        Self {
+            inner: PrimitiveAbi_TO::from_value(
+                crate::plugin::GuardedPrimitive(primitive),
+                TD_Opaque,
+            ),
+        }
+    }
+
     /// Calls the primitive's `start`.
     pub fn start(&mut self, hw: &mut dyn HostHardware) -> Result<(), SkillError> {
         lend(hw, |h| self.inner.start(h).into_result())

@@ -3,4 +3,5 @@
 mod common;
 mod episodes;
 mod plugins;
+mod record;
 mod scripted;
