@@ -164,12 +164,28 @@ fn main() {
         / batch as f64;
     let direct = median(21, || (0..batch).for_each(|_| direct_tick(&mut s, &mut hw))).as_secs_f64()
         / batch as f64;
-    let mut sim = sim_hw();
+    // Two identical simulations fed identical twists, ticked in alternation so that machine
+    // noise hits both alike.
+    let (mut sim_a, mut sim_b) = (sim_hw(), sim_hw());
     let mut handle_sim = PrimitiveHandle::in_process(Wave { tick: 0 });
-    let abi_sim = median(41, || abi_tick(&mut handle_sim, &mut sim)).as_secs_f64();
-    let mut sim2 = sim_hw();
-    let direct_sim = median(41, || direct_tick(&mut s, &mut sim2)).as_secs_f64();
-    black_box(sim.elapsed() + sim2.elapsed());
+    let mut state_b = 0u64;
+    let (mut ta, mut tb) = (Vec::new(), Vec::new());
+    for _ in 0..41 {
+        let t = Instant::now();
+        abi_tick(&mut handle_sim, &mut sim_a);
+        ta.push(t.elapsed());
+        let t = Instant::now();
+        direct_tick(&mut state_b, &mut sim_b);
+        tb.push(t.elapsed());
+    }
+    ta.sort();
+    tb.sort();
+    let (abi_sim, direct_sim) = (ta[20].as_secs_f64(), tb[20].as_secs_f64());
+    assert_eq!(
+        sim_a.state_digest(),
+        sim_b.state_digest(),
+        "both paths must do the same work"
+    );
     println!("\n== scheduler overhead per control tick (this run) ==");
     println!("null backend:      through the ABI {:.3} us, direct {:.3} us, overhead {:.3} us, ratio {:.2}", abi * 1e6, direct * 1e6, (abi - direct) * 1e6, abi / direct);
     println!(
