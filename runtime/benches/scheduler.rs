@@ -14,8 +14,8 @@ use tether_runtime::safety::{check_twist, gripper_to_base};
 use tether_runtime::task::{Limits, Task, Workspace};
 use tether_skill_api::host::{HostHardware, PrimitiveHandle};
 use tether_skill_api::{
-    CameraCalibration, ClipEstimate, GripperCommand, Hardware, Image, Pose, Primitive, SkillError,
-    Status, Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Hardware, Image, Pose, Primitive,
+    SkillError, Status, Twist4,
 };
 
 /// The benchmark primitive's logic: a small periodic twist, as a learned policy would send.
@@ -90,7 +90,7 @@ impl HostHardware for NullHardware {
     fn random_unit(&mut self) -> f64 {
         0.5
     }
-    fn features(&self, _: &str) -> Option<Vec<f32>> {
+    fn features(&self, _: &str, _: Option<u64>) -> Option<Features> {
         None
     }
     fn log(&self, _: &str) {}

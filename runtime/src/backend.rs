@@ -7,9 +7,10 @@ use rand_distr::{Distribution, Normal};
 use tether_sim::{CameraId, Pose4, Sim, Twist4 as SimTwist};
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{
-    CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, Twist4,
 };
 
+use crate::blackboard::Blackboard;
 use crate::safety::{check_target, check_twist, gripper_to_base};
 use crate::task::Task;
 
@@ -47,6 +48,8 @@ pub struct SimBackend {
     frames: [u64; 4],
     /// Commands the safety layer refused or changed, for the episode record.
     pub safety_events: Vec<String>,
+    /// Encoder features plugins may read.
+    pub blackboard: Blackboard,
 }
 
 impl SimBackend {
@@ -78,6 +81,7 @@ impl SimBackend {
             rng,
             frames: [0; 4],
             safety_events: Vec::new(),
+            blackboard: Blackboard::default(),
         }
     }
 
@@ -243,8 +247,9 @@ impl HostHardware for SimBackend {
         self.rng.gen::<f64>()
     }
 
-    fn features(&self, _camera: &str) -> Option<Vec<f32>> {
-        None // the encoder service arrives with the learned policies (issue #4)
+    fn features(&self, camera: &str, frame_id: Option<u64>) -> Option<Features> {
+        // Empty until the encoder service publishes (issue #4).
+        self.blackboard.get(camera, frame_id)
     }
 
     fn log(&self, message: &str) {

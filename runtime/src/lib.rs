@@ -4,6 +4,7 @@
 //! hardware backend (the simulator by default), and evaluates selectors.
 
 pub mod backend;
+pub mod blackboard;
 pub mod eval;
 pub mod record;
 pub mod registry;

@@ -8,7 +8,8 @@ use abi_stable::std_types::{RBox, ROption, RResult, RSlice, RStr, RString, RVec}
 use abi_stable::{declare_root_module_statics, sabi_trait, StableAbi};
 
 use crate::types::{
-    CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, TaskInfo,
+    Twist4,
 };
 
 /// The host's side of the hardware, implemented by the runtime over a backend.
@@ -26,7 +27,7 @@ pub trait HardwareAbi {
     fn clip_count(&self) -> u32;
     fn privileged_clip_pose(&self, index: u32) -> RResult<ClipEstimate, SkillError>;
     fn random_unit(&mut self) -> f64;
-    fn features(&self, camera: RStr<'_>) -> ROption<RVec<f32>>;
+    fn features(&self, camera: RStr<'_>, frame_id: ROption<u64>) -> ROption<Features>;
     #[sabi(last_prefix_field)]
     fn log(&self, message: RStr<'_>);
 }

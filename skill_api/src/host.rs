@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use abi_stable::library::{lib_header_from_path, LibraryError, RootModule};
 use abi_stable::sabi_trait::TD_Opaque;
-use abi_stable::std_types::{ROption, RResult, RStr, RString, RVec};
+use abi_stable::std_types::{ROption, RResult, RStr, RString};
 
 use crate::abi::{
     DecisionAbi, HardwareAbi, HardwareAbi_TO, HardwareMut, PrimitiveBox, PrimitiveFactory,
@@ -13,7 +13,8 @@ use crate::abi::{
 };
 use crate::plugin::{Decision, Status};
 use crate::types::{
-    CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError, TaskInfo, Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, TaskInfo,
+    Twist4,
 };
 use crate::{ABI_VERSION, ROOT_MODULE_NAME};
 
@@ -43,8 +44,8 @@ pub trait HostHardware {
     fn privileged_clip_pose(&self, index: usize) -> Result<ClipEstimate, SkillError>;
     /// Seeded uniform random number in [0, 1).
     fn random_unit(&mut self) -> f64;
-    /// Latest encoder features of a camera.
-    fn features(&self, camera: &str) -> Option<Vec<f32>>;
+    /// Encoder features of a camera from the blackboard: the latest, or those of one frame.
+    fn features(&self, camera: &str, frame_id: Option<u64>) -> Option<Features>;
     /// A log line from the plugin.
     fn log(&self, message: &str);
 }
@@ -88,8 +89,10 @@ impl HardwareAbi for Lent<'_> {
     fn random_unit(&mut self) -> f64 {
         self.0.random_unit()
     }
-    fn features(&self, camera: RStr<'_>) -> ROption<RVec<f32>> {
-        self.0.features(camera.as_str()).map(RVec::from).into()
+    fn features(&self, camera: RStr<'_>, frame_id: ROption<u64>) -> ROption<Features> {
+        self.0
+            .features(camera.as_str(), frame_id.into_option())
+            .into()
     }
     fn log(&self, message: RStr<'_>) {
         self.0.log(message.as_str())

@@ -87,8 +87,8 @@ pub mod types;
 
 pub use plugin::{Decision, Hardware, Primitive, Selector, SelectorView, Status};
 pub use types::{
-    CameraCalibration, ClipEstimate, ErrorKind, GripperCommand, Image, Pose, SkillError, TaskInfo,
-    Twist4,
+    CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,
+    TaskInfo, Twist4,
 };
 
 /// The semver version of this ABI. Loading refuses a plugin built against an incompatible one.

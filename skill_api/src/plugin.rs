@@ -3,15 +3,15 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use abi_stable::std_types::{RErr, ROk, RResult, RStr, RString};
+use abi_stable::std_types::{RErr, ROk, ROption, RResult, RStr, RString};
 
 use crate::abi::{
     DecisionAbi, DecisionAbi_NE, HardwareMut, PrimitiveAbi, SelectorAbi, SelectorViewAbi,
     TickStatusAbi, TickStatusAbi_NE,
 };
 use crate::types::{
-    CameraCalibration, ClipEstimate, ErrorKind, GripperCommand, Image, Pose, SkillError, TaskInfo,
-    Twist4,
+    CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,
+    TaskInfo, Twist4,
 };
 
 /// The state of a primitive after a tick.
@@ -150,12 +150,17 @@ impl<'a> Hardware<'a> {
         let u2 = self.random_unit();
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
-    /// The latest encoder features of `camera` on the blackboard, if any.
-    pub fn features(&self, camera: &str) -> Option<Vec<f32>> {
+    /// The latest encoder features of `camera` on the host's blackboard, if any.
+    pub fn features(&self, camera: &str) -> Option<Features> {
         self.inner
-            .features(RStr::from_str(camera))
+            .features(RStr::from_str(camera), ROption::RNone)
             .into_option()
-            .map(|v| v.into_vec())
+    }
+    /// The encoder features of frame `frame_id` of `camera`, if still on the blackboard.
+    pub fn features_at(&self, camera: &str, frame_id: u64) -> Option<Features> {
+        self.inner
+            .features(RStr::from_str(camera), ROption::RSome(frame_id))
+            .into_option()
     }
     /// Writes a message to the host's log, attributed to the running plugin.
     pub fn log(&self, message: &str) {

@@ -102,6 +102,18 @@ pub struct Image {
     pub frame_id: u64,
 }
 
+/// Encoder features of one camera frame, as published on the host's blackboard.
+#[repr(C)]
+#[derive(StableAbi, Clone, Debug, PartialEq)]
+pub struct Features {
+    /// Camera name.
+    pub camera: RString,
+    /// Frame counter of the image they were computed from.
+    pub frame_id: u64,
+    /// The feature vector.
+    pub data: RVec<f32>,
+}
+
 /// Pinhole calibration of a camera: intrinsics (pixels) and the camera pose in the base frame
 /// (OpenCV axes: x right, y down, z forward).
 #[repr(C)]
