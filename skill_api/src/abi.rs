@@ -9,7 +9,7 @@ use abi_stable::{declare_root_module_statics, sabi_trait, StableAbi};
 
 use crate::types::{
     CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, TaskInfo,
-    Twist4,
+    Tensor, Twist4,
 };
 
 /// The host's side of the hardware, implemented by the runtime over a backend.
@@ -30,6 +30,14 @@ pub trait HardwareAbi {
     fn features(&self, camera: RStr<'_>, frame_id: ROption<u64>) -> ROption<Features>;
     #[sabi(last_prefix_field)]
     fn log(&self, message: RStr<'_>);
+    // Added in ABI 0.1.1, after the prefix: a 0.1.0 host's vtable lacks it, and abi_stable then
+    // falls back to this default body.
+    fn infer(&mut self, model: RStr<'_>, inputs: RVec<Tensor>) -> RResult<RVec<Tensor>, SkillError> {
+        let _ = inputs;
+        RResult::RErr(SkillError::unavailable(format!(
+            "this host is older than skill ABI 0.1.1 and cannot run models (asked for {model})"
+        )))
+    }
 }
 
 /// A hardware context lent to a plugin for one call.

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use abi_stable::library::{lib_header_from_path, LibraryError, RootModule};
 use abi_stable::sabi_trait::TD_Opaque;
-use abi_stable::std_types::{ROption, RResult, RStr, RString};
+use abi_stable::std_types::{ROption, RResult, RStr, RString, RVec};
 
 use crate::abi::{
     DecisionAbi, HardwareAbi, HardwareAbi_TO, HardwareMut, PrimitiveBox, PrimitiveFactory,
@@ -14,7 +14,7 @@ use crate::abi::{
 use crate::plugin::{Decision, Status};
 use crate::types::{
     CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, TaskInfo,
-    Twist4,
+    Tensor, Twist4,
 };
 use crate::{ABI_VERSION, ROOT_MODULE_NAME};
 
@@ -48,6 +48,12 @@ pub trait HostHardware {
     fn features(&self, camera: &str, frame_id: Option<u64>) -> Option<Features>;
     /// A log line from the plugin.
     fn log(&self, message: &str);
+    /// Runs the host's model `model` on `inputs`; hosts without models refuse.
+    fn infer(&mut self, model: &str, _inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        Err(SkillError::unavailable(format!(
+            "this host has no models loaded (asked for {model:?}); pass --models DIR"
+        )))
+    }
 }
 
 struct Lent<'a>(&'a mut dyn HostHardware);
@@ -96,6 +102,12 @@ impl HardwareAbi for Lent<'_> {
     }
     fn log(&self, message: RStr<'_>) {
         self.0.log(message.as_str())
+    }
+    fn infer(&mut self, model: RStr<'_>, inputs: RVec<Tensor>) -> RResult<RVec<Tensor>, SkillError> {
+        self.0
+            .infer(model.as_str(), inputs.into_vec())
+            .map(RVec::from)
+            .into()
     }
 }
 

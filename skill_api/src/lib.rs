@@ -88,7 +88,7 @@ pub mod types;
 pub use plugin::{Decision, Hardware, Primitive, Selector, SelectorView, Status};
 pub use types::{
     CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,
-    TaskInfo, Twist4,
+    TaskInfo, Tensor, Twist4,
 };
 
 /// The semver version of this ABI. Loading refuses a plugin built against an incompatible one.
@@ -97,7 +97,7 @@ pub use types::{
 /// it to build a plugin "from the future". Never set it otherwise.
 pub const ABI_VERSION: &str = match option_env!("TETHER_SKILL_API_TEST_ABI_VERSION") {
     Some(v) => v,
-    None => "0.1.0",
+    None => "0.1.1",
 };
 
 /// The name of the root module every tether plugin exports.

@@ -11,7 +11,7 @@ use crate::abi::{
 };
 use crate::types::{
     CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,
-    TaskInfo, Twist4,
+    TaskInfo, Tensor, Twist4,
 };
 
 /// The state of a primitive after a tick.
@@ -161,6 +161,14 @@ impl<'a> Hardware<'a> {
         self.inner
             .features(RStr::from_str(camera), ROption::RSome(frame_id))
             .into_option()
+    }
+    /// Runs the host's model `model` (a manifest name, e.g. `route_head`) on `inputs` and
+    /// returns its outputs. Models run in the host, so plugins need no ONNX Runtime of their own.
+    pub fn infer(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        self.inner
+            .infer(RStr::from_str(model), inputs.into())
+            .into_result()
+            .map(|v| v.into_vec())
     }
     /// Writes a message to the host's log, attributed to the running plugin.
     pub fn log(&self, message: &str) {

@@ -114,6 +114,29 @@ pub struct Features {
     pub data: RVec<f32>,
 }
 
+/// A named float tensor passed to and returned by the host's model runner (`Hardware::infer`).
+#[repr(C)]
+#[derive(StableAbi, Clone, Debug, PartialEq)]
+pub struct Tensor {
+    /// The graph input or output name.
+    pub name: RString,
+    /// Dimensions, outermost first.
+    pub shape: RVec<i64>,
+    /// Row-major values.
+    pub data: RVec<f32>,
+}
+
+impl Tensor {
+    /// A tensor named `name` with `shape` over `data`.
+    pub fn new(name: &str, shape: &[i64], data: Vec<f32>) -> Self {
+        Self {
+            name: name.into(),
+            shape: shape.to_vec().into(),
+            data: data.into(),
+        }
+    }
+}
+
 /// Pinhole calibration of a camera: intrinsics (pixels) and the camera pose in the base frame
 /// (OpenCV axes: x right, y down, z forward).
 #[repr(C)]

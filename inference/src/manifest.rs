@@ -1,0 +1,221 @@
+//! The model manifest: a TOML file next to each `.onnx` graph saying what the graph expects,
+//! how its images are normalised, which cameras it reads and where it came from.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::InferenceError;
+
+/// What kind of graph a manifest describes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// Images to features (the blackboard's producer).
+    Encoder,
+    /// Wrist features and z to a tanh-Gaussian over the 4-D twist.
+    RouteHead,
+    /// Features and primitive history to primitive logits.
+    SelectorHead,
+    /// End-to-end images to twist and gripper.
+    FlatBc,
+}
+
+/// Identity and provenance of a model.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelInfo {
+    /// Name plugins ask for (`route_head`, `encoder`).
+    pub name: String,
+    /// What the graph does.
+    pub kind: ModelKind,
+    /// The `.onnx` file, relative to the manifest.
+    pub file: String,
+    /// Version of the model (bumped at each export of a new training run).
+    pub version: u32,
+    /// The dataset it was trained on.
+    #[serde(default)]
+    pub dataset: String,
+    /// The command that trained it.
+    #[serde(default)]
+    pub trained_with: String,
+}
+
+/// One graph input or output.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TensorSpec {
+    /// The graph's name for it.
+    pub name: String,
+    /// Dimensions; -1 for a free one (the batch).
+    pub shape: Vec<i64>,
+}
+
+/// How an encoder's images are prepared: RGB8 HWC to float NCHW.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImageSpec {
+    /// Cameras whose frames this encoder encodes, in batch order.
+    pub cameras: Vec<String>,
+    /// Input height (pixels).
+    pub height: u32,
+    /// Input width (pixels).
+    pub width: u32,
+    /// Multiplier of the 0-255 bytes (1/255 in the paper's code).
+    pub scale: f32,
+    /// Per-channel mean subtracted after scaling.
+    #[serde(default)]
+    pub mean: [f32; 3],
+    /// Per-channel divisor after the mean.
+    #[serde(default = "ones")]
+    pub std: [f32; 3],
+}
+
+fn ones() -> [f32; 3] {
+    [1.0; 3]
+}
+
+/// What a policy head reads and how its actions scale back to physical units.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeadSpec {
+    /// The encoder whose features it reads.
+    pub encoder: String,
+    /// Cameras whose features it reads, in the order of its feature inputs.
+    pub cameras: Vec<String>,
+    /// Physical units of one normalised action unit (m/s for vx, vy, vz; rad/s for wz).
+    #[serde(default)]
+    pub action_scale: Vec<f64>,
+}
+
+/// A model manifest, as read from `<name>.toml`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Identity and provenance.
+    pub model: ModelInfo,
+    /// Graph inputs.
+    pub inputs: Vec<TensorSpec>,
+    /// Graph outputs.
+    pub outputs: Vec<TensorSpec>,
+    /// Image preparation (encoders).
+    #[serde(default)]
+    pub image: Option<ImageSpec>,
+    /// Inputs and action scale (heads).
+    #[serde(default)]
+    pub head: Option<HeadSpec>,
+}
+
+impl Manifest {
+    /// Reads and checks the manifest at `path`.
+    pub fn load(path: &Path) -> Result<Self, InferenceError> {
+        let err = |reason: String| InferenceError::Manifest {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let m: Manifest = toml::from_str(&text).map_err(|e| {
+            let at = e
+                .span()
+                .map(|s| {
+                    let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
+                    format!("line {line}: ")
+                })
+                .unwrap_or_default();
+            err(format!("{at}{}", e.message()))
+        })?;
+        m.check().map_err(err)?;
+        Ok(m)
+    }
+
+    /// The `.onnx` file of the manifest at `manifest_path`.
+    pub fn model_path(&self, manifest_path: &Path) -> PathBuf {
+        manifest_path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&self.model.file)
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if self.inputs.is_empty() || self.outputs.is_empty() {
+            return Err("a model needs at least one input and one output".into());
+        }
+        match self.model.kind {
+            ModelKind::Encoder => {
+                let im = self
+                    .image
+                    .as_ref()
+                    .ok_or("an encoder needs an [image] table (cameras, height, width, scale)")?;
+                if im.cameras.is_empty() {
+                    return Err("[image] cameras is empty".into());
+                }
+                if self.inputs.len() != 1 || self.inputs[0].shape.len() != 4 {
+                    return Err("an encoder takes one NCHW image input".into());
+                }
+            }
+            ModelKind::RouteHead | ModelKind::SelectorHead | ModelKind::FlatBc => {
+                self.head
+                    .as_ref()
+                    .ok_or("a head needs a [head] table (encoder, cameras)")?;
+            }
+        }
+        if self.model.kind == ModelKind::RouteHead {
+            let h = self.head.as_ref().ok_or("missing [head]")?;
+            if h.action_scale.len() != 4 {
+                return Err(format!(
+                    "[head] action_scale has {} entries; a route head needs 4 (vx, vy, vz, wz)",
+                    h.action_scale.len()
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD: &str = r#"
+[model]
+name = "route_head"
+kind = "route_head"
+file = "route_head.onnx"
+version = 1
+
+[[inputs]]
+name = "z"
+shape = [-1, 1]
+
+[[outputs]]
+name = "mean"
+shape = [-1, 4]
+
+[head]
+encoder = "encoder"
+cameras = ["wrist45", "wrist225"]
+action_scale = [0.05, 0.05, 0.05, 0.5]
+"#;
+
+    #[test]
+    fn reads_a_head_manifest() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("route_head.toml");
+        std::fs::write(&p, HEAD).expect("write");
+        let m = Manifest::load(&p).expect("valid");
+        assert_eq!(m.model.kind, ModelKind::RouteHead);
+        assert_eq!(m.model_path(&p), dir.path().join("route_head.onnx"));
+    }
+
+    #[test]
+    fn errors_name_the_file_and_line() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("bad.toml");
+        std::fs::write(&p, HEAD.replace("version = 1", "version = \"one\"")).expect("write");
+        let e = Manifest::load(&p).expect_err("bad version").to_string();
+        assert!(e.contains("bad.toml") && e.contains("line 6"), "{e}");
+        std::fs::write(&p, HEAD.replace("action_scale = [0.05, 0.05, 0.05, 0.5]", "action_scale = [1.0]")).expect("write");
+        let e = Manifest::load(&p).expect_err("short scale").to_string();
+        assert!(e.contains("needs 4"), "{e}");
+    }
+}

@@ -1,0 +1,66 @@
+"""`python -m tether_train route --data DIR --out DIR [--config paper|cpu]` and friends."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from .config import CONFIGS
+from .data import DatasetError
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tether_train", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("route", help="train the route policy (behaviour cloning) and export ONNX")
+    r.add_argument("--data", required=True, type=Path, help="dataset written by `tether collect route`")
+    r.add_argument("--out", required=True, type=Path, help="directory for the models and the report")
+    r.add_argument("--config", default="cpu", choices=sorted(CONFIGS), help="hyper-parameters (default: cpu)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--steps", type=int, help="override the config's number of steps")
+    r.add_argument("--threads", type=int, help="torch intra-op threads")
+    r.add_argument("--max-episodes", type=int, help="use only the first N episodes")
+    r.add_argument("--no-augment", action="store_true", help="ablation: no RandAugment")
+    r.add_argument("--side-camera", action="store_true", help="ablation: the side camera instead of the wrist cameras")
+    r.add_argument("--no-recovery", action="store_true", help="ablation: drop the recovery demonstrations")
+    f = sub.add_parser("parity-fixture", help="export a random model plus inputs and PyTorch outputs (for the host's parity test)")
+    f.add_argument("--out", required=True, type=Path)
+    f.add_argument("--config", default="tiny", choices=sorted(CONFIGS))
+    f.add_argument("--seed", type=int, default=0)
+    b = sub.add_parser("bench", help="encoder latency in PyTorch eager (the host's bench compares ort)")
+    b.add_argument("--config", default="paper", choices=sorted(CONFIGS))
+    b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--iters", type=int, default=50)
+    b.add_argument("--batch", type=int, default=1)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    try:
+        if args.cmd == "route":
+            from .train_route import train_route
+
+            cfg = CONFIGS[args.config].with_overrides(steps=args.steps)
+            if args.no_augment:
+                cfg = cfg.with_overrides(augment=False)
+            if args.side_camera:
+                cfg = cfg.with_overrides(cameras=("side",))
+            if args.no_recovery:
+                cfg = cfg.with_overrides(recovery=False)
+            train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes)
+        elif args.cmd == "parity-fixture":
+            from .parity import write_fixture
+
+            write_fixture(args.out, CONFIGS[args.config], args.seed)
+        elif args.cmd == "bench":
+            from .parity import bench_encoder
+
+            bench_encoder(CONFIGS[args.config], args.threads, args.iters, args.batch)
+    except DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

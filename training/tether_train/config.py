@@ -1,0 +1,51 @@
+"""Training configurations: `paper` (the paper's appendix table) and `cpu` (two cores, < 1 h)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """Everything that decides a route-policy training run."""
+
+    name: str
+    # Encoder: ResNet18 layout (2-2-2-2 basic blocks) with GroupNorm; `width` is the stem's
+    # channels (64 in ResNet18), so features are 8 * width wide.
+    width: int
+    groups: int
+    z_dim: int = 128  # z through a linear layer to 128 (issue #4; the authors' code uses 64)
+    hidden: int = 256
+    # Optimiser: Adam with decoupled weight decay, cosine decay to zero.
+    lr: float = 3e-4
+    weight_decay: float = 0.05
+    betas: tuple[float, float] = (0.9, 0.99)
+    batch: int = 512
+    steps: int = 20_000
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+    augment: bool = True
+    randaugment_ops: int = 2
+    randaugment_magnitude: int = 9
+    cameras: tuple[str, ...] = ("wrist45", "wrist225")
+    recovery: bool = True
+    eval_every: int = 200
+
+    def with_overrides(self, **kw) -> "RouteConfig":
+        """A copy with the given fields changed (None values ignored)."""
+        return dataclasses.replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+
+# The paper's appendix: Adam, lr 3e-4, weight decay 0.05, betas 0.9/0.99, batch 512, cosine
+# decay; ResNet18 with GroupNorm(32). Steps (not in the paper) from the authors' code: 20k.
+PAPER = RouteConfig(name="paper", width=64, groups=32)
+
+# Two cores, under an hour: the same architecture at a quarter of the width (features 128-d,
+# about 1/16 of the multiply-adds), smaller batches, fewer steps, a higher learning rate.
+CPU = RouteConfig(name="cpu", width=16, groups=8, lr=1e-3, batch=64, steps=3000, weight_decay=0.05)
+
+# Seconds, for tests: tiny everything.
+TINY = RouteConfig(name="tiny", width=4, groups=2, hidden=16, z_dim=8, lr=1e-3, batch=8, steps=4, eval_every=2)
+
+CONFIGS = {c.name: c for c in (PAPER, CPU, TINY)}

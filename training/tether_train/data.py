@@ -1,0 +1,135 @@
+"""Reading a tether dataset (LeRobot v3 layout, written by `tether collect`) with pyarrow."""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+from PIL import Image
+
+# Default physical size of one normalised action unit (m/s, m/s, m/s, rad/s), used when a
+# dataset does not say.
+DEFAULT_ACTION_SCALE = (0.05, 0.05, 0.05, 0.5)
+
+
+class DatasetError(Exception):
+    """A dataset that cannot be used, with the file at fault in the message."""
+
+
+@dataclass
+class RouteData:
+    """Route demonstrations in memory: one row per step the policy learns from."""
+
+    images: dict[str, np.ndarray]  # camera -> uint8 [N, H, W, 3]
+    z: np.ndarray  # float32 [N, 1]
+    action: np.ndarray  # float32 [N, 4], physical units
+    episode: np.ndarray  # int64 [N]
+    recovery: np.ndarray  # bool [N]
+    action_scale: tuple[float, ...]
+    root: Path
+    episodes: int
+
+    def __len__(self) -> int:
+        return len(self.z)
+
+
+def read_info(root: Path) -> dict:
+    """`meta/info.json`, checked for the fields the reader relies on."""
+    path = root / "meta" / "info.json"
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing; is {root} a dataset written by `tether collect`?")
+    try:
+        info = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: not valid JSON: {e}") from e
+    for key in ("codebase_version", "features", "fps", "data_path", "total_episodes"):
+        if key not in info:
+            raise DatasetError(f"{path}: no {key!r} field")
+    return info
+
+
+def episode_files(root: Path, info: dict) -> list[tuple[int, Path]]:
+    """(episode index, data file) of every complete episode, from `meta/episodes`."""
+    ep_dir = root / "meta" / "episodes"
+    files = sorted(ep_dir.glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise DatasetError(f"{ep_dir}: no episode tables; the dataset holds no complete episode")
+    out = []
+    for f in files:
+        t = pq.read_table(f)
+        need = ["episode_index", "data/chunk_index", "data/file_index"]
+        missing = [c for c in need if c not in t.column_names]
+        if missing:
+            raise DatasetError(f"{f}: missing column(s) {', '.join(missing)}")
+        for ep, chunk, file in zip(*(t.column(c).to_pylist() for c in need)):
+            path = root / info["data_path"].format(chunk_index=chunk, file_index=file)
+            out.append((ep, path))
+    return out
+
+
+def _decode(cell, path: Path, column: str) -> np.ndarray:
+    data = cell["bytes"] if isinstance(cell, dict) else cell
+    if data is None:
+        raise DatasetError(f"{path}: column {column!r} holds an empty image")
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery: bool = True,
+               max_episodes: int | None = None) -> RouteData:
+    """Loads the steps marked for training from every complete episode under `root`.
+
+    `recovery=False` drops the recovery demonstrations (the paper's ablation)."""
+    root = Path(root)
+    info = read_info(root)
+    scale = tuple(info.get("tether", {}).get("action_scale", DEFAULT_ACTION_SCALE))
+    image_cols = [f"observation.images.{c}" for c in cameras]
+    need = image_cols + ["observation.z", "action", "train", "recovery", "episode_index"]
+    for c in need:
+        if c not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature {c!r} "
+                               f"(it has {', '.join(sorted(info['features']))})")
+    images = {c: [] for c in cameras}
+    zs, actions, eps, recs = [], [], [], []
+    files = episode_files(root, info)
+    if max_episodes is not None:
+        files = files[:max_episodes]
+    for ep, path in files:
+        if not path.is_file():
+            raise DatasetError(f"{path}: data file of episode {ep} is missing")
+        t = pq.read_table(path)
+        missing = [c for c in need if c not in t.column_names]
+        if missing:
+            raise DatasetError(f"{path}: missing column(s) {', '.join(missing)}")
+        train = np.asarray(t.column("train").to_pylist(), dtype=bool)
+        rec = np.asarray(t.column("recovery").to_pylist(), dtype=bool)
+        if not recovery:
+            train &= ~rec
+        keep = np.flatnonzero(train)
+        if len(keep) == 0:
+            continue
+        for cam, col in zip(cameras, image_cols):
+            cells = t.column(col).to_pylist()
+            images[cam].extend(_decode(cells[i], path, col) for i in keep)
+        zs.append(np.asarray(t.column("observation.z").to_pylist(), dtype=np.float32)[keep])
+        actions.append(np.asarray(t.column("action").to_pylist(), dtype=np.float32)[keep])
+        eps.append(np.asarray(t.column("episode_index").to_pylist(), dtype=np.int64)[keep])
+        recs.append(rec[keep])
+    if not zs:
+        raise DatasetError(f"{root}: no training steps (every episode filtered out)")
+    action = np.concatenate(actions)
+    if action.ndim != 2 or action.shape[1] != 4:
+        raise DatasetError(f"{root}: action must be 4-D per step, found shape {action.shape}")
+    return RouteData(
+        images={c: np.stack(v) for c, v in images.items()},
+        z=np.concatenate(zs).reshape(-1, 1),
+        action=action,
+        episode=np.concatenate(eps),
+        recovery=np.concatenate(recs),
+        action_scale=scale,
+        root=root,
+        episodes=len(files),
+    )

@@ -1,0 +1,96 @@
+"""ONNX export of trained models, each with the TOML manifest the Rust host checks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def write_manifest(path: Path, model: dict, inputs: list, outputs: list, tables: dict) -> None:
+    """Writes a manifest: [model], [[inputs]], [[outputs]] and extra tables ([image], [head])."""
+    lines = ["# Written by tether_train; read by the tether host (inference/src/manifest.rs).", "[model]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in model.items()]
+    for section, specs in (("inputs", inputs), ("outputs", outputs)):
+        for name, shape in specs:
+            lines += ["", f"[[{section}]]", f"name = {_toml_value(name)}", f"shape = {_toml_value(shape)}"]
+    for table, kv in tables.items():
+        lines += ["", f"[{table}]"] + [f"{k} = {_toml_value(v)}" for k, v in kv.items()]
+    tmp = path.with_suffix(".toml.tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
+
+
+class _HeadGraph(nn.Module):
+    """The head with one named argument per camera, for export."""
+
+    def __init__(self, head, n_cameras: int):
+        super().__init__()
+        self.head = head
+        self.n = n_cameras
+
+    def forward(self, *args):
+        return self.head(list(args[: self.n]), args[self.n])
+
+
+def _export(module: nn.Module, args: tuple, path: Path, input_names, output_names, varargs: bool = False) -> None:
+    batch = torch.export.Dim("batch", min=1, max=4096)
+    tmp = path.with_suffix(".onnx.tmp")
+    torch.onnx.export(
+        module,
+        args,
+        str(tmp),
+        input_names=list(input_names),
+        output_names=list(output_names),
+        # A `*args` forward takes its shapes as one nested tuple.
+        dynamic_shapes=(tuple({0: batch} for _ in args),) if varargs else tuple({0: batch} for _ in args),
+        dynamo=True,
+        external_data=False,
+        verbose=False,
+    )
+    tmp.replace(path)
+
+
+def export_route(policy, cfg, out: Path, image_size: tuple[int, int], action_scale, dataset: str,
+                 command: str, version: int = 1) -> list[Path]:
+    """Exports `encoder.onnx` and `route_head.onnx` with their manifests into `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    policy = policy.eval().cpu()
+    h, w = image_size
+    d = policy.encoder.out_dim
+    cams = list(cfg.cameras)
+    with torch.no_grad():
+        _export(policy.encoder, (torch.rand(2, 3, h, w),), out / "encoder.onnx", ["image"], ["features"])
+        feats = tuple(torch.randn(2, d) for _ in cams)
+        _export(_HeadGraph(policy.head, len(cams)), feats + (torch.rand(2, 1) * 0.1,),
+                out / "route_head.onnx", [f"features_{c}" for c in cams] + ["z"], ["mean", "log_std"], varargs=True)
+    provenance = {"version": version, "dataset": dataset, "trained_with": command}
+    write_manifest(
+        out / "encoder.toml",
+        {"name": "encoder", "kind": "encoder", "file": "encoder.onnx", **provenance},
+        [("image", [-1, 3, h, w])],
+        [("features", [-1, d])],
+        {"image": {"cameras": cams, "height": h, "width": w, "scale": 1.0 / 255.0,
+                   "mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0]}},
+    )
+    write_manifest(
+        out / "route_head.toml",
+        {"name": "route_head", "kind": "route_head", "file": "route_head.onnx", **provenance},
+        [(f"features_{c}", [-1, d]) for c in cams] + [("z", [-1, 1])],
+        [("mean", [-1, 4]), ("log_std", [-1, 4])],
+        {"head": {"encoder": "encoder", "cameras": cams, "action_scale": [float(s) for s in action_scale]}},
+    )
+    return [out / n for n in ("encoder.onnx", "encoder.toml", "route_head.onnx", "route_head.toml")]

@@ -1,0 +1,110 @@
+"""The networks: a ResNet18-GroupNorm image encoder and the route head (tanh-Gaussian)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+
+class BasicBlock(nn.Module):
+    """ResNet's two-convolution residual block, with GroupNorm."""
+
+    def __init__(self, cin: int, cout: int, stride: int, groups: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.norm1 = nn.GroupNorm(min(groups, cout), cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.norm2 = nn.GroupNorm(min(groups, cout), cout)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.GroupNorm(min(groups, cout), cout)
+            )
+
+    def forward(self, x):
+        y = F.relu(self.norm1(self.conv1(x)))
+        y = self.norm2(self.conv2(y))
+        return F.relu(y + (x if self.down is None else self.down(x)))
+
+
+class Encoder(nn.Module):
+    """ResNet18 (2-2-2-2 blocks) with GroupNorm, no pretrained weights; images in [0, 1],
+    NCHW; output: globally average-pooled features of 8 * width channels."""
+
+    def __init__(self, width: int = 64, groups: int = 32):
+        super().__init__()
+        w = width
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, w, 7, 2, 3, bias=False),
+            nn.GroupNorm(min(groups, w), w),
+            nn.ReLU(),
+            nn.MaxPool2d(3, 2, 1),
+        )
+        layers = []
+        cin = w
+        for i, cout in enumerate([w, 2 * w, 4 * w, 8 * w]):
+            stride = 1 if i == 0 else 2
+            layers += [BasicBlock(cin, cout, stride, groups), BasicBlock(cout, cout, 1, groups)]
+            cin = cout
+        self.layers = nn.Sequential(*layers)
+        self.out_dim = 8 * w
+
+    def forward(self, image):
+        return self.layers(self.stem(image)).mean(dim=(2, 3))
+
+
+class RouteHead(nn.Module):
+    """Features of each camera and z -> mean and log-std of a Gaussian whose tanh is the
+    normalised 4-D twist."""
+
+    def __init__(self, feat_dim: int, n_cameras: int, z_dim: int, hidden: int,
+                 log_std_min: float, log_std_max: float):
+        super().__init__()
+        self.z = nn.Linear(1, z_dim)
+        self.mlp = nn.Sequential(
+            nn.Linear(feat_dim * n_cameras + z_dim, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, 8),
+        )
+        self.log_std_min = log_std_min
+        self.log_std_max = log_std_max
+
+    def forward(self, features: list[torch.Tensor], z: torch.Tensor):
+        h = torch.cat(list(features) + [self.z(z)], dim=-1)
+        out = self.mlp(h)
+        mean, log_std = out[:, :4], out[:, 4:]
+        return mean, torch.clamp(log_std, self.log_std_min, self.log_std_max)
+
+
+class RoutePolicy(nn.Module):
+    """The encoder shared by every camera, and the head."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.cameras = list(cfg.cameras)
+        self.encoder = Encoder(cfg.width, cfg.groups)
+        self.head = RouteHead(self.encoder.out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
+                              cfg.log_std_min, cfg.log_std_max)
+
+    def forward(self, images: list[torch.Tensor], z: torch.Tensor):
+        # One encoder call for all cameras (one batch), as the host does.
+        n = z.shape[0]
+        feats = self.encoder(torch.cat(images, dim=0))
+        return self.head(list(feats.split(n, dim=0)), z)
+
+
+ACTION_EPS = 0.99  # normalised actions are clipped to +-0.99 so that atanh stays finite
+
+
+def tanh_gaussian_log_prob(mean, log_std, action):
+    """Log-density of `action` (in (-1, 1)) under tanh(Normal(mean, exp(log_std)))."""
+    a = torch.clamp(action, -ACTION_EPS, ACTION_EPS)
+    pre = torch.atanh(a)
+    std = torch.exp(log_std)
+    log_normal = -0.5 * ((pre - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)
+    return (log_normal - torch.log1p(-a * a)).sum(dim=-1)

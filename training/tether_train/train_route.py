@@ -1,0 +1,181 @@
+"""Behaviour cloning of the route primitive: maximum likelihood of the demonstrated twist."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import random
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import RouteConfig
+from .data import RouteData, load_route
+from .export import export_route
+from .models import RoutePolicy, tanh_gaussian_log_prob
+
+log = logging.getLogger("tether_train")
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class Batcher:
+    """Draws training batches (with RandAugment when on) from the in-memory dataset."""
+
+    def __init__(self, data: RouteData, idx: np.ndarray, cfg: RouteConfig, rng: np.random.Generator):
+        self.data, self.idx, self.cfg, self.rng = data, idx, cfg, rng
+        self.scale = np.asarray(data.action_scale, dtype=np.float32)
+        self.augment = None
+        if cfg.augment:
+            from torchvision.transforms import v2
+
+            self.augment = v2.RandAugment(num_ops=cfg.randaugment_ops, magnitude=cfg.randaugment_magnitude)
+
+    def images(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
+        out = []
+        for cam in self.cfg.cameras:
+            x = torch.from_numpy(self.data.images[cam][rows]).permute(0, 3, 1, 2).contiguous()  # uint8 NCHW
+            if augment and self.augment is not None:
+                # A different draw of ops per image, as RandAugment means it.
+                x = torch.stack([self.augment(im) for im in x])
+            out.append(x.float() / 255.0)
+        return out
+
+    def batch(self, rows: np.ndarray, augment: bool):
+        z = torch.from_numpy(self.data.z[rows])
+        a = torch.from_numpy(np.clip(self.data.action[rows] / self.scale, -1.0, 1.0))
+        return self.images(rows, augment), z, a
+
+    def sample(self):
+        rows = self.rng.choice(self.idx, size=min(self.cfg.batch, len(self.idx)), replace=len(self.idx) < self.cfg.batch)
+        return self.batch(rows, augment=True)
+
+
+def nll(policy, images, z, a) -> torch.Tensor:
+    mean, log_std = policy(images, z)
+    return -tanh_gaussian_log_prob(mean, log_std, a).mean()
+
+
+def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> dict:
+    """Validation NLL and the mean absolute error of the deterministic action tanh(mean)."""
+    policy.eval()
+    total, err, n = 0.0, 0.0, 0
+    with torch.no_grad():
+        for s in range(0, len(rows), chunk):
+            r = rows[s : s + chunk]
+            images, z, a = batcher.batch(r, augment=False)
+            mean, log_std = policy(images, z)
+            total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
+            err += float((torch.tanh(mean) - a).abs().mean(dim=-1).sum())
+            n += len(r)
+    policy.train()
+    return {"val_nll": total / max(n, 1), "val_action_mae": err / max(n, 1)}
+
+
+def split(data: RouteData, seed: int, val_fraction: float = 0.05):
+    """Held-out episodes (not steps: neighbouring steps are near-duplicates)."""
+    eps = np.unique(data.episode)
+    rng = np.random.default_rng(seed)
+    rng.shuffle(eps)
+    n_val = max(1, int(round(len(eps) * val_fraction))) if len(eps) > 1 else 0
+    val_eps = set(eps[:n_val].tolist())
+    is_val = np.array([e in val_eps for e in data.episode])
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads: int | None = None,
+                command: str | None = None, max_episodes: int | None = None) -> dict:
+    """Trains, exports `encoder.onnx` + `route_head.onnx` with manifests, writes the report."""
+    if threads:
+        torch.set_num_threads(threads)
+    seed_everything(seed)
+    t0 = time.time()
+    data = load_route(data_dir, cfg.cameras, recovery=cfg.recovery, max_episodes=max_episodes)
+    log.info("loaded %d steps from %d episodes in %.1f s", len(data), data.episodes, time.time() - t0)
+    train_rows, val_rows = split(data, seed)
+    rng = np.random.default_rng(seed)
+    batcher = Batcher(data, train_rows, cfg, rng)
+    policy = RoutePolicy(cfg)
+    opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
+    history = {"step": [], "train_nll": [], "val_step": [], "val_nll": [], "val_action_mae": []}
+    running, count = 0.0, 0
+    t_train = time.time()
+    for step in range(1, cfg.steps + 1):
+        images, z, a = batcher.sample()
+        loss = nll(policy, images, z, a)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"training diverged at step {step} (loss {float(loss)})")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        running += float(loss)
+        count += 1
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            history["step"].append(step)
+            history["train_nll"].append(running / count)
+            running, count = 0.0, 0
+            if len(val_rows):
+                v = evaluate(policy, batcher, val_rows)
+                history["val_step"].append(step)
+                history["val_nll"].append(v["val_nll"])
+                history["val_action_mae"].append(v["val_action_mae"])
+            log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1],
+                     f"val nll {history['val_nll'][-1]:.3f}" if history["val_nll"] else "", time.time() - t_train)
+    train_seconds = time.time() - t_train
+    command = command or " ".join(shlex.quote(a) for a in sys.argv)
+    h, w = next(iter(data.images.values())).shape[1:3]
+    files = export_route(policy, cfg, out, (h, w), data.action_scale, str(data_dir), command)
+    torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")
+    report = {
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
+        "seed": seed,
+        "dataset": str(data_dir),
+        "episodes": data.episodes,
+        "train_steps_rows": int(len(train_rows)),
+        "val_rows": int(len(val_rows)),
+        "recovery_rows": int(data.recovery.sum()),
+        "train_seconds": round(train_seconds, 1),
+        "torch_threads": torch.get_num_threads(),
+        "command": command,
+        "optimizer": f"AdamW lr {cfg.lr} wd {cfg.weight_decay} betas {cfg.betas}, cosine decay over {cfg.steps} steps, batch {cfg.batch}",
+        "history": history,
+        "files": [f.name for f in files],
+    }
+    (out / "training_report.json").write_text(json.dumps(report, indent=2) + "\n")
+    plot_report(history, out / "training_report.png", cfg)
+    return report
+
+
+def plot_report(history: dict, path: Path, cfg: RouteConfig) -> None:
+    """Loss curves as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax[0].plot(history["step"], history["train_nll"], label="train")
+    if history["val_nll"]:
+        ax[0].plot(history["val_step"], history["val_nll"], label="validation")
+    ax[0].set_xlabel("step")
+    ax[0].set_ylabel("negative log-likelihood")
+    ax[0].legend()
+    ax[0].set_title(f"route, config {cfg.name}")
+    if history["val_action_mae"]:
+        ax[1].plot(history["val_step"], history["val_action_mae"])
+    ax[1].set_xlabel("step")
+    ax[1].set_ylabel("validation |tanh(mean) - a| (normalised)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
