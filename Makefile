@@ -11,11 +11,16 @@ demo: deps
 	cargo build --release --workspace
 	./target/release/tether eval configs/tasks/three_clips_a.toml --selectors state_machine --trials 10 --seed 0 --out out/demo
 
-# Every test of the workspace (unit, integration, doc). The end-to-end tests run the real
-# `tether` binary, which loads the plugins built next to it: build them first.
+# Every test: the workspace's (unit, integration, doc; the end-to-end tests run the real
+# `tether` binary, which loads the plugins built next to it, so build them first) and the
+# training package's (tiny data, seconds).
 test: deps
 	cargo build --workspace
 	cargo test --workspace
+	cd training && python3 -m pytest -q tests
 
 bench:
 	cargo bench -p tether-sim --bench sim
+	cargo bench -p tether-runtime --bench scheduler
+	cargo build --release --workspace
+	./target/release/tether bench --models models/route

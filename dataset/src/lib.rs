@@ -1,1 +1,66 @@
-//! x
+//! Demonstration datasets in the LeRobot v3 layout, readable with plain pyarrow:
+//!
+//! ```text
+//! meta/info.json                               features, fps, shapes, paths, totals
+//! meta/stats.json                              mean/std/min/max/count per feature
+//! meta/tasks.parquet                           task_index, task
+//! meta/episodes/chunk-000/file-000.parquet     one row per complete episode
+//! data/chunk-CCC/file-FFF.parquet              one file per episode, one row per step
+//! ```
+//!
+//! Images are LeRobot's `image` dtype: a struct of PNG `bytes` and a `path` inside the
+//! Parquet file. Every file is written to a temporary name and renamed, data before metadata,
+//! so a dataset whose writer is killed holds exactly its complete episodes.
+
+pub mod feature;
+pub mod stats;
+pub mod writer;
+
+pub use feature::{Feature, FeatureKind, Value};
+pub use writer::{DatasetWriter, EpisodeSummary};
+
+use std::path::PathBuf;
+
+/// The layout version written (LeRobot's `codebase_version`).
+pub const CODEBASE_VERSION: &str = "v3.0";
+
+/// Episodes per chunk directory.
+pub const CHUNK_SIZE: usize = 1000;
+
+/// Why a dataset could not be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// A file could not be written or renamed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The system's error.
+        source: std::io::Error,
+    },
+    /// The output directory already holds something.
+    #[error("{}: already holds a dataset or other files; choose a new output directory", path.display())]
+    NotEmpty {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// A step does not fit the dataset's features.
+    #[error("episode {episode}, step {step}: {reason}")]
+    BadStep {
+        /// Episode index.
+        episode: usize,
+        /// Step within it.
+        step: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Parquet or Arrow refused the data.
+    #[error("{}: {reason}", path.display())]
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// The library's message.
+        reason: String,
+    },
+}

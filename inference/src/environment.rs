@@ -109,11 +109,19 @@ mod tests {
     #[test]
     fn picks_the_newest_versioned_library() {
         let dir = tempfile::tempdir().expect("tempdir");
-        for n in ["libonnxruntime.so.1.9.0", "libonnxruntime.so.1.32.0", "libonnxruntime_providers_shared.so", "other.so"] {
+        for n in [
+            "libonnxruntime.so.1.9.0",
+            "libonnxruntime.so.1.32.0",
+            "libonnxruntime_providers_shared.so",
+            "other.so",
+        ] {
             std::fs::write(dir.path().join(n), b"").expect("write");
         }
         let p = library_in(dir.path()).expect("found");
-        assert_eq!(p.file_name().and_then(|n| n.to_str()), Some("libonnxruntime.so.1.32.0"));
+        assert_eq!(
+            p.file_name().and_then(|n| n.to_str()),
+            Some("libonnxruntime.so.1.32.0")
+        );
         assert_eq!(version_of(&p), Some((1, 32)));
         assert!(library_in(&dir.path().join("missing")).is_none());
     }

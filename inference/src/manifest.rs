@@ -39,6 +39,9 @@ pub struct ModelInfo {
     /// The command that trained it.
     #[serde(default)]
     pub trained_with: String,
+    /// The training configuration's name (`paper`, `cpu`).
+    #[serde(default)]
+    pub config: String,
 }
 
 /// One graph input or output.
@@ -214,7 +217,14 @@ action_scale = [0.05, 0.05, 0.05, 0.5]
         std::fs::write(&p, HEAD.replace("version = 1", "version = \"one\"")).expect("write");
         let e = Manifest::load(&p).expect_err("bad version").to_string();
         assert!(e.contains("bad.toml") && e.contains("line 6"), "{e}");
-        std::fs::write(&p, HEAD.replace("action_scale = [0.05, 0.05, 0.05, 0.5]", "action_scale = [1.0]")).expect("write");
+        std::fs::write(
+            &p,
+            HEAD.replace(
+                "action_scale = [0.05, 0.05, 0.05, 0.5]",
+                "action_scale = [1.0]",
+            ),
+        )
+        .expect("write");
         let e = Manifest::load(&p).expect_err("short scale").to_string();
         assert!(e.contains("needs 4"), "{e}");
     }

@@ -44,7 +44,13 @@ fn dims_match(spec: &[i64], actual: &[i64]) -> bool {
 fn fmt_shape(s: &[i64]) -> String {
     let parts: Vec<String> = s
         .iter()
-        .map(|d| if *d < 0 { "N".to_string() } else { d.to_string() })
+        .map(|d| {
+            if *d < 0 {
+                "N".to_string()
+            } else {
+                d.to_string()
+            }
+        })
         .collect();
     format!("[{}]", parts.join(", "))
 }

@@ -42,15 +42,18 @@ impl ModelStore {
 
     /// Adds a loaded model (replacing one of the same name).
     pub fn insert(&mut self, model: Model) {
-        self.models.insert(model.name().to_string(), Arc::new(model));
+        self.models
+            .insert(model.name().to_string(), Arc::new(model));
     }
 
     /// The model called `name`.
     pub fn get(&self, name: &str) -> Result<&Arc<Model>, InferenceError> {
-        self.models.get(name).ok_or_else(|| InferenceError::Unknown {
-            name: name.to_string(),
-            loaded: self.names().join(", "),
-        })
+        self.models
+            .get(name)
+            .ok_or_else(|| InferenceError::Unknown {
+                name: name.to_string(),
+                loaded: self.names().join(", "),
+            })
     }
 
     /// Names of the loaded models.

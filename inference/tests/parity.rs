@@ -25,7 +25,14 @@ fn training_dir() -> PathBuf {
 /// Exports a seeded random policy with `python -m tether_train parity-fixture`.
 fn fixture(dir: &Path, config: &str) -> Fixture {
     let out = Command::new(std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into()))
-        .args(["-m", "tether_train", "parity-fixture", "--config", config, "--out"])
+        .args([
+            "-m",
+            "tether_train",
+            "parity-fixture",
+            "--config",
+            config,
+            "--out",
+        ])
         .arg(dir)
         .env("PYTHONPATH", training_dir())
         .output()
@@ -41,7 +48,10 @@ fn fixture(dir: &Path, config: &str) -> Fixture {
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -86,7 +96,10 @@ fn ort_matches_pytorch_within_1e4() {
     let out = head.run(&inputs).expect("head runs");
     let d_mean = max_diff(&out[0].data, &fx.mean);
     let d_std = max_diff(&out[1].data, &fx.log_std);
-    assert!(d_mean < 1e-4 && d_std < 1e-4, "head outputs differ: mean {d_mean}, log_std {d_std}");
+    assert!(
+        d_mean < 1e-4 && d_std < 1e-4,
+        "head outputs differ: mean {d_mean}, log_std {d_std}"
+    );
 
     // Inputs that do not fit are refused by name, not passed to ONNX Runtime.
     let e = head.run(&inputs[..1]).expect_err("missing z").to_string();
@@ -104,19 +117,41 @@ fn bad_models_are_named() {
 
     // A manifest that does not match the graph.
     let head = std::fs::read_to_string(p.join("route_head.toml")).expect("manifest");
-    std::fs::write(p.join("route_head.toml"), head.replace("name = \"z\"", "name = \"height\"")).expect("write");
-    let e = ModelStore::load_dir(p, 1).err().expect("mismatch").to_string();
-    assert!(e.contains("route_head.toml") && e.contains("\"height\"") && e.contains("not in the graph"), "{e}");
+    std::fs::write(
+        p.join("route_head.toml"),
+        head.replace("name = \"z\"", "name = \"height\""),
+    )
+    .expect("write");
+    let e = ModelStore::load_dir(p, 1)
+        .err()
+        .expect("mismatch")
+        .to_string();
+    assert!(
+        e.contains("route_head.toml") && e.contains("\"height\"") && e.contains("not in the graph"),
+        "{e}"
+    );
     std::fs::write(p.join("route_head.toml"), &head).expect("restore");
 
     // A corrupt graph.
     let onnx = std::fs::read(p.join("route_head.onnx")).expect("graph");
     std::fs::write(p.join("route_head.onnx"), &onnx[..onnx.len() / 3]).expect("truncate");
-    let e = ModelStore::load_dir(p, 1).err().expect("corrupt").to_string();
-    assert!(e.contains("route_head.onnx") && e.contains("not a loadable ONNX model"), "{e}");
+    let e = ModelStore::load_dir(p, 1)
+        .err()
+        .expect("corrupt")
+        .to_string();
+    assert!(
+        e.contains("route_head.onnx") && e.contains("not a loadable ONNX model"),
+        "{e}"
+    );
 
     // A missing graph.
     std::fs::remove_file(p.join("route_head.onnx")).expect("remove");
-    let e = ModelStore::load_dir(p, 1).err().expect("missing").to_string();
-    assert!(e.contains("route_head.onnx") && e.contains("missing"), "{e}");
+    let e = ModelStore::load_dir(p, 1)
+        .err()
+        .expect("missing")
+        .to_string();
+    assert!(
+        e.contains("route_head.onnx") && e.contains("missing"),
+        "{e}"
+    );
 }

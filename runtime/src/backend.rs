@@ -7,10 +7,12 @@ use rand_distr::{Distribution, Normal};
 use tether_sim::{CameraId, Pose4, Sim, Twist4 as SimTwist};
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{
-    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, Tensor,
+    Twist4,
 };
 
 use crate::blackboard::Blackboard;
+use crate::perception::Perception;
 use crate::safety::{check_target, check_twist, gripper_to_base};
 use crate::task::Task;
 
@@ -36,6 +38,12 @@ pub trait Backend: HostHardware {
     fn tcp_speed(&self) -> f64;
     /// A fingerprint of the backend's full state, for replay checks (`None` on a robot).
     fn state_digest(&self) -> Option<String>;
+    /// Brings the blackboard up to date with the world: encodes the cameras the loaded models
+    /// need if anything moved since the last call. The scheduler calls it before every
+    /// decision and tick, so plugins see the features of the frame they act on.
+    fn refresh_perception(&mut self) -> Result<(), SkillError> {
+        Ok(())
+    }
 }
 
 /// The simulator as a backend.
@@ -50,6 +58,7 @@ pub struct SimBackend {
     pub safety_events: Vec<String>,
     /// Encoder features plugins may read.
     pub blackboard: Blackboard,
+    perception: Option<Perception>,
 }
 
 impl SimBackend {
@@ -82,7 +91,14 @@ impl SimBackend {
             frames: [0; 4],
             safety_events: Vec::new(),
             blackboard: Blackboard::default(),
+            perception: None,
         }
+    }
+
+    /// The same backend with models: the encoder fills the blackboard and plugins may `infer`.
+    pub fn with_perception(mut self, perception: Perception) -> Self {
+        self.perception = Some(perception.fork());
+        self
     }
 
     /// The simulation (for evaluation and recording).
@@ -248,8 +264,25 @@ impl HostHardware for SimBackend {
     }
 
     fn features(&self, camera: &str, frame_id: Option<u64>) -> Option<Features> {
-        // Empty until the encoder service publishes (issue #4).
         self.blackboard.get(camera, frame_id)
+    }
+
+    fn infer(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        match &self.perception {
+            Some(p) => p.infer(model, inputs),
+            None => Err(SkillError::unavailable(format!(
+                "no models are loaded (asked for {model:?}); give the task a `models` directory or pass --models DIR"
+            ))),
+        }
+    }
+
+    fn model_manifest(&self, model: &str) -> Result<String, SkillError> {
+        match &self.perception {
+            Some(p) => p.manifest_toml(model),
+            None => Err(SkillError::unavailable(format!(
+                "no models are loaded (asked for {model:?}); give the task a `models` directory or pass --models DIR"
+            ))),
+        }
     }
 
     fn log(&self, message: &str) {
@@ -258,6 +291,18 @@ impl HostHardware for SimBackend {
 }
 
 impl Backend for SimBackend {
+    fn refresh_perception(&mut self) -> Result<(), SkillError> {
+        let Some(mut p) = self.perception.take() else {
+            return Ok(());
+        };
+        let stamp = self.sim.steps();
+        let mut board = std::mem::take(&mut self.blackboard);
+        let r = p.refresh(stamp, &mut |camera| self.capture(camera), &mut board);
+        self.blackboard = board;
+        self.perception = Some(p);
+        r
+    }
+
     fn stop_arm(&mut self) {
         self.sim.stop();
         // Let the controller brake to rest so the arm is stopped, not merely told to stop.

@@ -55,7 +55,11 @@ mod tests {
         b.publish("wrist45", 3, vec![-1.0]);
         assert_eq!(b.get("wrist45", None).map(|f| f.frame_id), Some(10));
         assert_eq!(b.get("wrist45", Some(2)), None, "older than the last eight");
-        assert_eq!(b.get("wrist45", Some(3)).map(|f| f.data[0]), Some(3.0), "not overwritten by a stale publish");
+        assert_eq!(
+            b.get("wrist45", Some(3)).map(|f| f.data[0]),
+            Some(3.0),
+            "not overwritten by a stale publish"
+        );
         assert_eq!(b.get("wrist45", Some(5)).map(|f| f.data[0]), Some(5.0));
         assert!(b.get("top", None).is_none());
     }

@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::backend::SimBackend;
+use crate::perception::Perception;
 use crate::registry::Registry;
 use crate::scheduler::{run_episode, EpisodeResult, RunError};
 use crate::task::Task;
@@ -52,6 +53,9 @@ pub enum EvalError {
     /// The simulator refused the scene.
     #[error(transparent)]
     Sim(#[from] tether_sim::SimError),
+    /// Models could not be loaded.
+    #[error(transparent)]
+    Models(#[from] tether_inference::InferenceError),
     /// Writing the records failed.
     #[error("writing {}: {reason}", path.display())]
     Write {
@@ -68,9 +72,13 @@ pub fn run_trial(
     task: &Task,
     selector: &str,
     seed: u64,
+    perception: Option<&Perception>,
 ) -> Result<EpisodeResult, EvalError> {
     let sim = tether_sim::Sim::new(task.scene(seed)?, seed)?;
     let mut backend = SimBackend::new(sim, task, seed);
+    if let Some(p) = perception {
+        backend = backend.with_perception(p.clone());
+    }
     let config = if selector == task.file.selector.name {
         task.file.selector.config.clone()
     } else {
@@ -96,13 +104,14 @@ pub fn evaluate(
     selectors: &[String],
     trials: u32,
     seed: u64,
+    perception: Option<&Perception>,
     mut on_trial: impl FnMut(&TrialRow),
 ) -> Result<Vec<TrialRow>, EvalError> {
     let mut rows = Vec::new();
     for task in tasks {
         for selector in selectors {
             for k in 0..trials {
-                let r = run_trial(registry, task, selector, seed + k as u64)?;
+                let r = run_trial(registry, task, selector, seed + k as u64, perception)?;
                 let row = TrialRow {
                     task: r.task.clone(),
                     selector: r.selector.clone(),

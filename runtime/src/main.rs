@@ -1,10 +1,11 @@
 //! The `tether` command line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use tether_runtime::backend::SimBackend;
+use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{run_episode, Hooks};
 use tether_runtime::task::Task;
@@ -52,13 +53,35 @@ enum Command {
         /// Put every decision to the operator at the terminal (accept, override, stop).
         #[arg(long)]
         operator: bool,
+        /// Models directory (default: the task's `models`).
+        #[arg(long)]
+        models: Option<PathBuf>,
+    },
+    /// Records demonstrations in the simulator as a dataset (LeRobot v3 layout).
+    Collect {
+        #[command(subcommand)]
+        what: CollectWhat,
     },
     /// Runs seeded trials of tasks with selectors; prints a success table and writes
-    /// summary.csv, trials.csv (and .json) to --out.
+    /// summary.csv, trials.csv (and .json) to --out. With --single-clip, runs the paper's
+    /// single-clip protocol on route primitives instead and writes single_clip.csv.
     Eval {
         /// Task files.
-        #[arg(required = true)]
+        #[arg(required_unless_present = "single_clip")]
         tasks: Vec<PathBuf>,
+        /// The single-clip protocol: five clip positions x easy/hard cord x --trials, 50 ticks.
+        #[arg(long, conflicts_with = "tasks")]
+        single_clip: bool,
+        /// Route primitives to compare with --single-clip, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "route,route_scripted")]
+        primitives: Vec<String>,
+        /// Models directory (ONNX + manifests); default: the task's `models`, or ./models/route
+        /// for --single-clip.
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// TOML file of per-primitive tables for --single-clip ([route], [route_scripted]).
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Selectors to compare, comma-separated (default: each task's own).
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
@@ -85,6 +108,19 @@ enum Command {
     },
     /// Prints the JSON schema of task files.
     Schema,
+    /// Measures the learned route tick: encoder through ONNX Runtime (one call per camera vs
+    /// one batched call), the head, the safety check; prints the figures.
+    Bench {
+        /// Models directory.
+        #[arg(long, default_value = "models/route")]
+        models: PathBuf,
+        /// Timed iterations.
+        #[arg(long, default_value_t = 50)]
+        iters: u32,
+        /// ONNX Runtime intra-op threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+    },
     /// Prints a task file with a clip layout sampled from the paper's distribution.
     SampleTask {
         /// Number of clips.
@@ -96,6 +132,25 @@ enum Command {
         /// Sample out of distribution (clip yaw 55-85 degrees instead of 0-45).
         #[arg(long)]
         ood: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum CollectWhat {
+    /// Route demonstrations: successful insertions and recoveries, failures filtered out.
+    Route {
+        /// Successful demonstrations to record.
+        #[arg(long)]
+        episodes: usize,
+        /// New dataset directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the first attempt.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Share of recovery demonstrations (the paper: about 600 of 1400).
+        #[arg(long, default_value_t = tether_runtime::collect::RECOVERY_FRACTION)]
+        recovery_fraction: f64,
     },
 }
 
@@ -136,6 +191,7 @@ fn main() -> ExitCode {
             json,
             record,
             operator,
+            models,
         } => run(
             &cli.plugin_dir,
             task,
@@ -144,6 +200,7 @@ fn main() -> ExitCode {
             *json,
             record.as_deref(),
             *operator,
+            models.as_deref(),
         ),
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
         Command::Render { task, seed, out } => render(task, *seed, out),
@@ -152,12 +209,54 @@ fn main() -> ExitCode {
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {
+            single_clip: true,
+            primitives,
+            models,
+            config,
+            trials,
+            seed,
+            out,
+            ..
+        } => single_clip(
+            &cli.plugin_dir,
+            primitives,
+            models.as_deref(),
+            config.as_deref(),
+            *trials,
+            *seed,
+            out,
+        ),
+        Command::Eval {
             tasks,
             selectors,
             trials,
             seed,
             out,
-        } => eval(&cli.plugin_dir, tasks, selectors, *trials, *seed, out),
+            models,
+            ..
+        } => eval(
+            &cli.plugin_dir,
+            tasks,
+            selectors,
+            *trials,
+            *seed,
+            out,
+            models.as_deref(),
+        ),
+        Command::Collect {
+            what:
+                CollectWhat::Route {
+                    episodes,
+                    out,
+                    seed,
+                    recovery_fraction,
+                },
+        } => collect(*episodes, out, *seed, *recovery_fraction),
+        Command::Bench {
+            models,
+            iters,
+            threads,
+        } => bench(models, *iters, *threads),
     };
     match result {
         Ok(code) => code,
@@ -168,6 +267,155 @@ fn main() -> ExitCode {
     }
 }
 
+/// ONNX Runtime threads per model: the two cores of the target machine.
+const ORT_THREADS: usize = 2;
+
+/// Loads the models of `dir`, saying which.
+fn load_models(dir: &Path) -> anyhow::Result<Perception> {
+    let p = Perception::load(dir, ORT_THREADS)?;
+    eprintln!(
+        "models: {} ({})",
+        dir.display(),
+        p.store().names().join(", ")
+    );
+    Ok(p)
+}
+
+/// The models of a task: `--models` first, then the task file's `models`.
+fn task_models(task: &Task, flag: Option<&Path>) -> anyhow::Result<Option<Perception>> {
+    match flag.map(Path::to_path_buf).or_else(|| task.models_dir()) {
+        Some(dir) => Ok(Some(load_models(&dir)?)),
+        None => Ok(None),
+    }
+}
+
+fn progress(total: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {what}, {{elapsed}} elapsed, ETA {{eta}}  {{msg}}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+fn collect(
+    episodes: usize,
+    out: &Path,
+    seed: u64,
+    recovery_fraction: f64,
+) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&recovery_fraction),
+        "--recovery-fraction {recovery_fraction}: must be between 0 and 1"
+    );
+    let bar = progress(episodes as u64, "demonstrations");
+    let report =
+        tether_runtime::collect::collect_route(out, episodes, seed, recovery_fraction, |r| {
+            bar.set_position(r.episodes as u64);
+            bar.set_message(format!(
+                "kept: insertion {}/{}, recovery {}/{}",
+                r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
+            ));
+        })?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out)",
+        out.display(),
+        report.episodes,
+        report.frames,
+        report.insertion.1,
+        report.insertion.0,
+        report.recovery.1,
+        report.recovery.0
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn single_clip(
+    dirs: &[PathBuf],
+    primitives: &[String],
+    models: Option<&Path>,
+    config: Option<&Path>,
+    trials: u32,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<ExitCode> {
+    use tether_runtime::single_clip::{clip_positions, evaluate, summarise, table};
+    let registry = Registry::discover(dirs);
+    for p in &registry.problems {
+        tracing::warn!("{p}");
+    }
+    let config: toml::Table = match config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => toml::Table::new(),
+    };
+    let default_models = PathBuf::from("models/route");
+    let dir = models
+        .map(Path::to_path_buf)
+        .or_else(|| default_models.is_dir().then_some(default_models));
+    let perception = dir.as_deref().map(load_models).transpose()?;
+    let positions = clip_positions(seed, 5);
+    let bar = progress(primitives.len() as u64 * 10 * trials as u64, "trials");
+    let results = evaluate(
+        &registry,
+        primitives,
+        &config,
+        perception.as_ref(),
+        &positions,
+        trials,
+        seed,
+        |t| {
+            bar.set_message(format!(
+                "{} {} position {}",
+                t.primitive, t.shape, t.position
+            ));
+            bar.inc(1);
+        },
+    )?;
+    bar.finish_and_clear();
+    let rows = summarise(&results);
+    print!("{}", table(&rows));
+    std::fs::create_dir_all(out)?;
+    let mut w = csv::Writer::from_path(out.join("single_clip.csv"))?;
+    for r in rows.iter().filter(|r| r.shape != "overall") {
+        w.serialize(r)?;
+    }
+    w.flush()?;
+    let mut w = csv::Writer::from_path(out.join("single_clip_trials.csv"))?;
+    for t in &results {
+        w.serialize(t)?;
+    }
+    w.flush()?;
+    std::fs::write(
+        out.join("single_clip.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "seed": seed,
+            "trials_per_position_and_shape": trials,
+            "ticks": tether_runtime::single_clip::TICKS,
+            "models": dir,
+            "positions": positions.iter().map(|c| [c.x, c.y, c.yaw.to_degrees()]).collect::<Vec<_>>(),
+            "summary": rows,
+            "trials": results,
+        }))?,
+    )?;
+    println!("records: {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench(models: &Path, iters: u32, threads: usize) -> anyhow::Result<ExitCode> {
+    let report = tether_runtime::bench::route_tick(models, iters, threads)?;
+    print!("{report}");
+    Ok(ExitCode::SUCCESS)
+}
+
+#[allow(clippy::too_many_arguments)]
 fn eval(
     dirs: &[PathBuf],
     paths: &[PathBuf],
@@ -175,6 +423,7 @@ fn eval(
     trials: u32,
     seed: u64,
     out: &std::path::Path,
+    models: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     use tether_runtime::eval::{evaluate, summarise, table, write_records};
     let tasks = paths
@@ -201,20 +450,16 @@ fn eval(
         .iter()
         .map(|(_, s)| s.len() as u64 * trials as u64)
         .sum();
-    let bar = indicatif::ProgressBar::new(total);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} trials, {elapsed} elapsed, ETA {eta}  {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = progress(total, "trials");
     for (task, sels) in &groups {
+        let perception = task_models(task, models)?;
         rows.extend(evaluate(
             &registry,
             std::slice::from_ref(task),
             sels,
             trials,
             seed,
+            perception.as_ref(),
             |r| {
                 bar.set_message(format!("{} {}", r.task, r.selector));
                 bar.inc(1);
@@ -285,6 +530,7 @@ fn run(
     json: bool,
     record: Option<&std::path::Path>,
     operator: bool,
+    models: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     let task = Task::load(path)?;
     let registry = Registry::discover(dirs);
@@ -294,6 +540,9 @@ fn run(
     let scene = task.scene(seed)?;
     let sim = tether_sim::Sim::new(scene, seed)?;
     let mut backend = SimBackend::new(sim, &task, seed);
+    if let Some(p) = task_models(&task, models)? {
+        backend = backend.with_perception(p);
+    }
     let (name, config) = match selector {
         Some(s) if s != task.file.selector.name => (s.to_string(), toml::Table::new()),
         _ => (

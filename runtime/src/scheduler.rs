@@ -159,6 +159,9 @@ pub fn run_episode(
             if per_clip >= budgets.primitives_per_clip {
                 return End::Failed("budget", format!("{per_clip} primitives on clip {clip}"));
             }
+            if let Err(e) = backend.refresh_perception() {
+                return End::Failed("perception", e.to_string());
+            }
             let z = backend.tcp_pose().position[2];
             let decision = match selector.decide(clip, clip_count, &history, z, &mut *backend) {
                 Ok(d) => d,
@@ -352,20 +355,25 @@ pub fn run_episode(
 
 /// Starts and ticks one primitive; returns the ticks used and its outcome. Any error or panic
 /// stops the arm at once.
-fn run_primitive(
+pub fn run_primitive(
     prim: &mut PrimitiveHandle,
     name: &str,
     tick_budget: u32,
     backend: &mut dyn Backend,
     record: Option<&Sender<Event>>,
 ) -> (u32, String) {
-    if let Err(e) = prim.start(&mut *backend) {
+    if let Err(e) = backend
+        .refresh_perception()
+        .and_then(|_| prim.start(&mut *backend))
+    {
         backend.stop_arm();
         return (0, format!("error: start: {e}"));
     }
     for tick in 0..tick_budget {
         let _t = tracing::trace_span!("tick", n = tick).entered();
-        let status = prim.tick(&mut *backend);
+        let status = backend
+            .refresh_perception()
+            .and_then(|_| prim.tick(&mut *backend));
         if let Some(tx) = record {
             let p = backend.tcp_pose();
             let tcp = [p.position[0], p.position[1], p.position[2], p.yaw()];

@@ -178,6 +178,10 @@ pub struct TaskFile {
     pub estimation: Estimation,
     /// The default selector.
     pub selector: SelectorEntry,
+    /// Directory of the models (ONNX + manifests) the task's learned skills use, relative to
+    /// the task file.
+    #[serde(default)]
+    pub models: Option<String>,
     /// Per-primitive configuration tables, by primitive name.
     #[serde(default)]
     #[schemars(with = "BTreeMap<String, BTreeMap<String, serde_json::Value>>")]
@@ -294,6 +298,13 @@ impl Task {
         })
     }
 
+    /// The task's models directory, resolved against the task file's directory.
+    pub fn models_dir(&self) -> Option<PathBuf> {
+        let m = self.file.models.as_ref()?;
+        let base = self.path.parent().unwrap_or(Path::new("."));
+        Some(base.join(m))
+    }
+
     /// The simulator scene for one episode: the task's clips, the cord laid flat from `seed`.
     pub fn scene(&self, seed: u64) -> Result<tether_sim::Scene, TaskError> {
         use rand::SeedableRng;
@@ -386,6 +397,7 @@ pub fn sample_task(n: usize, seed: u64, ood: bool) -> TaskFile {
             name: "state_machine".into(),
             config: toml::Table::new(),
         },
+        models: None,
         primitives: BTreeMap::new(),
     }
 }

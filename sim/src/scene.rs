@@ -282,11 +282,22 @@ impl Scene {
     /// One clip from the training distribution (the middle region), the cord grasped about
     /// 5 cm beyond the clip along its slot axis, shaped easy or hard near the grasp.
     pub fn sample_single_clip(shape: CordShape, rng: &mut impl Rng) -> Self {
-        let clip = ClipSpec {
+        Self::single_clip(Self::sample_single_clip_pose(rng), shape)
+    }
+
+    /// A clip pose from the single-clip training distribution: the middle region, yaw 0-45
+    /// degrees.
+    pub fn sample_single_clip_pose(rng: &mut impl Rng) -> ClipSpec {
+        ClipSpec {
             x: rng.gen_range(-REGION_HALF[0]..REGION_HALF[0]),
             y: rng.gen_range(-REGION_HALF[1]..REGION_HALF[1]),
             yaw: rng.gen_range(0.0..45f64.to_radians()),
-        };
+        }
+    }
+
+    /// One clip at `clip`, the cord grasped about 5 cm beyond it along its slot axis, shaped
+    /// easy or hard near the grasp.
+    pub fn single_clip(clip: ClipSpec, shape: CordShape) -> Self {
         let frame = Pose4::new(clip.x, clip.y, 0.0, clip.yaw);
         let r = CordParams::default().radius();
         // The fixed end lies to the left in the table frame, as the previous clip would be, so

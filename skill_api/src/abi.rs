@@ -32,10 +32,19 @@ pub trait HardwareAbi {
     fn log(&self, message: RStr<'_>);
     // Added in ABI 0.1.1, after the prefix: a 0.1.0 host's vtable lacks it, and abi_stable then
     // falls back to this default body.
-    fn infer(&mut self, model: RStr<'_>, inputs: RVec<Tensor>) -> RResult<RVec<Tensor>, SkillError> {
+    fn infer(
+        &mut self,
+        model: RStr<'_>,
+        inputs: RVec<Tensor>,
+    ) -> RResult<RVec<Tensor>, SkillError> {
         let _ = inputs;
         RResult::RErr(SkillError::unavailable(format!(
             "this host is older than skill ABI 0.1.1 and cannot run models (asked for {model})"
+        )))
+    }
+    fn model_manifest(&self, model: RStr<'_>) -> RResult<RString, SkillError> {
+        RResult::RErr(SkillError::unavailable(format!(
+            "this host is older than skill ABI 0.1.1 and has no models (asked for {model})"
         )))
     }
 }

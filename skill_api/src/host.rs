@@ -54,6 +54,12 @@ pub trait HostHardware {
             "this host has no models loaded (asked for {model:?}); pass --models DIR"
         )))
     }
+    /// The manifest (TOML) of the host's model `model`.
+    fn model_manifest(&self, model: &str) -> Result<String, SkillError> {
+        Err(SkillError::unavailable(format!(
+            "this host has no models loaded (asked for {model:?}); pass --models DIR"
+        )))
+    }
 }
 
 struct Lent<'a>(&'a mut dyn HostHardware);
@@ -103,10 +109,20 @@ impl HardwareAbi for Lent<'_> {
     fn log(&self, message: RStr<'_>) {
         self.0.log(message.as_str())
     }
-    fn infer(&mut self, model: RStr<'_>, inputs: RVec<Tensor>) -> RResult<RVec<Tensor>, SkillError> {
+    fn infer(
+        &mut self,
+        model: RStr<'_>,
+        inputs: RVec<Tensor>,
+    ) -> RResult<RVec<Tensor>, SkillError> {
         self.0
             .infer(model.as_str(), inputs.into_vec())
             .map(RVec::from)
+            .into()
+    }
+    fn model_manifest(&self, model: RStr<'_>) -> RResult<RString, SkillError> {
+        self.0
+            .model_manifest(model.as_str())
+            .map(RString::from)
             .into()
     }
 }

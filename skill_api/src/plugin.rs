@@ -170,6 +170,13 @@ impl<'a> Hardware<'a> {
             .into_result()
             .map(|v| v.into_vec())
     }
+    /// The manifest (TOML text) of the host's model `model`: its inputs, cameras, action scale.
+    pub fn model_manifest(&self, model: &str) -> Result<String, SkillError> {
+        self.inner
+            .model_manifest(RStr::from_str(model))
+            .into_result()
+            .map(|s| s.into_string())
+    }
     /// Writes a message to the host's log, attributed to the running plugin.
     pub fn log(&self, message: &str) {
         self.inner.log(RStr::from_str(message));

@@ -2,6 +2,7 @@
 
 mod common;
 mod episodes;
+mod learned;
 mod plugins;
 mod record;
 mod scripted;

@@ -67,7 +67,8 @@ fn broken_libraries_are_reported_by_path_and_the_rest_still_load() {
     };
     let abi = line("libfuture_abi.so");
     assert!(
-        abi.contains("ABI 0.2.0") && abi.contains("ABI 0.1.0"),
+        abi.contains("ABI 0.2.0")
+            && abi.contains(&format!("ABI {}", tether_skill_api::ABI_VERSION)),
         "must name both versions: {abi}"
     );
     assert!(line("libnot_a_plugin.so").contains("not a tether plugin"));

@@ -35,7 +35,13 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--iters", type=int, default=50)
     b.add_argument("--batch", type=int, default=1)
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    # Our progress only: the ONNX exporter logs every graph pass at INFO on the root logger.
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(asctime)s %(message)s"))
+    log = logging.getLogger("tether_train")
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    logging.getLogger().setLevel(logging.WARNING)
     try:
         if args.cmd == "route":
             from .train_route import train_route

@@ -77,7 +77,7 @@ def export_route(policy, cfg, out: Path, image_size: tuple[int, int], action_sca
         feats = tuple(torch.randn(2, d) for _ in cams)
         _export(_HeadGraph(policy.head, len(cams)), feats + (torch.rand(2, 1) * 0.1,),
                 out / "route_head.onnx", [f"features_{c}" for c in cams] + ["z"], ["mean", "log_std"], varargs=True)
-    provenance = {"version": version, "dataset": dataset, "trained_with": command}
+    provenance = {"version": version, "dataset": dataset, "trained_with": command, "config": cfg.name}
     write_manifest(
         out / "encoder.toml",
         {"name": "encoder", "kind": "encoder", "file": "encoder.onnx", **provenance},

@@ -1,0 +1,242 @@
+//! `tether bench`: the learned route tick measured piece by piece, with PyTorch eager run on
+//! the same architecture in the same invocation for the ratio.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use tether_inference::{batch_frames, Frame, InferenceError, NamedTensor};
+use tether_sim::{ClipSpec, CordShape, Scene};
+use tether_skill_api::host::HostHardware;
+
+use crate::perception::Perception;
+use crate::safety::{check_twist, gripper_to_base};
+use crate::single_clip::{start_backend, task_for};
+
+fn median_ms(mut f: impl FnMut(), iters: u32) -> f64 {
+    for _ in 0..3 {
+        f();
+    }
+    let mut t: Vec<f64> = (0..iters.max(1))
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(|a, b| a.total_cmp(b));
+    t[t.len() / 2]
+}
+
+/// PyTorch eager's median encoder latency (ms) for `config` at `batch`, or why not.
+fn pytorch_ms(config: &str, threads: usize, batch: usize, iters: u32) -> Result<f64, String> {
+    let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
+    let out = Command::new(std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into()))
+        .args(["-m", "tether_train", "bench", "--config", config])
+        .args([
+            "--threads",
+            &threads.to_string(),
+            "--batch",
+            &batch.to_string(),
+        ])
+        .args(["--iters", &iters.to_string()])
+        .env("PYTHONPATH", training)
+        .output()
+        .map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err(String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .last()
+            .unwrap_or("")
+            .to_string());
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().last().unwrap_or("");
+    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| format!("{e}: {line}"))?;
+    v["median_ms"]
+        .as_f64()
+        .ok_or_else(|| format!("no median_ms in {line}"))
+}
+
+/// Measures the route tick with the models in `dir`; returns the printed report.
+pub fn route_tick(
+    dir: &Path,
+    iters: u32,
+    threads: usize,
+) -> Result<String, crate::eval::EvalError> {
+    let perception = Perception::load(dir, threads)?;
+    let store = perception.store().clone();
+    let enc = store
+        .encoder()
+        .cloned()
+        .ok_or_else(|| InferenceError::Manifest {
+            path: dir.to_path_buf(),
+            reason: "no encoder among the models".into(),
+        })?;
+    let head = store.get("route_head")?.clone();
+    let spec = enc
+        .manifest
+        .image
+        .clone()
+        .ok_or_else(|| InferenceError::Manifest {
+            path: enc.manifest_path.clone(),
+            reason: "the encoder has no [image] table".into(),
+        })?;
+    let cams = spec.cameras.clone();
+    let clip = ClipSpec {
+        x: 0.0,
+        y: 0.0,
+        yaw: 0.3,
+    };
+    let scene = Scene::single_clip(clip.clone(), CordShape::Easy);
+    let start = scene.route_start_centre(0);
+    let task = task_for(&clip, toml::Table::new());
+    let mut backend = start_backend(scene, &task, 1, start, Some(&perception))?;
+    let frames: Vec<_> = cams
+        .iter()
+        .filter_map(|c| backend.capture(c).ok())
+        .collect();
+    let views: Vec<Frame<'_>> = frames
+        .iter()
+        .map(|f| Frame {
+            width: f.width,
+            height: f.height,
+            rgb: f.data.as_slice(),
+        })
+        .collect();
+    let input = enc.manifest.inputs[0].name.clone();
+    let one = |v: &[Frame<'_>]| -> Result<Vec<NamedTensor>, InferenceError> {
+        enc.run(&[batch_frames(enc.name(), &input, &spec, v)?])
+    };
+    let feats = one(&views)?;
+    let dim = feats[0].shape[1];
+    let mut head_in: Vec<NamedTensor> = cams
+        .iter()
+        .enumerate()
+        .map(|(i, c)| NamedTensor {
+            name: format!("features_{c}"),
+            shape: vec![1, dim],
+            data: feats[0].data[i * dim as usize..(i + 1) * dim as usize].to_vec(),
+        })
+        .collect();
+    head_in.push(NamedTensor {
+        name: "z".into(),
+        shape: vec![1, 1],
+        data: vec![0.05],
+    });
+
+    let per_frame = median_ms(
+        || {
+            let _ = one(&views[..1]);
+        },
+        iters,
+    );
+    let separate = median_ms(
+        || {
+            for v in &views {
+                let _ = one(std::slice::from_ref(v));
+            }
+        },
+        iters,
+    );
+    let batched = median_ms(
+        || {
+            let _ = one(&views);
+        },
+        iters,
+    );
+    let head_ms = median_ms(
+        || {
+            let _ = head.run(&head_in);
+        },
+        iters,
+    );
+    let limits = task.file.limits.clone();
+    let ws = task.file.workspace.clone();
+    let tick = median_ms(
+        || {
+            let fr: Vec<_> = cams
+                .iter()
+                .filter_map(|c| backend.capture(c).ok())
+                .collect();
+            let v: Vec<Frame<'_>> = fr
+                .iter()
+                .map(|f| Frame {
+                    width: f.width,
+                    height: f.height,
+                    rgb: f.data.as_slice(),
+                })
+                .collect();
+            let _ = one(&v);
+            let _ = head.run(&head_in);
+            let tcp = backend.tcp_pose().to_isometry();
+            let (lin, w) = gripper_to_base(&tcp, [0.01, 0.0, -0.01, 0.1]);
+            let _ = check_twist(lin, w, [0.0, 0.0, 0.1], 0.2, &limits, &ws);
+        },
+        iters,
+    );
+    let config = enc.manifest.model.config.clone();
+    let torch1 = pytorch_ms(&config, threads, 1, iters);
+    let torch_n = pytorch_ms(&config, threads, cams.len(), iters);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "route tick, models {} (config {config:?}), {threads} threads, median of {iters}",
+        dir.display()
+    );
+    let _ = writeln!(
+        s,
+        "  encoder, 1 frame (ort):                 {per_frame:8.2} ms"
+    );
+    match &torch1 {
+        Ok(t) => {
+            let _ = writeln!(
+                s,
+                "  encoder, 1 frame (PyTorch eager):       {t:8.2} ms   ort {:.2}x faster",
+                t / per_frame
+            );
+        }
+        Err(e) => {
+            let _ = writeln!(
+                s,
+                "  encoder, 1 frame (PyTorch eager):       unavailable: {e}"
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "  encoder, {} frames one call each (ort):  {separate:8.2} ms",
+        cams.len()
+    );
+    let _ = writeln!(
+        s,
+        "  encoder, {} frames batched (ort):        {batched:8.2} ms   {:.2}x vs one call each",
+        cams.len(),
+        separate / batched
+    );
+    if let Ok(t) = &torch_n {
+        let _ = writeln!(
+            s,
+            "  encoder, {} frames batched (PyTorch):    {t:8.2} ms",
+            cams.len()
+        );
+    }
+    if let Ok(t1) = &torch1 {
+        let _ = writeln!(
+            s,
+            "  per frame, PyTorch batch 1 vs ort batched: {:.2}x",
+            t1 / (batched / cams.len() as f64)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  head (ort):                             {head_ms:8.3} ms"
+    );
+    let _ = writeln!(
+        s,
+        "  route tick (render {} + encode + head + safety): {tick:.2} ms (target < 20 ms)",
+        cams.len()
+    );
+    Ok(s)
+}

@@ -1,0 +1,321 @@
+//! The simulated teleoperator: it sees the truth (clip pose, cord) and commands 4-D twists in
+//! the gripper frame at 5 Hz through the host's safety layer, as the paper's human did.
+
+use rand::Rng;
+use rand_distr::{Distribution, Normal};
+use tether_sim::Vec3;
+use tether_skill_api::host::HostHardware;
+use tether_skill_api::{Image, Twist4};
+
+use crate::backend::{Backend, SimBackend};
+
+/// Cameras recorded with every step: both wrist cameras (the policy's) and the side camera
+/// (the ablation's).
+pub const CAMERAS: [&str; 3] = ["wrist45", "wrist225", "side"];
+
+/// Physical size of one normalised action unit (m/s, m/s, m/s, rad/s), recorded in the
+/// dataset and carried into the model's manifest.
+pub const ACTION_SCALE: [f64; 4] = [0.08, 0.08, 0.08, 0.5];
+
+/// Fastest the demonstrator moves (m/s) and turns (rad/s).
+const V_MAX: f64 = 0.06;
+const W_MAX: f64 = 0.4;
+/// Most control steps in one demonstration.
+const MAX_STEPS: usize = 100;
+
+/// The two kinds of demonstration of the paper.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DemoKind {
+    /// Straight to a successful insertion.
+    Insertion,
+    /// First into a failure state (the cord beside the clip, or a partial insertion), then a
+    /// recovery; only the recovery is for training.
+    Recovery,
+}
+
+impl DemoKind {
+    /// Its name in the dataset.
+    pub fn name(self) -> &'static str {
+        match self {
+            DemoKind::Insertion => "insertion",
+            DemoKind::Recovery => "recovery",
+        }
+    }
+}
+
+/// One recorded control step: what the cameras saw, where the TCP was, what was commanded.
+#[derive(Clone, Debug)]
+pub struct DemoStep {
+    /// Frames of `CAMERAS`, in that order.
+    pub images: Vec<Image>,
+    /// TCP x, y, z, yaw (base frame).
+    pub tcp: [f64; 4],
+    /// The twist commanded, in the gripper frame (m/s, rad/s).
+    pub action: [f64; 4],
+    /// Whether this step is demonstration to learn from (false while reaching a failure).
+    pub train: bool,
+}
+
+/// A finished demonstration.
+#[derive(Clone, Debug)]
+pub struct Demo {
+    /// Its kind.
+    pub kind: DemoKind,
+    /// Its steps.
+    pub steps: Vec<DemoStep>,
+    /// Whether the cord ended in the clip (the simulator's judgement).
+    pub success: bool,
+}
+
+struct Waypoint {
+    /// Target in the clip frame (m).
+    at: Vec3,
+    /// Whether steps toward it are for training.
+    train: bool,
+    /// Steps to hold still once there.
+    hold: usize,
+}
+
+/// Insertion tries before the demonstrator gives up (a retry is a recovery it shows).
+const TRIES: usize = 3;
+
+/// Small moves about the press point while the cord is not in.
+const WIGGLES: usize = 3;
+
+/// How far the aim moves per metre of cord offset at the slot, and its largest offset (m).
+const AIM_GAIN: f64 = 1.0;
+const AIM_MAX: f64 = 0.03;
+
+/// Where the cord crosses the clip's slot line, sideways from the slot axis (m, clip frame):
+/// what the operator sees when the cord misses.
+fn cord_offset(backend: &SimBackend) -> Option<f64> {
+    let truth = backend.sim().truth();
+    let clip = truth.clips[0];
+    truth
+        .cord
+        .iter()
+        .map(|p| clip.to_local(p))
+        .filter(|q| q.x.abs() < 0.01)
+        .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()))
+        .map(|q| q.y)
+}
+
+/// Drives to each waypoint in turn with 5 Hz twists, recording every step. Returns false if
+/// the step budget ran out or a command was refused.
+fn follow(
+    backend: &mut SimBackend,
+    plan: &[Waypoint],
+    steps: &mut Vec<DemoStep>,
+    rng: &mut impl Rng,
+) -> bool {
+    let clip = backend.sim().truth().clips[0];
+    let noise = Normal::new(0.0, 0.003).expect("positive sigma");
+    let mut held = 0;
+    let mut k = 0;
+    while k < plan.len() {
+        if steps.len() >= MAX_STEPS {
+            return false;
+        }
+        let wp = &plan[k];
+        let tcp = backend.sim().tcp_pose();
+        let target = clip.to_world(&wp.at);
+        let e = target - tcp.position;
+        let arrived = e.norm() < 0.004;
+        if arrived && held >= wp.hold {
+            k += 1;
+            held = 0;
+            continue;
+        }
+        // Proportional approach, capped; a little hand tremor on top.
+        let mut v = if arrived { Vec3::zeros() } else { e / 0.4 };
+        if v.norm() > V_MAX {
+            v *= V_MAX / v.norm();
+        }
+        if !arrived {
+            v += Vec3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng));
+        } else {
+            held += 1;
+        }
+        let w = (wrap(clip.yaw - tcp.yaw) / 0.6).clamp(-W_MAX, W_MAX);
+        // The gripper frame: base rotated by the TCP yaw (z stays up).
+        let (s, c) = tcp.yaw.sin_cos();
+        let action = [c * v.x + s * v.y, -s * v.x + c * v.y, v.z, w];
+        let images = CAMERAS
+            .iter()
+            .filter_map(|cam| backend.capture(cam).ok())
+            .collect();
+        let pose = [tcp.position.x, tcp.position.y, tcp.position.z, tcp.yaw];
+        let twist = Twist4 {
+            vx: action[0],
+            vy: action[1],
+            vz: action[2],
+            wz: action[3],
+        };
+        if backend.send_twist(twist).is_err() {
+            return false;
+        }
+        steps.push(DemoStep {
+            images,
+            tcp: pose,
+            action,
+            train: wp.train,
+        });
+    }
+    true
+}
+
+fn routed(backend: &SimBackend) -> bool {
+    backend
+        .judge()
+        .is_some_and(|r| r.first().copied().unwrap_or(false))
+}
+
+/// Runs one demonstration of `kind` from the backend's current pose. The demonstrator
+/// watches the cord: after each press it looks whether the cord is in, and if not, lifts,
+/// shifts sideways by where the cord crossed the slot, and tries again.
+pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng) -> Demo {
+    let jitter = |rng: &mut dyn rand::RngCore, a: f64| rng.gen_range(-a..a);
+    // A human does not hit the same point twice: per-demonstration offsets of a few mm.
+    let (dx, mut aim, dx2) = (jitter(rng, 0.006), jitter(rng, 0.004), jitter(rng, 0.008));
+    let mut steps = Vec::new();
+    let mut ok = true;
+    if kind == DemoKind::Recovery {
+        let failure = if rng.gen_bool(0.6) {
+            // The cord beside the clip: pressed down 2-3 cm off the slot axis.
+            let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+            let off = side * rng.gen_range(0.02..0.03);
+            vec![
+                Waypoint {
+                    at: Vec3::new(0.045 + dx, off, 0.03),
+                    train: false,
+                    hold: 0,
+                },
+                Waypoint {
+                    at: Vec3::new(0.045 + dx, off, 0.003),
+                    train: false,
+                    hold: 1,
+                },
+            ]
+        } else {
+            // A partial insertion: the cord left resting on the jaws.
+            vec![
+                Waypoint {
+                    at: Vec3::new(0.045 + dx, aim, 0.03),
+                    train: false,
+                    hold: 0,
+                },
+                Waypoint {
+                    at: Vec3::new(0.04 + dx, aim, 0.013),
+                    train: false,
+                    hold: 1,
+                },
+            ]
+        };
+        ok = follow(backend, &failure, &mut steps, rng);
+    }
+    let mut success = false;
+    for attempt in 0..TRIES {
+        if !ok {
+            break;
+        }
+        if attempt > 0 || kind == DemoKind::Recovery {
+            // Lift clear of the clip, then aim so that the cord crosses the slot.
+            let here = {
+                let clip = backend.sim().truth().clips[0];
+                clip.to_local(&backend.sim().tcp_pose().position)
+            };
+            let lift = [Waypoint {
+                at: Vec3::new(here.x, here.y, 0.04),
+                train: true,
+                hold: 0,
+            }];
+            ok = follow(backend, &lift, &mut steps, rng);
+            if !ok {
+                break;
+            }
+        }
+        // Each retry presses a little closer to the clip.
+        let px = 0.045 + dx - 0.007 * attempt as f64;
+        // Hover over the slot, look where the cord crosses it, and aim to pull it across.
+        let hover = [Waypoint {
+            at: Vec3::new(px, aim, 0.03),
+            train: true,
+            hold: 0,
+        }];
+        ok = follow(backend, &hover, &mut steps, rng);
+        if !ok {
+            break;
+        }
+        if let Some(off) = cord_offset(backend) {
+            aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
+        }
+        let insertion = [
+            Waypoint {
+                at: Vec3::new(px, aim, 0.03),
+                train: true,
+                hold: 0,
+            },
+            Waypoint {
+                at: Vec3::new(px, aim, 0.003),
+                train: true,
+                hold: 0,
+            },
+            Waypoint {
+                at: Vec3::new(px + 0.03 + dx2, aim, 0.003),
+                train: true,
+                hold: 1,
+            },
+        ];
+        ok = follow(backend, &insertion, &mut steps, rng);
+        if ok && routed(backend) {
+            success = true;
+            break;
+        }
+        if ok {
+            // Not in yet: wiggle about the end of the draw, watching for the cord to drop in.
+            let end = insertion[2].at;
+            for _ in 0..WIGGLES {
+                let w = Vec3::new(
+                    end.x + rng.gen_range(-0.006..0.006),
+                    end.y + rng.gen_range(-0.006..0.006),
+                    (end.z + rng.gen_range(-0.002..0.002)).max(0.001),
+                );
+                ok = follow(
+                    backend,
+                    &[Waypoint {
+                        at: w,
+                        train: true,
+                        hold: 0,
+                    }],
+                    &mut steps,
+                    rng,
+                );
+                if !ok || routed(backend) {
+                    break;
+                }
+            }
+            if ok && routed(backend) {
+                success = true;
+                break;
+            }
+        }
+    }
+    backend.stop_arm();
+    backend.sim_mut().step_for(0.5);
+    let success = success && routed(backend);
+    Demo {
+        kind,
+        steps,
+        success,
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// The cord's sideways offset where it crosses the clip's slot line (m, clip frame), for
+/// diagnostics.
+pub fn cord_offset_at_clip(backend: &SimBackend) -> Option<f64> {
+    cord_offset(backend)
+}

@@ -1,0 +1,293 @@
+//! The single-clip protocol of the paper's Table II: one clip from the training distribution,
+//! the cord grasped and shaped easy or hard, the gripper placed about 5 cm beyond the clip,
+//! then one route primitive for at most 50 ticks, judged by the simulator.
+
+use std::path::PathBuf;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tether_sim::{ClipSpec, CordShape, Pose4, Scene, Sim, Vec3};
+use tether_skill_api::host::HostHardware;
+use tether_skill_api::Pose;
+
+use crate::backend::{Backend, SimBackend};
+use crate::eval::EvalError;
+use crate::perception::Perception;
+use crate::registry::Registry;
+use crate::scheduler::run_primitive;
+use crate::task::{ClipEntry, Colour, Task, TaskFile};
+
+/// Ticks a route primitive gets per trial (the paper's 50 timesteps).
+pub const TICKS: u32 = 50;
+
+/// A task file around one clip of a single-clip scene (for limits, workspace, estimation).
+pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Task {
+    let mut file: TaskFile = toml::from_str(
+        "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\n[selector]\nname = \"state_machine\"\n",
+    )
+    .expect("built-in task text parses");
+    file.description = "single clip (paper Table II protocol)".into();
+    file.clips = vec![ClipEntry {
+        x: clip.x,
+        y: clip.y,
+        yaw_deg: clip.yaw.to_degrees(),
+        marker: Colour::Named("red".into()),
+    }];
+    file.primitives = primitives
+        .into_iter()
+        .filter_map(|(k, v)| v.as_table().map(|t| (k, t.clone())))
+        .collect();
+    Task {
+        name: "single_clip".into(),
+        path: PathBuf::from("<single-clip protocol>"),
+        file,
+    }
+}
+
+/// A settled backend over `scene` with the gripper moved to `start`, the cord in hand.
+pub fn start_backend(
+    scene: Scene,
+    task: &Task,
+    seed: u64,
+    start: Pose4,
+    perception: Option<&Perception>,
+) -> Result<SimBackend, EvalError> {
+    let sim = Sim::new(scene, seed)?;
+    let mut backend = SimBackend::new(sim, task, seed);
+    if let Some(p) = perception {
+        backend = backend.with_perception(p.clone());
+    }
+    let pose = Pose::from_xyz_yaw(
+        start.position.x,
+        start.position.y,
+        start.position.z,
+        start.yaw,
+    );
+    backend.move_to(pose).map_err(|e| EvalError::Write {
+        path: PathBuf::from("<single-clip start>"),
+        reason: format!("could not reach the start pose: {e}"),
+    })?;
+    Ok(backend)
+}
+
+/// The evaluation start: about 5 cm beyond the clip and 10 cm above it, within +-1 cm.
+pub fn eval_start(scene: &Scene, rng: &mut impl Rng) -> Pose4 {
+    let mut p = scene.route_start_centre(0);
+    p.position += Vec3::new(
+        rng.gen_range(-0.01..0.01),
+        rng.gen_range(-0.01..0.01),
+        rng.gen_range(-0.005..0.005),
+    );
+    p
+}
+
+/// One trial's outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct SingleClipTrial {
+    /// Primitive evaluated.
+    pub primitive: String,
+    /// `easy` or `hard`.
+    pub shape: String,
+    /// Index of the clip position (0-4).
+    pub position: usize,
+    /// Trial within the position and shape.
+    pub trial: u32,
+    /// Seed of the trial.
+    pub seed: u64,
+    /// Whether the cord ended in the clip.
+    pub success: bool,
+    /// Ticks used.
+    pub ticks: u32,
+    /// The primitive's own outcome.
+    pub outcome: String,
+}
+
+/// Successes per primitive and shape, as in `single_clip.csv`.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SingleClipRow {
+    /// Primitive.
+    pub primitive: String,
+    /// `easy`, `hard` or `overall`.
+    pub shape: String,
+    /// Successful trials.
+    pub successes: u32,
+    /// Trials.
+    pub trials: u32,
+}
+
+/// The five clip positions of seed `seed`, drawn from the training distribution.
+pub fn clip_positions(seed: u64, n: usize) -> Vec<ClipSpec> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5c1);
+    (0..n)
+        .map(|_| Scene::sample_single_clip_pose(&mut rng))
+        .collect()
+}
+
+/// Runs every primitive on `positions` x {easy, hard} x `trials`; the same seeds (cords,
+/// starts, noise) for every primitive.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    registry: &Registry,
+    primitives: &[String],
+    config: &toml::Table,
+    perception: Option<&Perception>,
+    positions: &[ClipSpec],
+    trials: u32,
+    seed: u64,
+    mut on_trial: impl FnMut(&SingleClipTrial),
+) -> Result<Vec<SingleClipTrial>, EvalError> {
+    let mut out = Vec::new();
+    for name in primitives {
+        let entry = registry
+            .primitives
+            .get(name)
+            .ok_or_else(|| EvalError::Write {
+                path: PathBuf::from(name),
+                reason: format!(
+                    "no loaded plugin provides the primitive {name:?}; `tether plugins` lists them"
+                ),
+            })?;
+        for (pi, clip) in positions.iter().enumerate() {
+            for shape in [CordShape::Easy, CordShape::Hard] {
+                for k in 0..trials {
+                    let trial_seed = seed
+                        .wrapping_mul(1_000_003)
+                        .wrapping_add((pi as u64) * 1000 + (shape as u64) * 100 + k as u64);
+                    let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
+                    let scene = Scene::single_clip(clip.clone(), shape);
+                    let start = eval_start(&scene, &mut rng);
+                    let task = task_for(clip, config.clone());
+                    let mut backend = start_backend(scene, &task, trial_seed, start, perception)?;
+                    let cfg = config
+                        .get(name)
+                        .and_then(|v| v.as_table())
+                        .map(|t| t.to_string())
+                        .unwrap_or_default();
+                    let mut prim = entry.entry.create(&cfg).map_err(|e| EvalError::Write {
+                        path: PathBuf::from(name),
+                        reason: format!("primitive {name} refused its configuration: {e}"),
+                    })?;
+                    let _span = tracing::info_span!("single_clip", primitive = %name, position = pi, ?shape, trial = k).entered();
+                    let (ticks, outcome) =
+                        run_primitive(&mut prim, name, TICKS, &mut backend, None);
+                    backend.stop_arm();
+                    let success = backend
+                        .judge()
+                        .is_some_and(|r| r.first().copied().unwrap_or(false));
+                    let t = SingleClipTrial {
+                        primitive: name.clone(),
+                        shape: shape_name(shape).into(),
+                        position: pi,
+                        trial: k,
+                        seed: trial_seed,
+                        success,
+                        ticks,
+                        outcome,
+                    };
+                    on_trial(&t);
+                    out.push(t);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// `easy` or `hard`.
+pub fn shape_name(s: CordShape) -> &'static str {
+    match s {
+        CordShape::Easy => "easy",
+        CordShape::Hard => "hard",
+    }
+}
+
+/// Successes per primitive and shape, plus an `overall` row per primitive.
+pub fn summarise(trials: &[SingleClipTrial]) -> Vec<SingleClipRow> {
+    let mut rows: Vec<SingleClipRow> = Vec::new();
+    let mut names: Vec<&str> = Vec::new();
+    for t in trials {
+        if !names.contains(&t.primitive.as_str()) {
+            names.push(&t.primitive);
+        }
+    }
+    for name in names {
+        for shape in ["easy", "hard", "overall"] {
+            let sel: Vec<&SingleClipTrial> = trials
+                .iter()
+                .filter(|t| t.primitive == name && (shape == "overall" || t.shape == shape))
+                .collect();
+            rows.push(SingleClipRow {
+                primitive: name.to_string(),
+                shape: shape.to_string(),
+                successes: sel.iter().filter(|t| t.success).count() as u32,
+                trials: sel.len() as u32,
+            });
+        }
+    }
+    rows
+}
+
+/// The table as the paper prints it: one row per primitive, easy / hard / overall.
+pub fn table(rows: &[SingleClipRow]) -> String {
+    let mut s = format!(
+        "{:<18} {:>9} {:>9} {:>9}\n",
+        "primitive", "easy", "hard", "overall"
+    );
+    let mut names: Vec<&str> = Vec::new();
+    for r in rows {
+        if !names.contains(&r.primitive.as_str()) {
+            names.push(&r.primitive);
+        }
+    }
+    for n in names {
+        let cell = |shape: &str| {
+            rows.iter()
+                .find(|r| r.primitive == n && r.shape == shape)
+                .map(|r| format!("{}/{}", r.successes, r.trials))
+                .unwrap_or_default()
+        };
+        s += &format!(
+            "{:<18} {:>9} {:>9} {:>9}\n",
+            n,
+            cell("easy"),
+            cell("hard"),
+            cell("overall")
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_has_overall_rows() {
+        let t = |p: &str, shape: &str, success| SingleClipTrial {
+            primitive: p.into(),
+            shape: shape.into(),
+            position: 0,
+            trial: 0,
+            seed: 0,
+            success,
+            ticks: 1,
+            outcome: String::new(),
+        };
+        let rows = summarise(&[
+            t("a", "easy", true),
+            t("a", "hard", false),
+            t("a", "hard", true),
+        ]);
+        assert_eq!(rows.len(), 3);
+        assert_eq!((rows[1].successes, rows[1].trials), (1, 2));
+        assert_eq!((rows[2].successes, rows[2].trials), (2, 3));
+        assert!(table(&rows).contains("1/1"));
+    }
+
+    #[test]
+    fn positions_are_seeded() {
+        assert_eq!(clip_positions(3, 5), clip_positions(3, 5));
+        assert_ne!(clip_positions(3, 5), clip_positions(4, 5));
+    }
+}

@@ -1,0 +1,202 @@
+//! `route`: the learned clip insertion policy (the paper's low-level policy). Each tick it
+//! reads the encoder features of the head's cameras from the host's blackboard and the TCP
+//! height, runs the route head through the host, and sends the tanh-Gaussian's mean (or a
+//! sample) as a gripper-frame twist. It stops when its own check says the cord is in; it never
+//! asks for simulator truth.
+
+use serde::Deserialize;
+use tether_skill_api::{
+    export_plugin, ClipEstimate, Hardware, Primitive, SkillError, Status, Tensor, Twist4,
+};
+
+/// Configuration (`[primitives.route]`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// The head's model name among the host's models.
+    pub model: String,
+    /// Sample from the Gaussian instead of taking its mean.
+    pub sample: bool,
+    /// Most ticks before giving up (the paper: 50).
+    pub max_ticks: u32,
+    /// Success check: the TCP at least this far past the clip along its slot (m) ...
+    pub success_past: f64,
+    /// ... within this distance of the slot axis (m) ...
+    pub success_lateral: f64,
+    /// ... and below this height (m) ...
+    pub success_height: f64,
+    /// ... for this many consecutive ticks.
+    pub success_ticks: u32,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        // The demonstrations end with the cord pressed in and drawn 6-8 cm past the clip at
+        // 3 mm height; ending there is what "in" looks like from the arm.
+        Self {
+            model: "route_head".into(),
+            sample: false,
+            max_ticks: 50,
+            success_past: 0.06,
+            success_lateral: 0.02,
+            success_height: 0.008,
+            success_ticks: 2,
+        }
+    }
+}
+
+/// What the head's manifest says the plugin needs.
+#[derive(Debug, Clone, Deserialize)]
+struct HeadManifest {
+    head: HeadTable,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct HeadTable {
+    cameras: Vec<String>,
+    action_scale: Vec<f64>,
+}
+
+/// The learned route primitive.
+pub struct Route {
+    config: Config,
+    head: Option<HeadTable>,
+    clip: Option<ClipEstimate>,
+    ticks: u32,
+    in_for: u32,
+}
+
+impl Route {
+    /// From the task file's table.
+    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
+        let config: Config =
+            toml::from_str(toml_text).map_err(|e| SkillError::config(format!("route: {e}")))?;
+        Ok(Self {
+            config,
+            head: None,
+            clip: None,
+            ticks: 0,
+            in_for: 0,
+        })
+    }
+
+    /// Whether the TCP sits where an inserted cord leaves it (clip estimate, not truth).
+    fn looks_in(&self, hw: &Hardware<'_>) -> bool {
+        let Some(c) = self.clip else { return false };
+        let p = hw.tcp_pose().position;
+        let (dx, dy) = (p[0] - c.position[0], p[1] - c.position[1]);
+        let (s, co) = c.yaw.sin_cos();
+        let along = co * dx + s * dy;
+        let across = -s * dx + co * dy;
+        along > self.config.success_past
+            && across.abs() < self.config.success_lateral
+            && p[2] < self.config.success_height
+    }
+}
+
+impl Primitive for Route {
+    fn start(&mut self, hw: &mut Hardware<'_>) -> Result<(), SkillError> {
+        let text = hw.model_manifest(&self.config.model)?;
+        let m: HeadManifest = toml::from_str(&text).map_err(|e| {
+            SkillError::config(format!(
+                "route: the manifest of {:?} has no usable [head]: {e}",
+                self.config.model
+            ))
+        })?;
+        if m.head.action_scale.len() != 4 || m.head.cameras.is_empty() {
+            return Err(SkillError::config(format!(
+                "route: {:?} needs 4 action scales and at least one camera",
+                self.config.model
+            )));
+        }
+        self.head = Some(m.head);
+        self.clip = hw.clip(hw.current_clip());
+        self.ticks = 0;
+        self.in_for = 0;
+        Ok(())
+    }
+
+    fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+        let head = self
+            .head
+            .clone()
+            .ok_or_else(|| SkillError::other("route: tick before start"))?;
+        if self.ticks >= self.config.max_ticks {
+            return Ok(Status::Failed(format!("not in after {} ticks", self.ticks)));
+        }
+        self.ticks += 1;
+        let mut inputs = Vec::with_capacity(head.cameras.len() + 1);
+        for cam in &head.cameras {
+            let f = hw.features(cam).ok_or_else(|| {
+                SkillError::unavailable(format!(
+                    "route: no encoder features for camera {cam} on the blackboard (is an encoder model loaded?)"
+                ))
+            })?;
+            let n = f.data.len() as i64;
+            inputs.push(Tensor::new(
+                &format!("features_{cam}"),
+                &[1, n],
+                f.data.into_vec(),
+            ));
+        }
+        let z = hw.tcp_pose().position[2] as f32;
+        inputs.push(Tensor::new("z", &[1, 1], vec![z]));
+        let out = hw.infer(&self.config.model, inputs)?;
+        let get = |name: &str| -> Result<Vec<f32>, SkillError> {
+            out.iter()
+                .find(|t| t.name.as_str() == name)
+                .map(|t| t.data.to_vec())
+                .filter(|d| d.len() == 4)
+                .ok_or_else(|| SkillError::other(format!("route: the head gave no 4-D {name:?}")))
+        };
+        let mean = get("mean")?;
+        let log_std = get("log_std")?;
+        let mut a = [0f64; 4];
+        for k in 0..4 {
+            let noise = if self.config.sample {
+                (log_std[k] as f64).exp() * hw.random_normal()
+            } else {
+                0.0
+            };
+            a[k] = (mean[k] as f64 + noise).tanh() * head.action_scale[k];
+        }
+        hw.send_twist(Twist4 {
+            vx: a[0],
+            vy: a[1],
+            vz: a[2],
+            wz: a[3],
+        })?;
+        if self.looks_in(hw) {
+            self.in_for += 1;
+            if self.in_for >= self.config.success_ticks {
+                return Ok(Status::Succeeded);
+            }
+        } else {
+            self.in_for = 0;
+        }
+        Ok(Status::Running)
+    }
+
+    fn abort(&mut self, _hw: &mut Hardware<'_>) {
+        self.head = None;
+    }
+}
+
+export_plugin! {
+    primitives: ["route": "learned clip insertion: wrist-camera features and z through the route head (tanh-Gaussian twist)" => Route::create],
+    selectors: [],
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_defaults_and_errors() {
+        let r = Route::create("").expect("defaults");
+        assert_eq!(r.config.max_ticks, 50);
+        assert!(!r.config.sample);
+        let e = Route::create("temperature = 2").err().expect("unknown key");
+        assert!(e.to_string().contains("temperature"), "{e}");
+    }
+}

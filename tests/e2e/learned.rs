@@ -1,0 +1,215 @@
+//! The learned route pipeline end to end: `tether collect route` writes a dataset pyarrow
+//! reads, `python -m tether_train route` trains and exports, `tether eval --single-clip` runs
+//! the exported models through ONNX Runtime in the `route` plugin.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{root, tether, text};
+
+fn python(args: &[&str]) -> Output {
+    Command::new(std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into()))
+        .args(args)
+        .env("PYTHONPATH", root().join("training"))
+        .output()
+        .expect("python3 runs (pip install -r training/requirements.txt)")
+}
+
+/// What pyarrow and the training loader see in a dataset: (listed episodes, rows, info total).
+fn inspect(dir: &Path) -> serde_json::Value {
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq
+from pathlib import Path
+from tether_train.data import read_info, episode_files, load_route
+root = Path(sys.argv[1])
+info = read_info(root)
+files = episode_files(root, info)
+rows = sum(pq.read_table(p).num_rows for _, p in files)
+d = load_route(root, ("wrist45", "wrist225"))
+print(json.dumps({"listed": len(files), "rows": rows, "info_episodes": info["total_episodes"],
+                  "info_frames": info["total_frames"], "train_rows": len(d)}))
+"#;
+    let out = python(&["-c", script, dir.to_str().expect("utf8")]);
+    assert!(
+        out.status.success(),
+        "pyarrow could not read {}: {}",
+        dir.display(),
+        text(&out).1
+    );
+    serde_json::from_str(text(&out).0.trim()).expect("json")
+}
+
+#[test]
+fn collect_train_and_evaluate_the_learned_route() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("data");
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--out",
+        data.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert!(text(&out).0.contains("3 episodes"), "{}", text(&out).0);
+    let seen = inspect(&data);
+    assert_eq!(seen["listed"], 3);
+    assert_eq!(seen["rows"], seen["info_frames"], "{seen}");
+    assert!(seen["train_rows"].as_u64().unwrap_or(0) > 10, "{seen}");
+
+    // The same seed gives the same dataset.
+    let again = tmp.path().join("again");
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--out",
+        again.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success());
+    let a = std::fs::read(data.join("data/chunk-000/file-002.parquet")).expect("episode 2");
+    let b = std::fs::read(again.join("data/chunk-000/file-002.parquet")).expect("episode 2");
+    assert_eq!(a, b, "collection is reproducible from its seed");
+
+    // An existing dataset is never overwritten.
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "1",
+        "--out",
+        data.to_str().expect("utf8"),
+    ]);
+    assert!(!out.status.success());
+    assert!(text(&out).1.contains("already holds"), "{}", text(&out).1);
+
+    let models = tmp.path().join("models");
+    let out = python(&[
+        "-m",
+        "tether_train",
+        "route",
+        "--data",
+        data.to_str().expect("utf8"),
+        "--out",
+        models.to_str().expect("utf8"),
+        "--config",
+        "tiny",
+        "--steps",
+        "2",
+        "--threads",
+        "1",
+    ]);
+    assert!(out.status.success(), "training failed: {}", text(&out).1);
+
+    let eval = tmp.path().join("eval");
+    let out = tether(&[
+        "eval",
+        "--single-clip",
+        "--primitives",
+        "route,route_scripted",
+        "--trials",
+        "1",
+        "--seed",
+        "3",
+        "--models",
+        models.to_str().expect("utf8"),
+        "--out",
+        eval.to_str().expect("utf8"),
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("route_scripted") && stdout.contains("overall"),
+        "{stdout}"
+    );
+    let csv = std::fs::read_to_string(eval.join("single_clip.csv")).expect("single_clip.csv");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("primitive,shape,successes,trials"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 4, "{csv}");
+    for r in &rows {
+        assert_eq!(
+            r[3], "5",
+            "five clip positions x one trial per shape: {csv}"
+        );
+    }
+    // The learned primitive ran through the models (not an error on every trial).
+    let trials = std::fs::read_to_string(eval.join("single_clip_trials.csv")).expect("trials");
+    let route_rows: Vec<&str> = trials.lines().filter(|l| l.starts_with("route,")).collect();
+    assert_eq!(route_rows.len(), 10);
+    assert!(route_rows.iter().all(|l| !l.contains("error")), "{trials}");
+}
+
+#[test]
+fn a_missing_model_directory_is_named() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let missing = tmp.path().join("no_models_here");
+    let out = tether(&[
+        "eval",
+        "--single-clip",
+        "--trials",
+        "1",
+        "--models",
+        missing.to_str().expect("utf8"),
+        "--out",
+        tmp.path().join("e").to_str().expect("utf8"),
+    ]);
+    assert!(!out.status.success());
+    let err = text(&out).1;
+    assert!(
+        err.contains("no_models_here") && err.contains("models directory"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_killed_collection_keeps_its_complete_episodes() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("data");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args([
+            "collect",
+            "route",
+            "--episodes",
+            "500",
+            "--seed",
+            "9",
+            "--out",
+        ])
+        .arg(&data)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let info = data.join("meta/info.json");
+    let start = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(&info)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["total_episodes"].as_u64())
+            .unwrap_or(0);
+        if n >= 3 {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reaped");
+    let seen = inspect(&data);
+    let listed = seen["listed"].as_u64().unwrap_or(0);
+    assert!(listed >= 3, "{seen}");
+    // Every listed episode has its data; the totals lag the table by at most the episode in
+    // flight.
+    let info_eps = seen["info_episodes"].as_u64().unwrap_or(0);
+    assert!(info_eps == listed || info_eps + 1 == listed, "{seen}");
+}

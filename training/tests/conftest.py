@@ -1,0 +1,65 @@
+"""A tiny dataset in the layout `tether collect` writes, built with pyarrow for the tests."""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from PIL import Image
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+CAMERAS = ["wrist45", "wrist225", "side"]
+
+
+def _png(rng, size):
+    buf = io.BytesIO()
+    Image.fromarray(rng.integers(0, 256, (size, size, 3), dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32, drop: str | None = None,
+                  seed: int = 0) -> Path:
+    """Writes `episodes` random episodes; `drop` leaves one column out of the data files."""
+    rng = np.random.default_rng(seed)
+    (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    image = {"dtype": "image", "shape": [size, size, 3], "names": ["height", "width", "channels"]}
+    features = {f"observation.images.{c}": image for c in CAMERAS}
+    features.update({
+        "observation.z": {"dtype": "float32", "shape": [1]},
+        "action": {"dtype": "float32", "shape": [4]},
+        "train": {"dtype": "bool", "shape": [1]},
+        "recovery": {"dtype": "bool", "shape": [1]},
+        "episode_index": {"dtype": "int64", "shape": [1]},
+    })
+    info = {"codebase_version": "v3.0", "fps": 5, "total_episodes": episodes, "features": features,
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "tether": {"action_scale": [0.08, 0.08, 0.08, 0.5]}}
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    for e in range(episodes):
+        cols = {f"observation.images.{c}": [{"bytes": _png(rng, size), "path": None} for _ in range(steps)] for c in CAMERAS}
+        cols["observation.z"] = rng.uniform(0.0, 0.1, steps).astype(np.float32)
+        cols["action"] = [list(rng.uniform(-0.05, 0.05, 4).astype(np.float32)) for _ in range(steps)]
+        rec = e % 2 == 1
+        cols["train"] = [not (rec and t < 2) for t in range(steps)]
+        cols["recovery"] = [rec] * steps
+        cols["episode_index"] = [e] * steps
+        if drop:
+            cols.pop(drop)
+        pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")
+    pq.write_table(pa.table({"episode_index": list(range(episodes)), "data/chunk_index": [0] * episodes,
+                             "data/file_index": list(range(episodes))}),
+                   root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    return root
+
+
+@pytest.fixture
+def tiny_dataset(tmp_path):
+    return write_dataset(tmp_path / "ds")

@@ -1,0 +1,92 @@
+"""The route policy: data loading, the loss, training on tiny data, export and its manifests."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from conftest import write_dataset
+from tether_train.config import TINY
+from tether_train.data import DatasetError, load_route
+from tether_train.models import RoutePolicy, tanh_gaussian_log_prob
+from tether_train.train_route import train_route
+
+
+def test_loads_training_steps_and_drops_recovery(tiny_dataset):
+    d = load_route(tiny_dataset, ("wrist45", "wrist225"))
+    # 4 episodes x 6 steps, minus the first two (failure-reaching) steps of the 2 recovery episodes.
+    assert len(d) == 20
+    assert d.images["wrist45"].shape == (20, 32, 32, 3) and d.images["wrist45"].dtype == np.uint8
+    assert d.action.shape == (20, 4) and d.z.shape == (20, 1)
+    assert d.action_scale == (0.08, 0.08, 0.08, 0.5)
+    no_rec = load_route(tiny_dataset, ("wrist45", "wrist225"), recovery=False)
+    assert len(no_rec) == 12 and not no_rec.recovery.any()
+
+
+def test_missing_column_names_the_file(tmp_path):
+    root = write_dataset(tmp_path / "ds", drop="action")
+    with pytest.raises(DatasetError) as e:
+        load_route(root, ("wrist45",))
+    assert "file-000.parquet" in str(e.value) and "action" in str(e.value)
+
+
+def test_missing_metadata_names_the_file(tmp_path):
+    with pytest.raises(DatasetError) as e:
+        load_route(tmp_path, ("wrist45",))
+    assert "info.json" in str(e.value)
+
+
+def test_tanh_gaussian_likelihood_peaks_at_the_mean():
+    mean = torch.zeros(1, 4)
+    log_std = torch.full((1, 4), -1.0)
+    at_mean = tanh_gaussian_log_prob(mean, log_std, torch.zeros(1, 4))
+    off = tanh_gaussian_log_prob(mean, log_std, torch.full((1, 4), 0.5))
+    assert at_mean.item() > off.item()
+    # Saturated actions stay finite (clipped to 0.99 before atanh).
+    assert torch.isfinite(tanh_gaussian_log_prob(mean, log_std, torch.ones(1, 4))).all()
+
+
+def test_log_std_is_clipped():
+    p = RoutePolicy(TINY)
+    with torch.no_grad():
+        p.head.mlp[-1].bias[4:] = 100.0
+    _, log_std = p([torch.rand(1, 3, 32, 32)] * 2, torch.zeros(1, 1))
+    assert float(log_std.max()) == TINY.log_std_max
+
+
+def test_train_exports_models_that_onnxruntime_runs(tiny_dataset, tmp_path):
+    out = tmp_path / "models"
+    report = train_route(tiny_dataset, out, TINY.with_overrides(steps=4), seed=0, threads=1, command="test")
+    for f in ["encoder.onnx", "encoder.toml", "route_head.onnx", "route_head.toml", "training_report.png", "training_report.json"]:
+        assert (out / f).is_file(), f
+    assert report["history"]["train_nll"], "loss recorded"
+    head = tomllib.loads((out / "route_head.toml").read_text())
+    assert head["head"]["cameras"] == ["wrist45", "wrist225"]
+    assert head["head"]["action_scale"] == [0.08, 0.08, 0.08, 0.5]
+    enc = tomllib.loads((out / "encoder.toml").read_text())
+    assert enc["image"]["height"] == 32 and enc["model"]["config"] == "tiny"
+    # The exported encoder takes a batch of any size.
+    s = ort.InferenceSession(str(out / "encoder.onnx"))
+    feats = s.run(None, {"image": np.random.rand(3, 3, 32, 32).astype(np.float32)})[0]
+    assert feats.shape == (3, enc["outputs"][0]["shape"][1])
+    assert json.loads((out / "training_report.json").read_text())["command"] == "test"
+
+
+def test_ablation_side_camera_uses_only_the_side_camera(tiny_dataset, tmp_path):
+    out = tmp_path / "side"
+    train_route(tiny_dataset, out, TINY.with_overrides(steps=2, cameras=("side",), augment=False), seed=0, threads=1)
+    head = tomllib.loads((out / "route_head.toml").read_text())
+    assert head["head"]["cameras"] == ["side"]
+    assert [i["name"] for i in head["inputs"]] == ["features_side", "z"]
+
+
+def test_training_is_seeded(tiny_dataset, tmp_path):
+    cfg = TINY.with_overrides(steps=3, augment=False)
+    a = train_route(tiny_dataset, tmp_path / "a", cfg, seed=7, threads=1)
+    b = train_route(tiny_dataset, tmp_path / "b", cfg, seed=7, threads=1)
+    assert a["history"]["train_nll"] == b["history"]["train_nll"]
