@@ -22,6 +22,8 @@ const V_MAX: f64 = 0.06;
 const W_MAX: f64 = 0.4;
 /// Most control steps in one demonstration.
 const MAX_STEPS: usize = 100;
+/// Distance at which a waypoint counts as reached (m).
+const ARRIVED: f64 = 0.005;
 
 /// The two kinds of demonstration of the paper.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -109,7 +111,7 @@ fn follow(
     rng: &mut impl Rng,
 ) -> bool {
     let clip = backend.sim().truth().clips[0];
-    let noise = Normal::new(0.0, 0.003).expect("positive sigma");
+    let noise = Normal::new(0.0, 0.006).expect("positive sigma");
     let mut held = 0;
     let mut k = 0;
     while k < plan.len() {
@@ -120,36 +122,48 @@ fn follow(
         let tcp = backend.sim().tcp_pose();
         let target = clip.to_world(&wp.at);
         let e = target - tcp.position;
-        let arrived = e.norm() < 0.004;
+        let arrived = e.norm() < ARRIVED;
         if arrived && held >= wp.hold {
             k += 1;
             held = 0;
             continue;
         }
-        // Proportional approach, capped; a little hand tremor on top.
-        let mut v = if arrived { Vec3::zeros() } else { e / 0.4 };
-        if v.norm() > V_MAX {
-            v *= V_MAX / v.norm();
-        }
-        if !arrived {
-            v += Vec3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng));
-        } else {
+        // Full speed toward the waypoint until close, then proportional: a steady motion whose
+        // direction and speed follow from where the arm is, so the policy can learn it.
+        let v = if arrived {
             held += 1;
-        }
+            Vec3::zeros()
+        } else if e.norm() > 0.012 {
+            e * (V_MAX / e.norm())
+        } else {
+            e / 0.2
+        };
         let w = (wrap(clip.yaw - tcp.yaw) / 0.6).clamp(-W_MAX, W_MAX);
         // The gripper frame: base rotated by the TCP yaw (z stays up).
         let (s, c) = tcp.yaw.sin_cos();
         let action = [c * v.x + s * v.y, -s * v.x + c * v.y, v.z, w];
+        // Hand tremor perturbs what is executed, not the label: the recorded action is the one
+        // intended from the state the arm is actually in (noise injection as in DART).
+        let executed = if arrived {
+            action
+        } else {
+            [
+                action[0] + noise.sample(rng),
+                action[1] + noise.sample(rng),
+                action[2] + noise.sample(rng),
+                action[3],
+            ]
+        };
         let images = CAMERAS
             .iter()
             .filter_map(|cam| backend.capture(cam).ok())
             .collect();
         let pose = [tcp.position.x, tcp.position.y, tcp.position.z, tcp.yaw];
         let twist = Twist4 {
-            vx: action[0],
-            vy: action[1],
-            vz: action[2],
-            wz: action[3],
+            vx: executed[0],
+            vy: executed[1],
+            vz: executed[2],
+            wz: executed[3],
         };
         if backend.send_twist(twist).is_err() {
             return false;

@@ -23,10 +23,12 @@ fn episode(task: &str, seed: u64) -> serde_json::Value {
 
 #[test]
 fn the_state_machine_completes_one_two_and_three_clip_episodes() {
-    for (task, clips) in [
-        ("one_clip_a.toml", 1),
-        ("two_clips_a.toml", 2),
-        ("three_clips_a.toml", 3),
+    // The default task routes with the learned `route` and the shipped model; the others with
+    // `route_scripted`.
+    for (task, clips, route) in [
+        ("one_clip_a.toml", 1, "route_scripted"),
+        ("two_clips_a.toml", 2, "route_scripted"),
+        ("three_clips_a.toml", 3, "route"),
     ] {
         let r = episode(task, 1);
         assert!(r["success"].is_boolean(), "{task}: {r}");
@@ -47,7 +49,7 @@ fn the_state_machine_completes_one_two_and_three_clip_episodes() {
             "{task}: one go_next per clip: {names:?}"
         );
         assert!(
-            names.starts_with(&["pickup", "route_scripted", "route_scripted", "go_next"]),
+            names.starts_with(&["pickup", route, route, "go_next"]),
             "{task}: {names:?}"
         );
         assert_eq!(

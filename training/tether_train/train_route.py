@@ -119,7 +119,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
         loss.backward()
         opt.step()
         sched.step()
-        running += float(loss)
+        running += float(loss.detach())
         count += 1
         if step % cfg.eval_every == 0 or step == cfg.steps:
             history["step"].append(step)
@@ -133,7 +133,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
             log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1],
                      f"val nll {history['val_nll'][-1]:.3f}" if history["val_nll"] else "", time.time() - t_train)
     train_seconds = time.time() - t_train
-    command = command or " ".join(shlex.quote(a) for a in sys.argv)
+    command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     h, w = next(iter(data.images.values())).shape[1:3]
     files = export_route(policy, cfg, out, (h, w), data.action_scale, str(data_dir), command)
     torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")

@@ -1,0 +1,55 @@
+//! Not a test: one single-clip trial of a route primitive, printing the TCP in the clip frame
+//! and the commanded twist every tick, for debugging a policy.
+//! `cargo run --release -p tether-runtime --example route_trace -- MODELS [route|route_scripted] [easy|hard] [seed]`
+
+use std::path::PathBuf;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tether_runtime::backend::Backend;
+use tether_runtime::perception::Perception;
+use tether_runtime::registry::Registry;
+use tether_runtime::single_clip::{clip_positions, eval_start, start_backend, task_for};
+use tether_sim::{CordShape, Scene};
+use tether_skill_api::Status;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let models = PathBuf::from(a.get(1).cloned().unwrap_or_else(|| "models/route".into()));
+    let name = a.get(2).cloned().unwrap_or_else(|| "route".into());
+    let shape = if a.get(3).map(|s| s.as_str()) == Some("hard") {
+        CordShape::Hard
+    } else {
+        CordShape::Easy
+    };
+    let seed: u64 = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let exe_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent()?.parent().map(|d| d.to_path_buf()));
+    let registry = Registry::discover(&exe_dir.into_iter().collect::<Vec<_>>());
+    let perception = Perception::load(&models, 2).expect("models");
+    let clip = clip_positions(seed, 1).remove(0);
+    let scene = Scene::single_clip(clip.clone(), shape);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let start = eval_start(&scene, &mut rng);
+    let task = task_for(&clip, toml::Table::new());
+    let mut b = start_backend(scene, &task, seed, start, Some(&perception)).expect("start");
+    let mut p = registry.primitives[&name].entry.create("").expect("create");
+    b.refresh_perception().expect("perception");
+    p.start(&mut b).expect("start");
+    for t in 0..50 {
+        b.refresh_perception().expect("perception");
+        let before = b.sim().tcp_pose();
+        let s = p.tick(&mut b);
+        let c = b.sim().truth().clips[0];
+        let q = c.to_local(&b.sim().tcp_pose().position);
+        let d = b.sim().tcp_pose().position - before.position;
+        println!(
+            "{t:2} tcp clip frame ({:+.3} {:+.3} {:.3}) moved ({:+.4} {:+.4} {:+.4}) yaw err {:+.2} routed {} {:?}",
+            q.x, q.y, q.z, d.x, d.y, d.z, before.yaw - c.yaw, b.sim().truth().routed[0], s
+        );
+        if !matches!(s, Ok(Status::Running)) {
+            break;
+        }
+    }
+}
