@@ -10,7 +10,7 @@ use tether_inference::{batch_frames, Frame, InferenceError, NamedTensor};
 use tether_sim::{ClipSpec, CordShape, Scene};
 use tether_skill_api::host::HostHardware;
 
-use crate::perception::Perception;
+use crate::perception::{frame_views, Perception};
 use crate::safety::{check_twist, gripper_to_base};
 use crate::single_clip::{start_backend, task_for};
 
@@ -97,14 +97,7 @@ pub fn route_tick(
         .iter()
         .filter_map(|c| backend.capture(c).ok())
         .collect();
-    let views: Vec<Frame<'_>> = frames
-        .iter()
-        .map(|f| Frame {
-            width: f.width,
-            height: f.height,
-            rgb: f.data.as_slice(),
-        })
-        .collect();
+    let views = frame_views(&frames);
     let input = enc.manifest.inputs[0].name.clone();
     let one = |v: &[Frame<'_>]| -> Result<Vec<NamedTensor>, InferenceError> {
         enc.run(&[batch_frames(enc.name(), &input, &spec, v)?])
@@ -160,14 +153,7 @@ pub fn route_tick(
                 .iter()
                 .filter_map(|c| backend.capture(c).ok())
                 .collect();
-            let v: Vec<Frame<'_>> = fr
-                .iter()
-                .map(|f| Frame {
-                    width: f.width,
-                    height: f.height,
-                    rgb: f.data.as_slice(),
-                })
-                .collect();
+            let v = frame_views(&fr);
             let _ = one(&v);
             let _ = head.run(&head_in);
             let tcp = backend.tcp_pose().to_isometry();

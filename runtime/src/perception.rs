@@ -81,6 +81,18 @@ impl Drop for EncoderService {
     }
 }
 
+/// Borrowed views of camera images, as the encoder's batching takes them.
+pub fn frame_views(images: &[Image]) -> Vec<Frame<'_>> {
+    images
+        .iter()
+        .map(|f| Frame {
+            width: f.width,
+            height: f.height,
+            rgb: f.data.as_slice(),
+        })
+        .collect()
+}
+
 fn encode(model: &Model, frames: &[Image]) -> Result<Vec<Vec<f32>>, String> {
     let spec = model
         .manifest
@@ -88,14 +100,7 @@ fn encode(model: &Model, frames: &[Image]) -> Result<Vec<Vec<f32>>, String> {
         .as_ref()
         .ok_or_else(|| format!("{} has no [image] table", model.manifest_path.display()))?;
     let input = &model.manifest.inputs[0].name;
-    let views: Vec<Frame<'_>> = frames
-        .iter()
-        .map(|f| Frame {
-            width: f.width,
-            height: f.height,
-            rgb: f.data.as_slice(),
-        })
-        .collect();
+    let views = frame_views(frames);
     let batch = batch_frames(model.name(), input, spec, &views).map_err(|e| e.to_string())?;
     let out = model.run(&[batch]).map_err(|e| e.to_string())?;
     let feats = &out[0];
