@@ -24,7 +24,7 @@ pub fn find_library() -> Result<PathBuf, InferenceError> {
             p.display()
         )));
     }
-    let python = std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into());
+    let python = crate::python::interpreter();
     let out = Command::new(&python)
         .args([
             "-c",

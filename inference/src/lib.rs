@@ -9,6 +9,7 @@ pub mod environment;
 pub mod image;
 pub mod manifest;
 pub mod model;
+pub mod python;
 pub mod store;
 
 pub use environment::{environment, find_library};

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use ort::session::Session;
-use ort::value::{Tensor, ValueType};
+use ort::value::{TensorRef, ValueType};
 
 use crate::environment::environment;
 use crate::manifest::{Manifest, TensorSpec};
@@ -163,7 +163,8 @@ impl Model {
             if t.data.iter().any(|v| !v.is_finite()) {
                 return Err(bad(format!("input {:?} holds NaN or infinity", t.name)));
             }
-            let v = Tensor::from_array((t.shape.clone(), t.data.clone()))
+            // A view, not a copy: ONNX Runtime reads the caller's buffer in place.
+            let v = TensorRef::from_array_view((t.shape.clone(), t.data.as_slice()))
                 .map_err(|e| bad(e.to_string()))?;
             values.push((spec.name.clone(), v.into()));
         }

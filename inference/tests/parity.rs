@@ -2,7 +2,6 @@
 //! ONNX Runtime path give the same outputs within 1e-4, and bad models give clear errors.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde::Deserialize;
 use tether_inference::{batch_frames, Frame, ModelStore, NamedTensor};
@@ -24,17 +23,9 @@ fn training_dir() -> PathBuf {
 
 /// Exports a seeded random policy with `python -m tether_train parity-fixture`.
 fn fixture(dir: &Path, config: &str) -> Fixture {
-    let out = Command::new(std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into()))
-        .args([
-            "-m",
-            "tether_train",
-            "parity-fixture",
-            "--config",
-            config,
-            "--out",
-        ])
+    let out = tether_inference::python::tether_train(&training_dir())
+        .args(["parity-fixture", "--config", config, "--out"])
         .arg(dir)
-        .env("PYTHONPATH", training_dir())
         .output()
         .expect("python3 runs (install training/requirements.txt: .ci/run does)");
     assert!(

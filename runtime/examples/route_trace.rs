@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use tether_runtime::backend::Backend;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
-use tether_runtime::single_clip::{clip_positions, eval_start, start_backend, task_for};
+use tether_runtime::single_clip::{clip_positions, eval_start, start_backend, task_for, CordMode};
 use tether_sim::{CordShape, Scene};
 use tether_skill_api::Status;
 
@@ -29,8 +29,9 @@ fn main() {
     let registry = Registry::discover(&exe_dir.into_iter().collect::<Vec<_>>());
     let perception = Perception::load(&models, 2).expect("models");
     let clip = clip_positions(seed, 1).remove(0);
-    let scene = Scene::single_clip(clip.clone(), shape);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let lay = CordMode::Laid.lay(&mut rng);
+    let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
     let start = eval_start(&scene, &mut rng);
     let task = task_for(&clip, toml::Table::new());
     let mut b = start_backend(scene, &task, seed, start, Some(&perception)).expect("start");

@@ -3,7 +3,6 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::process::Command;
 use std::time::Instant;
 
 use tether_inference::{batch_frames, Frame, InferenceError, NamedTensor};
@@ -32,8 +31,8 @@ fn median_ms(mut f: impl FnMut(), iters: u32) -> f64 {
 /// PyTorch eager's median encoder latency (ms) for `config` at `batch`, or why not.
 fn pytorch_ms(config: &str, threads: usize, batch: usize, iters: u32) -> Result<f64, String> {
     let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
-    let out = Command::new(std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into()))
-        .args(["-m", "tether_train", "bench", "--config", config])
+    let out = tether_inference::python::tether_train(&training)
+        .args(["bench", "--config", config])
         .args([
             "--threads",
             &threads.to_string(),
@@ -41,7 +40,6 @@ fn pytorch_ms(config: &str, threads: usize, batch: usize, iters: u32) -> Result<
             &batch.to_string(),
         ])
         .args(["--iters", &iters.to_string()])
-        .env("PYTHONPATH", training)
         .output()
         .map_err(|e| e.to_string())?;
     if !out.status.success() {

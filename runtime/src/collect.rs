@@ -12,7 +12,7 @@ use tether_dataset::{DatasetWriter, EpisodeSummary, Feature, FeatureKind, Value}
 use tether_sim::{CordShape, Scene};
 
 use crate::demonstrator::{demonstrate, Demo, DemoKind, ACTION_SCALE, CAMERAS};
-use crate::single_clip::{start_backend, task_for};
+use crate::single_clip::{start_backend, task_for, CordMode};
 
 /// The paper's mix: about 800 insertion and 600 recovery demonstrations.
 pub const RECOVERY_FRACTION: f64 = 600.0 / 1400.0;
@@ -113,6 +113,7 @@ pub fn collect_route(
     episodes: usize,
     seed: u64,
     recovery_fraction: f64,
+    cord: CordMode,
     mut on_attempt: impl FnMut(&CollectReport),
 ) -> Result<CollectReport, CollectError> {
     let probe = Scene::single_clip(
@@ -132,7 +133,11 @@ pub fn collect_route(
         "action_scale": ACTION_SCALE,
         "cameras": CAMERAS,
         "seed": seed,
-        "command": format!("tether collect route --episodes {episodes} --seed {seed}"),
+        "command": format!(
+            "tether collect route --episodes {episodes} --seed {seed}{}",
+            if cord == CordMode::Fixed { " --fixed-cord" } else { "" }
+        ),
+        "cord": cord,
         "demonstrator": "runtime/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
     });
     let mut writer = DatasetWriter::create(
@@ -168,7 +173,8 @@ pub fn collect_route(
             CordShape::Hard
         };
         let clip = Scene::sample_single_clip_pose(&mut rng);
-        let scene = Scene::single_clip(clip.clone(), shape);
+        let lay = cord.lay(&mut rng);
+        let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
         let mut start = scene.sample_route_start(0, &mut rng);
         start.yaw += rng.gen_range(-0.2..0.2);
         let task = task_for(&clip, toml::Table::new());

@@ -76,10 +76,37 @@ struct Waypoint {
     train: bool,
     /// Steps to hold still once there.
     hold: usize,
+    /// Fastest approach (m/s).
+    speed: f64,
 }
+
+impl Waypoint {
+    /// A waypoint approached at full speed.
+    fn new(at: Vec3, train: bool, hold: usize) -> Self {
+        Self {
+            at,
+            train,
+            hold,
+            speed: V_MAX,
+        }
+    }
+
+    /// The same, approached at `speed` at most.
+    fn at_speed(self, speed: f64) -> Self {
+        Self { speed, ..self }
+    }
+}
+
+/// Speed of the press from hover height to the table (m/s): slower than the transfer, as an
+/// operator presses, and so that the descent through the clip's height is seen in several
+/// frames rather than one.
+const PRESS_SPEED: f64 = 0.03;
 
 /// Insertion tries before the demonstrator gives up (a retry is a recovery it shows).
 const TRIES: usize = 3;
+
+/// Steps the operator holds still once the cord is in.
+const HOLD_IN: usize = 3;
 
 /// Small moves about the press point while the cord is not in.
 const WIGGLES: usize = 3;
@@ -133,8 +160,8 @@ fn follow(
         let v = if arrived {
             held += 1;
             Vec3::zeros()
-        } else if e.norm() > 0.012 {
-            e * (V_MAX / e.norm())
+        } else if e.norm() > 0.2 * wp.speed {
+            e * (wp.speed / e.norm())
         } else {
             e / 0.2
         };
@@ -193,36 +220,24 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
     let (dx, mut aim, dx2) = (jitter(rng, 0.006), jitter(rng, 0.004), jitter(rng, 0.008));
     let mut steps = Vec::new();
     let mut ok = true;
+    // A partial insertion is recovered by pressing on through the lips; a cord beside the
+    // clip needs a lift and a new aim.
+    let mut partial = false;
     if kind == DemoKind::Recovery {
         let failure = if rng.gen_bool(0.6) {
             // The cord beside the clip: pressed down 2-3 cm off the slot axis.
             let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
             let off = side * rng.gen_range(0.02..0.03);
             vec![
-                Waypoint {
-                    at: Vec3::new(0.045 + dx, off, 0.03),
-                    train: false,
-                    hold: 0,
-                },
-                Waypoint {
-                    at: Vec3::new(0.045 + dx, off, 0.003),
-                    train: false,
-                    hold: 1,
-                },
+                Waypoint::new(Vec3::new(0.045 + dx, off, 0.03), false, 0),
+                Waypoint::new(Vec3::new(0.045 + dx, off, 0.003), false, 1),
             ]
         } else {
             // A partial insertion: the cord left resting on the jaws.
+            partial = true;
             vec![
-                Waypoint {
-                    at: Vec3::new(0.045 + dx, aim, 0.03),
-                    train: false,
-                    hold: 0,
-                },
-                Waypoint {
-                    at: Vec3::new(0.04 + dx, aim, 0.013),
-                    train: false,
-                    hold: 1,
-                },
+                Waypoint::new(Vec3::new(0.045 + dx, aim, 0.03), false, 0),
+                Waypoint::new(Vec3::new(0.04 + dx, aim, 0.013), false, 1),
             ]
         };
         ok = follow(backend, &failure, &mut steps, rng);
@@ -232,53 +247,35 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
         if !ok {
             break;
         }
-        if attempt > 0 || kind == DemoKind::Recovery {
+        // Each retry presses a little closer to the clip.
+        let px = 0.045 + dx - 0.007 * attempt as f64;
+        let press_on = partial && attempt == 0;
+        if !press_on && (attempt > 0 || kind == DemoKind::Recovery) {
             // Lift clear of the clip, then aim so that the cord crosses the slot.
             let here = {
                 let clip = backend.sim().truth().clips[0];
                 clip.to_local(&backend.sim().tcp_pose().position)
             };
-            let lift = [Waypoint {
-                at: Vec3::new(here.x, here.y, 0.04),
-                train: true,
-                hold: 0,
-            }];
+            let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), true, 0)];
             ok = follow(backend, &lift, &mut steps, rng);
             if !ok {
                 break;
             }
         }
-        // Each retry presses a little closer to the clip.
-        let px = 0.045 + dx - 0.007 * attempt as f64;
-        // Hover over the slot, look where the cord crosses it, and aim to pull it across.
-        let hover = [Waypoint {
-            at: Vec3::new(px, aim, 0.03),
-            train: true,
-            hold: 0,
-        }];
-        ok = follow(backend, &hover, &mut steps, rng);
-        if !ok {
-            break;
-        }
-        if let Some(off) = cord_offset(backend) {
-            aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
+        if !press_on {
+            // Hover over the slot, look where the cord crosses it, and aim to pull it across.
+            let hover = [Waypoint::new(Vec3::new(px, aim, 0.03), true, 0)];
+            ok = follow(backend, &hover, &mut steps, rng);
+            if !ok {
+                break;
+            }
+            if let Some(off) = cord_offset(backend) {
+                aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
+            }
         }
         let insertion = [
-            Waypoint {
-                at: Vec3::new(px, aim, 0.03),
-                train: true,
-                hold: 0,
-            },
-            Waypoint {
-                at: Vec3::new(px, aim, 0.003),
-                train: true,
-                hold: 0,
-            },
-            Waypoint {
-                at: Vec3::new(px + 0.03 + dx2, aim, 0.003),
-                train: true,
-                hold: 1,
-            },
+            Waypoint::new(Vec3::new(px, aim, 0.003), true, 0).at_speed(PRESS_SPEED),
+            Waypoint::new(Vec3::new(px + 0.03 + dx2, aim, 0.003), true, 0),
         ];
         ok = follow(backend, &insertion, &mut steps, rng);
         if ok && routed(backend) {
@@ -287,23 +284,14 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
         }
         if ok {
             // Not in yet: wiggle about the end of the draw, watching for the cord to drop in.
-            let end = insertion[2].at;
+            let end = insertion[1].at;
             for _ in 0..WIGGLES {
                 let w = Vec3::new(
                     end.x + rng.gen_range(-0.006..0.006),
                     end.y + rng.gen_range(-0.006..0.006),
                     (end.z + rng.gen_range(-0.002..0.002)).max(0.001),
                 );
-                ok = follow(
-                    backend,
-                    &[Waypoint {
-                        at: w,
-                        train: true,
-                        hold: 0,
-                    }],
-                    &mut steps,
-                    rng,
-                );
+                ok = follow(backend, &[Waypoint::new(w, true, 0)], &mut steps, rng);
                 if !ok || routed(backend) {
                     break;
                 }
@@ -314,9 +302,23 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
             }
         }
     }
+    if ok && success {
+        // The operator lets go of the keys once the cord is in: holding still is the policy's
+        // way of saying "done", and the only place the demonstrations hold still.
+        let here = {
+            let clip = backend.sim().truth().clips[0];
+            clip.to_local(&backend.sim().tcp_pose().position)
+        };
+        ok = follow(
+            backend,
+            &[Waypoint::new(here, true, HOLD_IN)],
+            &mut steps,
+            rng,
+        );
+    }
     backend.stop_arm();
     backend.sim_mut().step_for(0.5);
-    let success = success && routed(backend);
+    let success = ok && success && routed(backend);
     Demo {
         kind,
         steps,
@@ -332,4 +334,68 @@ fn wrap(a: f64) -> f64 {
 /// diagnostics.
 pub fn cord_offset_at_clip(backend: &SimBackend) -> Option<f64> {
     cord_offset(backend)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::single_clip::{start_backend, task_for};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use tether_sim::{CordLay, CordShape, Scene};
+
+    /// The `route` plugin's success check relies on this: the demonstrations hold still only
+    /// once the cord is in, for their last `HOLD_IN` steps.
+    #[test]
+    fn demonstrations_hold_still_only_once_the_cord_is_in() {
+        let mut kept = 0;
+        for (i, kind) in [
+            DemoKind::Insertion,
+            DemoKind::Recovery,
+            DemoKind::Insertion,
+            DemoKind::Recovery,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut rng = ChaCha8Rng::seed_from_u64(40 + i as u64);
+            let clip = Scene::sample_single_clip_pose(&mut rng);
+            let shape = if i % 2 == 0 {
+                CordShape::Easy
+            } else {
+                CordShape::Hard
+            };
+            let scene = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
+            let start = scene.sample_route_start(0, &mut rng);
+            let task = task_for(&clip, toml::Table::new());
+            let mut backend =
+                start_backend(scene, &task, 40 + i as u64, start, None).expect("scene");
+            let demo = demonstrate(&mut backend, kind, &mut rng);
+            let still: Vec<bool> = demo
+                .steps
+                .iter()
+                .map(|s| s.train && s.action[..3].iter().map(|v| v * v).sum::<f64>().sqrt() < 0.012)
+                .collect();
+            let n = still.len();
+            if demo.success {
+                kept += 1;
+                assert!(
+                    still[n - HOLD_IN..].iter().all(|s| *s),
+                    "{kind:?} {i}: no hold at the end"
+                );
+                assert!(
+                    !still[..n - HOLD_IN].iter().any(|s| *s),
+                    "{kind:?} {i}: held still before the end"
+                );
+            } else {
+                // A cord judged in that slipped out during the hold ends as a failure too.
+                let before = n.saturating_sub(HOLD_IN);
+                assert!(
+                    !still[..before].iter().any(|s| *s),
+                    "{kind:?} {i}: a failed demonstration held still"
+                );
+            }
+        }
+        assert!(kept >= 2, "only {kept} of 4 demonstrations succeeded");
+    }
 }

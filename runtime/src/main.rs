@@ -82,6 +82,10 @@ enum Command {
         /// TOML file of per-primitive tables for --single-clip ([route], [route_scripted]).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// With --single-clip: lay the cord exactly as the nominal shape in every trial
+        /// instead of anew each trial.
+        #[arg(long, requires = "single_clip")]
+        fixed_cord: bool,
         /// Selectors to compare, comma-separated (default: each task's own).
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
@@ -151,6 +155,10 @@ enum CollectWhat {
         /// Share of recovery demonstrations (the paper: about 600 of 1400).
         #[arg(long, default_value_t = tether_runtime::collect::RECOVERY_FRACTION)]
         recovery_fraction: f64,
+        /// Lay the cord exactly as the nominal shape every time instead of anew each
+        /// demonstration.
+        #[arg(long)]
+        fixed_cord: bool,
     },
 }
 
@@ -216,14 +224,14 @@ fn main() -> ExitCode {
             trials,
             seed,
             out,
+            fixed_cord,
             ..
         } => single_clip(
             &cli.plugin_dir,
             primitives,
             models.as_deref(),
             config.as_deref(),
-            *trials,
-            *seed,
+            (*trials, *seed, cord_mode(*fixed_cord)),
             out,
         ),
         Command::Eval {
@@ -250,8 +258,15 @@ fn main() -> ExitCode {
                     out,
                     seed,
                     recovery_fraction,
+                    fixed_cord,
                 },
-        } => collect(*episodes, out, *seed, *recovery_fraction),
+        } => collect(
+            *episodes,
+            out,
+            *seed,
+            *recovery_fraction,
+            cord_mode(*fixed_cord),
+        ),
         Command::Bench {
             models,
             iters,
@@ -300,11 +315,20 @@ fn progress(total: u64, what: &str) -> indicatif::ProgressBar {
     bar
 }
 
+fn cord_mode(fixed: bool) -> tether_runtime::single_clip::CordMode {
+    if fixed {
+        tether_runtime::single_clip::CordMode::Fixed
+    } else {
+        tether_runtime::single_clip::CordMode::Laid
+    }
+}
+
 fn collect(
     episodes: usize,
     out: &Path,
     seed: u64,
     recovery_fraction: f64,
+    cord: tether_runtime::single_clip::CordMode,
 ) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -312,14 +336,20 @@ fn collect(
         "--recovery-fraction {recovery_fraction}: must be between 0 and 1"
     );
     let bar = progress(episodes as u64, "demonstrations");
-    let report =
-        tether_runtime::collect::collect_route(out, episodes, seed, recovery_fraction, |r| {
+    let report = tether_runtime::collect::collect_route(
+        out,
+        episodes,
+        seed,
+        recovery_fraction,
+        cord,
+        |r| {
             bar.set_position(r.episodes as u64);
             bar.set_message(format!(
                 "kept: insertion {}/{}, recovery {}/{}",
                 r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
             ));
-        })?;
+        },
+    )?;
     bar.finish_and_clear();
     println!(
         "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out)",
@@ -339,8 +369,7 @@ fn single_clip(
     primitives: &[String],
     models: Option<&Path>,
     config: Option<&Path>,
-    trials: u32,
-    seed: u64,
+    (trials, seed, cord): (u32, u64, tether_runtime::single_clip::CordMode),
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
     use tether_runtime::single_clip::{clip_positions, evaluate, summarise, table};
@@ -371,6 +400,7 @@ fn single_clip(
         &positions,
         trials,
         seed,
+        cord,
         |t| {
             bar.set_message(format!(
                 "{} {} position {}",
@@ -399,6 +429,7 @@ fn single_clip(
             "seed": seed,
             "trials_per_position_and_shape": trials,
             "ticks": tether_runtime::single_clip::TICKS,
+            "cord": cord,
             "models": dir,
             "positions": positions.iter().map(|c| [c.x, c.y, c.yaw.to_degrees()]).collect::<Vec<_>>(),
             "summary": rows,

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use tether_sim::{ClipSpec, CordShape, Pose4, Scene, Sim, Vec3};
+use tether_sim::{ClipSpec, CordLay, CordShape, Pose4, Scene, Sim, Vec3};
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
@@ -20,6 +20,27 @@ use crate::task::{ClipEntry, Colour, Task, TaskFile};
 
 /// Ticks a route primitive gets per trial (the paper's 50 timesteps).
 pub const TICKS: u32 = 50;
+
+/// How the cord is laid at the start of each trial (and each demonstration).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CordMode {
+    /// Laid anew each time within `CordLay`'s bounds, as a person puts it down by hand: the
+    /// paper's trials of one position and shape differ (7 of 25 for its scripted baseline).
+    Laid,
+    /// Exactly the nominal shape every time.
+    Fixed,
+}
+
+impl CordMode {
+    /// The lay of one trial, drawn from `rng` when laid anew.
+    pub fn lay(self, rng: &mut impl Rng) -> CordLay {
+        match self {
+            CordMode::Laid => CordLay::sample(rng),
+            CordMode::Fixed => CordLay::default(),
+        }
+    }
+}
 
 /// A task file around one clip of a single-clip scene (for limits, workspace, estimation).
 pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Task {
@@ -135,6 +156,7 @@ pub fn evaluate(
     positions: &[ClipSpec],
     trials: u32,
     seed: u64,
+    cord: CordMode,
     mut on_trial: impl FnMut(&SingleClipTrial),
 ) -> Result<Vec<SingleClipTrial>, EvalError> {
     let mut out = Vec::new();
@@ -155,7 +177,8 @@ pub fn evaluate(
                         .wrapping_mul(1_000_003)
                         .wrapping_add((pi as u64) * 1000 + (shape as u64) * 100 + k as u64);
                     let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
-                    let scene = Scene::single_clip(clip.clone(), shape);
+                    let lay = cord.lay(&mut rng);
+                    let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
                     let start = eval_start(&scene, &mut rng);
                     let task = task_for(clip, config.clone());
                     let mut backend = start_backend(scene, &task, trial_seed, start, perception)?;

@@ -57,5 +57,5 @@ pub use error::SimError;
 pub use geom::{Pose4, Vec3};
 pub use params::{ArmLimits, ClipGeometry, CordParams, GripperParams, SolverParams};
 pub use render::Image;
-pub use scene::{CameraRig, ClipSpec, CordShape, CordSpec, Marker, Scene};
+pub use scene::{CameraRig, ClipSpec, CordLay, CordShape, CordSpec, Marker, Scene};
 pub use sim::{GraspState, Sim, Truth};

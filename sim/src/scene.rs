@@ -159,6 +159,59 @@ pub enum CordShape {
     Hard,
 }
 
+/// How the cord near the grasp lies in one single-clip trial, relative to its nominal shape:
+/// shifted, turned about the grasp point, and each control point moved a little (clip frame).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CordLay {
+    /// Shift of the section near the grasp (m).
+    pub shift: [f64; 2],
+    /// Turn of that section about the grasp point (rad).
+    pub turn: f64,
+    /// Offset of each control point (m), in order; missing entries are zero.
+    pub wobble: Vec<[f64; 2]>,
+}
+
+impl CordLay {
+    /// Largest shift between trials (m): a cord put down by hand lands within about a
+    /// centimetre of where it was meant to.
+    pub const SHIFT: f64 = 0.006;
+    /// Largest turn (rad).
+    pub const TURN: f64 = 0.08;
+    /// Largest offset of one control point (m).
+    pub const WOBBLE: f64 = 0.002;
+
+    /// A lay drawn uniformly within the bounds above.
+    pub fn sample(rng: &mut impl Rng) -> Self {
+        let mut u = |a: f64| rng.gen_range(-a..a);
+        let shift = [u(Self::SHIFT), u(Self::SHIFT)];
+        let turn = u(Self::TURN);
+        let wobble = (0..12)
+            .map(|_| [u(Self::WOBBLE), u(Self::WOBBLE)])
+            .collect();
+        Self {
+            shift,
+            turn,
+            wobble,
+        }
+    }
+
+    /// The control points `near` (clip frame), laid this way about the grasp point `g`.
+    fn apply(&self, near: &[[f64; 2]], g: [f64; 2]) -> Vec<[f64; 2]> {
+        let (s, c) = self.turn.sin_cos();
+        near.iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let (dx, dy) = (p[0] - g[0], p[1] - g[1]);
+                let w = self.wobble.get(i).copied().unwrap_or([0.0, 0.0]);
+                [
+                    g[0] + c * dx - s * dy + self.shift[0] + w[0],
+                    g[1] + s * dx + c * dy + self.shift[1] + w[1],
+                ]
+            })
+            .collect()
+    }
+}
+
 /// Where the TCP is parked out of the top camera's view.
 pub const PARK_POSE: Pose4 = Pose4 {
     position: nalgebra::Vector3::new(0.0, -0.45, 0.35),
@@ -296,8 +349,14 @@ impl Scene {
     }
 
     /// One clip at `clip`, the cord grasped about 5 cm beyond it along its slot axis, shaped
-    /// easy or hard near the grasp.
+    /// easy or hard near the grasp, laid exactly as the nominal shape.
     pub fn single_clip(clip: ClipSpec, shape: CordShape) -> Self {
+        Self::single_clip_laid(clip, shape, &CordLay::default())
+    }
+
+    /// The same with the cord laid as `lay` says, differing from the nominal shape as it does
+    /// between two trials in which a person put the cord down by hand.
+    pub fn single_clip_laid(clip: ClipSpec, shape: CordShape, lay: &CordLay) -> Self {
         let frame = Pose4::new(clip.x, clip.y, 0.0, clip.yaw);
         let r = CordParams::default().radius();
         // The fixed end lies to the left in the table frame, as the previous clip would be, so
@@ -328,6 +387,9 @@ impl Scene {
                 [0.30, 0.17],
             ],
         };
+        let gi = near.iter().position(|p| *p == g).unwrap_or(0);
+        let near = lay.apply(&near, g);
+        let g = near[gi];
         let mut pts = vec![anchor, anchor + Vec3::new(0.12, 0.0, 0.0)];
         pts.extend(
             near.iter()
@@ -339,10 +401,11 @@ impl Scene {
             shape_pts.iter().map(|p| [p.x, p.y, p.z]).collect(),
         );
         let s = arc_length_to(&shape_pts, &frame.to_world(&Vec3::new(g[0], g[1], r)));
-        let tangent_yaw = match shape {
-            CordShape::Easy => clip.yaw,
-            CordShape::Hard => clip.yaw + std::f64::consts::FRAC_PI_2,
-        };
+        let tangent_yaw = lay.turn
+            + match shape {
+                CordShape::Easy => clip.yaw,
+                CordShape::Hard => clip.yaw + std::f64::consts::FRAC_PI_2,
+            };
         let gw = frame.to_world(&Vec3::new(g[0], g[1], 0.0));
         scene.tcp_start = Pose4::new(gw.x, gw.y, 0.0015, tangent_yaw);
         scene.grasp_at = Some(s);
@@ -557,6 +620,40 @@ fn arc_length_to(poly: &[Vec3], target: &Vec3) -> f64 {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn laid_cords_vary_but_stay_clear_of_the_jaws() {
+        let clip = ClipSpec {
+            x: 0.02,
+            y: -0.01,
+            yaw: 0.4,
+        };
+        for shape in [CordShape::Easy, CordShape::Hard] {
+            let nominal = Scene::single_clip(clip.clone(), shape);
+            assert_eq!(
+                nominal,
+                Scene::single_clip_laid(clip.clone(), shape, &CordLay::default())
+            );
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            let frame = Pose4::new(clip.x, clip.y, 0.0, clip.yaw);
+            let g = ClipGeometry::default();
+            let mut moved = 0.0f64;
+            for _ in 0..40 {
+                let laid = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
+                laid.validate().expect("valid");
+                moved = moved.max((laid.tcp_start.position - nominal.tcp_start.position).norm());
+                for p in &laid.cord.shape {
+                    let q = frame.to_local(&Vec3::from(*p));
+                    let beside_jaw = q.y.abs() > 0.5 * g.opening + g.jaw_thickness + 0.0032;
+                    assert!(
+                        q.x.abs() > 0.5 * g.length + 0.0032 || beside_jaw,
+                        "{shape:?}: cord in a jaw at {q:?}"
+                    );
+                }
+            }
+            assert!(moved > 0.004, "{shape:?}: the grasp moved only {moved} m");
+        }
+    }
 
     #[test]
     fn layouts_follow_the_paper_regions() {

@@ -9,9 +9,8 @@ use std::time::{Duration, Instant};
 use crate::common::{root, tether, text};
 
 fn python(args: &[&str]) -> Output {
-    Command::new(std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into()))
+    tether_inference::python::with_training(&root().join("training"))
         .args(args)
-        .env("PYTHONPATH", root().join("training"))
         .output()
         .expect("python3 runs (pip install -r training/requirements.txt)")
 }

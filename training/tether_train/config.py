@@ -43,7 +43,7 @@ PAPER = RouteConfig(name="paper", width=64, groups=32)
 
 # Two cores, under an hour: the same architecture at a quarter of the width (features 128-d,
 # about 1/16 of the multiply-adds), smaller batches, fewer steps, a higher learning rate.
-CPU = RouteConfig(name="cpu", width=16, groups=8, lr=1e-3, batch=64, steps=2000, weight_decay=0.05)
+CPU = RouteConfig(name="cpu", width=16, groups=8, lr=1e-3, batch=64, steps=6000, weight_decay=0.05)
 
 # Seconds, for tests: tiny everything.
 TINY = RouteConfig(name="tiny", width=4, groups=2, hidden=16, z_dim=8, lr=1e-3, batch=8, steps=4, eval_every=2)

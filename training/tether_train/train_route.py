@@ -66,19 +66,35 @@ def nll(policy, images, z, a) -> torch.Tensor:
 
 
 def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> dict:
-    """Validation NLL and the mean absolute error of the deterministic action tanh(mean)."""
+    """Validation NLL and the mean absolute error of the deterministic action tanh(mean),
+    overall, per action dimension, and near the table (z < 2 cm: the press and the draw)."""
     policy.eval()
-    total, err, n = 0.0, 0.0, 0
+    total, n = 0.0, 0
+    errs, lows = [], []
     with torch.no_grad():
         for s in range(0, len(rows), chunk):
             r = rows[s : s + chunk]
             images, z, a = batcher.batch(r, augment=False)
             mean, log_std = policy(images, z)
             total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
-            err += float((torch.tanh(mean) - a).abs().mean(dim=-1).sum())
+            errs.append((torch.tanh(mean) - a).abs())
+            lows.append(z.reshape(-1) < LOW_Z)
             n += len(r)
     policy.train()
-    return {"val_nll": total / max(n, 1), "val_action_mae": err / max(n, 1)}
+    if n == 0:
+        return {"val_nll": 0.0, "val_action_mae": 0.0, "val_action_mae_per_dim": [0.0] * 4, "val_action_mae_low": 0.0}
+    err = torch.cat(errs)
+    low = torch.cat(lows)
+    return {
+        "val_nll": total / n,
+        "val_action_mae": float(err.mean()),
+        "val_action_mae_per_dim": [float(v) for v in err.mean(dim=0)],
+        "val_action_mae_low": float(err[low].mean()) if bool(low.any()) else 0.0,
+    }
+
+
+# Height below which a step is "near the table" in the report (m).
+LOW_Z = 0.02
 
 
 def split(data: RouteData, seed: int, val_fraction: float = 0.05):
@@ -107,7 +123,8 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     policy = RoutePolicy(cfg)
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
-    history = {"step": [], "train_nll": [], "val_step": [], "val_nll": [], "val_action_mae": []}
+    history = {"step": [], "train_nll": [], "val_step": [], "val_nll": [], "val_action_mae": [],
+               "val_action_mae_per_dim": [], "val_action_mae_low": []}
     running, count = 0.0, 0
     t_train = time.time()
     for step in range(1, cfg.steps + 1):
@@ -130,6 +147,8 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
                 history["val_step"].append(step)
                 history["val_nll"].append(v["val_nll"])
                 history["val_action_mae"].append(v["val_action_mae"])
+                history["val_action_mae_per_dim"].append(v["val_action_mae_per_dim"])
+                history["val_action_mae_low"].append(v["val_action_mae_low"])
             log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1],
                      f"val nll {history['val_nll'][-1]:.3f}" if history["val_nll"] else "", time.time() - t_train)
     train_seconds = time.time() - t_train
@@ -173,7 +192,9 @@ def plot_report(history: dict, path: Path, cfg: RouteConfig) -> None:
     ax[0].legend()
     ax[0].set_title(f"route, config {cfg.name}")
     if history["val_action_mae"]:
-        ax[1].plot(history["val_step"], history["val_action_mae"])
+        ax[1].plot(history["val_step"], history["val_action_mae"], label="all steps")
+        ax[1].plot(history["val_step"], history["val_action_mae_low"], label=f"z < {LOW_Z * 100:.0f} cm")
+        ax[1].legend()
     ax[1].set_xlabel("step")
     ax[1].set_ylabel("validation |tanh(mean) - a| (normalised)")
     fig.tight_layout()

@@ -25,21 +25,26 @@ pub struct Config {
     pub success_lateral: f64,
     /// ... and below this height (m) ...
     pub success_height: f64,
+    /// ... while the head holds still: every translation of tanh(mean) below this (in units
+    /// of the action scale) ...
+    pub success_still: f64,
     /// ... for this many consecutive ticks.
     pub success_ticks: u32,
 }
 
 impl Default for Config {
     fn default() -> Self {
-        // The demonstrations end with the cord pressed in and drawn 6-8 cm past the clip at
-        // 3 mm height; ending there is what "in" looks like from the arm.
+        // The demonstrations end with the cord pressed in, drawn 5-9 cm past the clip at 3 mm
+        // height, and the operator holding still; they hold still nowhere else. So "in" is
+        // the arm where an inserted cord leaves it and the policy itself choosing to stop.
         Self {
             model: "route_head".into(),
             sample: false,
             max_ticks: 50,
-            success_past: 0.06,
+            success_past: 0.05,
             success_lateral: 0.02,
             success_height: 0.008,
+            success_still: 0.15,
             success_ticks: 2,
         }
     }
@@ -166,7 +171,10 @@ impl Primitive for Route {
             vz: a[2],
             wz: a[3],
         })?;
-        if self.looks_in(hw) {
+        let still = mean[..3]
+            .iter()
+            .all(|m| (*m as f64).tanh().abs() < self.config.success_still);
+        if still && self.looks_in(hw) {
             self.in_for += 1;
             if self.in_for >= self.config.success_ticks {
                 return Ok(Status::Succeeded);

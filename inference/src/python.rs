@@ -1,0 +1,24 @@
+//! The Python interpreter the host asks for ONNX Runtime's library and runs the training
+//! package (`training/`, `tether_train`) with.
+
+use std::path::Path;
+use std::process::Command;
+
+/// The interpreter: `TETHER_PYTHON` if set, otherwise `python3` on the `PATH`.
+pub fn interpreter() -> String {
+    std::env::var("TETHER_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+/// A command for the interpreter with the training package at `training_dir` importable.
+pub fn with_training(training_dir: &Path) -> Command {
+    let mut c = Command::new(interpreter());
+    c.env("PYTHONPATH", training_dir);
+    c
+}
+
+/// `python -m tether_train`, ready for its subcommand's arguments.
+pub fn tether_train(training_dir: &Path) -> Command {
+    let mut c = with_training(training_dir);
+    c.args(["-m", "tether_train"]);
+    c
+}
