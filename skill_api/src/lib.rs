@@ -83,9 +83,11 @@
 pub mod abi;
 pub mod host;
 pub mod plugin;
+pub mod start_box;
 pub mod types;
 
 pub use plugin::{Decision, Hardware, Primitive, Selector, SelectorView, Status};
+pub use start_box::StartBox;
 pub use types::{
     CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,
     TaskInfo, Tensor, Twist4,

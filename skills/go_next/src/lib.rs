@@ -3,7 +3,7 @@
 
 use serde::Deserialize;
 use tether_skill_api::{
-    export_plugin, GripperCommand, Hardware, Pose, Primitive, SkillError, Status,
+    export_plugin, GripperCommand, Hardware, Pose, Primitive, SkillError, StartBox, Status,
 };
 
 /// Configuration (`[primitives.go_next]` in a task file).
@@ -24,11 +24,12 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
+        let start = StartBox::default();
         Self {
             carry_cable: false,
-            ahead: 0.05,
-            height: 0.10,
-            box_size: [0.10, 0.10, 0.02],
+            ahead: start.ahead,
+            height: start.height,
+            box_size: start.size,
             travel_height: 0.12,
         }
     }
@@ -65,13 +66,13 @@ impl Primitive for GoNext {
         let Some(clip) = hw.clip(next) else {
             return Ok(Status::Succeeded); // the last clip: release and lift is all
         };
-        let (s, co) = clip.yaw.sin_cos();
-        let dx = c.ahead + (hw.random_unit() - 0.5) * c.box_size[0];
-        let dy = (hw.random_unit() - 0.5) * c.box_size[1];
-        let dz = (hw.random_unit() - 0.5) * c.box_size[2];
-        let x = clip.position[0] + co * dx - s * dy;
-        let y = clip.position[1] + s * dx + co * dy;
-        hw.move_to(Pose::from_xyz_yaw(x, y, c.height + dz, clip.yaw))?;
+        let start = StartBox {
+            ahead: c.ahead,
+            height: c.height,
+            size: c.box_size,
+        };
+        let pose = start.sample(&clip, hw);
+        hw.move_to(pose)?;
         Ok(Status::Succeeded)
     }
 }

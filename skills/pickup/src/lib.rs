@@ -4,7 +4,7 @@
 
 use serde::Deserialize;
 use tether_marker_detect::{grasp_at_marker, GraspOutcome, GraspParams};
-use tether_skill_api::{export_plugin, Hardware, Pose, Primitive, SkillError, Status};
+use tether_skill_api::{export_plugin, Hardware, Pose, Primitive, SkillError, StartBox, Status};
 
 /// Configuration (`[primitives.pickup]`).
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -14,6 +14,9 @@ pub struct Config {
     pub grasp: GraspParams,
     /// Height to lift the cable to after grasping (m).
     pub lift: f64,
+    /// Then carry it to a start drawn from the route start box of the current clip (where the
+    /// learned route's demonstrations start), instead of leaving it over the marker.
+    pub carry_to_route_start: bool,
 }
 
 /// The pickup primitive (one tick: the whole scripted motion).
@@ -38,6 +41,12 @@ impl Primitive for Pickup {
         Ok(match grasp_at_marker(hw, &self.config.grasp)? {
             GraspOutcome::Holding(at, yaw) => {
                 hw.move_to(Pose::from_xyz_yaw(at[0], at[1], self.config.lift, yaw))?;
+                if self.config.carry_to_route_start {
+                    if let Some(clip) = hw.clip(hw.current_clip()) {
+                        let start = StartBox::default().sample(&clip, hw);
+                        hw.move_to(start)?;
+                    }
+                }
                 Status::Succeeded
             }
             GraspOutcome::NotSeen(why) => Status::Failed(format!("pickup: {why}")),
