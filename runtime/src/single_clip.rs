@@ -309,6 +309,17 @@ mod tests {
     }
 
     #[test]
+    fn laid_cords_differ_between_trials_and_replay_from_the_seed() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        assert_eq!(CordMode::Fixed.lay(&mut rng), CordLay::default());
+        let (a, b) = (CordMode::Laid.lay(&mut rng), CordMode::Laid.lay(&mut rng));
+        assert_ne!(a, b);
+        assert_ne!(a, CordLay::default());
+        let lay = |seed| CordMode::Laid.lay(&mut ChaCha8Rng::seed_from_u64(seed));
+        assert_eq!(lay(7), lay(7));
+    }
+
+    #[test]
     fn positions_are_seeded() {
         assert_eq!(clip_positions(3, 5), clip_positions(3, 5));
         assert_ne!(clip_positions(3, 5), clip_positions(4, 5));

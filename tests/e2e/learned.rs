@@ -140,6 +140,14 @@ fn collect_train_and_evaluate_the_learned_route() {
             "five clip positions x one trial per shape: {csv}"
         );
     }
+    let record: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(eval.join("single_clip.json")).expect("single_clip.json"),
+    )
+    .expect("single_clip.json parses");
+    assert_eq!(
+        record["cord"], "laid",
+        "the default protocol lays the cord anew"
+    );
     // The learned primitive ran through the models (not an error on every trial).
     let trials = std::fs::read_to_string(eval.join("single_clip_trials.csv")).expect("trials");
     let route_rows: Vec<&str> = trials.lines().filter(|l| l.starts_with("route,")).collect();
