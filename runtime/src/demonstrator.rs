@@ -205,6 +205,12 @@ fn follow(
     true
 }
 
+/// Where the TCP is in the true clip frame (m).
+fn tcp_in_clip(backend: &SimBackend) -> Vec3 {
+    let clip = backend.sim().truth().clips[0];
+    clip.to_local(&backend.sim().tcp_pose().position)
+}
+
 fn routed(backend: &SimBackend) -> bool {
     backend
         .judge()
@@ -252,10 +258,7 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
         let press_on = partial && attempt == 0;
         if !press_on && (attempt > 0 || kind == DemoKind::Recovery) {
             // Lift clear of the clip, then aim so that the cord crosses the slot.
-            let here = {
-                let clip = backend.sim().truth().clips[0];
-                clip.to_local(&backend.sim().tcp_pose().position)
-            };
+            let here = tcp_in_clip(backend);
             let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), true, 0)];
             ok = follow(backend, &lift, &mut steps, rng);
             if !ok {
@@ -305,13 +308,9 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
     if ok && success {
         // The operator lets go of the keys once the cord is in: holding still is the policy's
         // way of saying "done", and the only place the demonstrations hold still.
-        let here = {
-            let clip = backend.sim().truth().clips[0];
-            clip.to_local(&backend.sim().tcp_pose().position)
-        };
         ok = follow(
             backend,
-            &[Waypoint::new(here, true, HOLD_IN)],
+            &[Waypoint::new(tcp_in_clip(backend), true, HOLD_IN)],
             &mut steps,
             rng,
         );
