@@ -90,3 +90,22 @@ def test_training_is_seeded(tiny_dataset, tmp_path):
     a = train_route(tiny_dataset, tmp_path / "a", cfg, seed=7, threads=1)
     b = train_route(tiny_dataset, tmp_path / "b", cfg, seed=7, threads=1)
     assert a["history"]["train_nll"] == b["history"]["train_nll"]
+
+
+def test_flattened_features_keep_the_grid_and_export(tiny_dataset, tmp_path):
+    out = tmp_path / "flat"
+    cfg = TINY.with_overrides(steps=2, spatial="flatten", augment=False)
+    report = train_route(tiny_dataset, out, cfg, seed=0, threads=1)
+    enc = tomllib.loads((out / "encoder.toml").read_text())
+    # 32 x 32 images: a 1 x 1 grid after the 1/32 strides, so 8 * width; 64 x 64 would be 2 x 2.
+    assert enc["outputs"][0]["shape"] == [-1, 8 * TINY.width]
+    assert RoutePolicy(cfg, (64, 64)).encoder(torch.rand(1, 3, 64, 64)).shape == (1, 4 * 8 * TINY.width)
+    s = ort.InferenceSession(str(out / "encoder.onnx"))
+    assert s.run(None, {"image": np.random.rand(2, 3, 32, 32).astype(np.float32)})[0].shape == (2, 8 * TINY.width)
+    # How much of each action dimension's variance the policy explains is reported.
+    assert len(report["history"]["val_action_r2_per_dim"][-1]) == 4
+
+
+def test_unknown_spatial_aggregation_is_refused():
+    with pytest.raises(ValueError, match="spatial"):
+        RoutePolicy(TINY.with_overrides(spatial="max"))

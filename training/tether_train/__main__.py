@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--config", default="cpu", choices=sorted(CONFIGS), help="hyper-parameters (default: cpu)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, help="override the config's number of steps")
+    r.add_argument("--spatial", choices=["average", "flatten"], help="override how image features are pooled")
     r.add_argument("--threads", type=int, help="torch intra-op threads")
     r.add_argument("--max-episodes", type=int, help="use only the first N episodes")
     r.add_argument("--no-augment", action="store_true", help="ablation: no RandAugment")
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "route":
             from .train_route import train_route
 
-            cfg = CONFIGS[args.config].with_overrides(steps=args.steps)
+            cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             if args.side_camera:

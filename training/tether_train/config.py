@@ -15,6 +15,9 @@ class RouteConfig:
     # channels (64 in ResNet18), so features are 8 * width wide.
     width: int
     groups: int
+    # How the last feature map becomes a vector: "average" (the paper's and the authors'
+    # default) or "flatten" (the authors' code's other option: keeps where things are).
+    spatial: str = "average"
     z_dim: int = 128  # z through a linear layer to 128 (issue #4; the authors' code uses 64)
     hidden: int = 256
     # Optimiser: Adam with decoupled weight decay, cosine decay to zero.

@@ -30,12 +30,19 @@ class BasicBlock(nn.Module):
         return F.relu(y + (x if self.down is None else self.down(x)))
 
 
+SPATIAL = ("average", "flatten")
+
+
 class Encoder(nn.Module):
     """ResNet18 (2-2-2-2 blocks) with GroupNorm, no pretrained weights; images in [0, 1],
-    NCHW; output: globally average-pooled features of 8 * width channels."""
+    NCHW; output: the last feature map (8 * width channels) averaged over space, or flattened."""
 
-    def __init__(self, width: int = 64, groups: int = 32):
+    def __init__(self, width: int = 64, groups: int = 32, spatial: str = "average",
+                 image_size: tuple[int, int] = (128, 128)):
         super().__init__()
+        if spatial not in SPATIAL:
+            raise ValueError(f"spatial aggregation {spatial!r}: expected one of {SPATIAL}")
+        self.spatial = spatial
         w = width
         self.stem = nn.Sequential(
             nn.Conv2d(3, w, 7, 2, 3, bias=False),
@@ -51,9 +58,17 @@ class Encoder(nn.Module):
             cin = cout
         self.layers = nn.Sequential(*layers)
         self.out_dim = 8 * w
+        if spatial == "flatten":
+            # Where things are in the image survives flattening, not averaging: the lateral
+            # aim needs it. The grid follows from the strides (1/32 of the image, rounded up).
+            grid = math.ceil(image_size[0] / 32) * math.ceil(image_size[1] / 32)
+            self.out_dim *= grid
 
     def forward(self, image):
-        return self.layers(self.stem(image)).mean(dim=(2, 3))
+        x = self.layers(self.stem(image))
+        if self.spatial == "flatten":
+            return x.flatten(1)
+        return x.mean(dim=(2, 3))
 
 
 class RouteHead(nn.Module):
@@ -84,10 +99,10 @@ class RouteHead(nn.Module):
 class RoutePolicy(nn.Module):
     """The encoder shared by every camera, and the head."""
 
-    def __init__(self, cfg):
+    def __init__(self, cfg, image_size: tuple[int, int] = (128, 128)):
         super().__init__()
         self.cameras = list(cfg.cameras)
-        self.encoder = Encoder(cfg.width, cfg.groups)
+        self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size)
         self.head = RouteHead(self.encoder.out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
                               cfg.log_std_min, cfg.log_std_max)
 

@@ -16,7 +16,7 @@ def write_fixture(out: Path, cfg, seed: int, size: int = 128) -> None:
     """A randomly initialised policy exported to ONNX, with seeded inputs and PyTorch's outputs
     in `fixture.json`."""
     torch.manual_seed(seed)
-    policy = RoutePolicy(cfg).eval()
+    policy = RoutePolicy(cfg, (size, size)).eval()
     export_route(policy, cfg, out, (size, size), (0.05, 0.05, 0.05, 0.5), "random (parity fixture)", "parity-fixture")
     g = torch.Generator().manual_seed(seed + 1)
     # Integer pixel values, as the host gets them from a camera, then the manifest's 1/255.
@@ -42,7 +42,7 @@ def bench_encoder(cfg, threads: int, iters: int, batch: int, size: int = 128) ->
     """Median latency of the encoder in PyTorch eager, printed as one JSON line."""
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    enc = RoutePolicy(cfg).encoder.eval()
+    enc = RoutePolicy(cfg, (size, size)).encoder.eval()
     x = torch.rand(batch, 3, size, size)
     times = []
     with torch.inference_mode():

@@ -67,10 +67,12 @@ def nll(policy, images, z, a) -> torch.Tensor:
 
 def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> dict:
     """Validation NLL and the mean absolute error of the deterministic action tanh(mean),
-    overall, per action dimension, and near the table (z < 2 cm: the press and the draw)."""
+    overall, per action dimension, and near the table (z < 2 cm: the press and the draw); and
+    per dimension the share of the labels' variance it explains (R^2: 0 for a policy that
+    ignores what it sees, as a constant does)."""
     policy.eval()
     total, n = 0.0, 0
-    errs, lows = [], []
+    errs, lows, labs, sq = [], [], [], []
     with torch.no_grad():
         for s in range(0, len(rows), chunk):
             r = rows[s : s + chunk]
@@ -78,18 +80,23 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
             mean, log_std = policy(images, z)
             total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
             errs.append((torch.tanh(mean) - a).abs())
+            labs.append(a)
+            sq.append((torch.tanh(mean) - a) ** 2)
             lows.append(z.reshape(-1) < LOW_Z)
             n += len(r)
     policy.train()
     if n == 0:
-        return {"val_nll": 0.0, "val_action_mae": 0.0, "val_action_mae_per_dim": [0.0] * 4, "val_action_mae_low": 0.0}
+        return {"val_nll": 0.0, "val_action_mae": 0.0, "val_action_mae_per_dim": [0.0] * 4, "val_action_mae_low": 0.0,
+                "val_action_r2_per_dim": [0.0] * 4}
     err = torch.cat(errs)
+    labels = torch.cat(labs)
     low = torch.cat(lows)
     return {
         "val_nll": total / n,
         "val_action_mae": float(err.mean()),
         "val_action_mae_per_dim": [float(v) for v in err.mean(dim=0)],
         "val_action_mae_low": float(err[low].mean()) if bool(low.any()) else 0.0,
+        "val_action_r2_per_dim": [float(v) for v in 1.0 - torch.cat(sq).mean(dim=0) / labels.var(dim=0, unbiased=False).clamp_min(1e-9)],
     }
 
 
@@ -120,11 +127,12 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     train_rows, val_rows = split(data, seed)
     rng = np.random.default_rng(seed)
     batcher = Batcher(data, train_rows, cfg, rng)
-    policy = RoutePolicy(cfg)
+    h, w = next(iter(data.images.values())).shape[1:3]
+    policy = RoutePolicy(cfg, (h, w))
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
     history = {"step": [], "train_nll": [], "val_step": [], "val_nll": [], "val_action_mae": [],
-               "val_action_mae_per_dim": [], "val_action_mae_low": []}
+               "val_action_mae_per_dim": [], "val_action_mae_low": [], "val_action_r2_per_dim": []}
     running, count = 0.0, 0
     t_train = time.time()
     for step in range(1, cfg.steps + 1):
@@ -149,11 +157,11 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
                 history["val_action_mae"].append(v["val_action_mae"])
                 history["val_action_mae_per_dim"].append(v["val_action_mae_per_dim"])
                 history["val_action_mae_low"].append(v["val_action_mae_low"])
+                history["val_action_r2_per_dim"].append(v["val_action_r2_per_dim"])
             log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1],
                      f"val nll {history['val_nll'][-1]:.3f}" if history["val_nll"] else "", time.time() - t_train)
     train_seconds = time.time() - t_train
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    h, w = next(iter(data.images.values())).shape[1:3]
     files = export_route(policy, cfg, out, (h, w), data.action_scale, str(data_dir), command)
     torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")
     report = {
