@@ -17,7 +17,9 @@ fn main() {
             for i in 0..n {
                 let mut rng = ChaCha8Rng::seed_from_u64(1000 + i);
                 let clip = Scene::sample_single_clip_pose(&mut rng);
-                let scene = Scene::single_clip(clip.clone(), shape);
+                // Laid anew, as `tether collect route` lays it.
+                let lay = tether_runtime::single_clip::CordMode::Laid.lay(&mut rng);
+                let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
                 let mut start = if centre {
                     scene.route_start_centre(0)
                 } else {

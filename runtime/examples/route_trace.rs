@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tether_runtime::backend::Backend;
+use tether_runtime::demonstrator::cord_offset_at_clip;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_runtime::single_clip::{clip_positions, eval_start, start_backend, task_for, CordMode};
@@ -46,8 +47,10 @@ fn main() {
         let q = c.to_local(&b.sim().tcp_pose().position);
         let d = b.sim().tcp_pose().position - before.position;
         println!(
-            "{t:2} tcp clip frame ({:+.3} {:+.3} {:.3}) moved ({:+.4} {:+.4} {:+.4}) yaw err {:+.2} routed {} {:?}",
-            q.x, q.y, q.z, d.x, d.y, d.z, before.yaw - c.yaw, b.sim().truth().routed[0], s
+            "{t:2} tcp clip frame ({:+.3} {:+.3} {:.3}) moved ({:+.4} {:+.4} {:+.4}) yaw err {:+.2} cord at slot {} routed {} {:?}",
+            q.x, q.y, q.z, d.x, d.y, d.z, before.yaw - c.yaw,
+            cord_offset_at_clip(&b).map_or("-".into(), |o| format!("{o:+.3}")),
+            b.sim().truth().routed[0], s
         );
         if !matches!(s, Ok(Status::Running)) {
             break;

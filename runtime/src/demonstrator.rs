@@ -105,6 +105,20 @@ const PRESS_SPEED: f64 = 0.03;
 /// Insertion tries before the demonstrator gives up (a retry is a recovery it shows).
 const TRIES: usize = 3;
 
+/// Where the press lands along the slot, past the clip (m): close enough that the cord runs
+/// steeply down into the slot, clear of the jaws' end (12 mm) with the fingers. Measured with
+/// `examples/demo_probe` (laid cords, 40 starts each, one try with a 3 cm draw and the aim not
+/// moved by the cord): 4.5 cm 27/40 easy, 7/40 hard; 3.1 cm 32/40, 25/40; 2.8 cm 34/40, 32/40;
+/// 2 cm stalls on the jaws. As shipped (3 tries, aiming, 3.5 cm draw): 40/40 and 36/40.
+const PRESS_X: f64 = 0.028;
+
+/// How much closer each retry presses (m).
+const RETRY_CLOSER: f64 = 0.003;
+
+/// How far the draw pulls along the slot after the press (m): it ends past the 5 cm where the
+/// `route` primitive looks for a still head.
+const DRAW: f64 = 0.035;
+
 /// Steps the operator holds still once the cord is in.
 const HOLD_IN: usize = 3;
 
@@ -223,7 +237,7 @@ fn routed(backend: &SimBackend) -> bool {
 pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng) -> Demo {
     let jitter = |rng: &mut dyn rand::RngCore, a: f64| rng.gen_range(-a..a);
     // A human does not hit the same point twice: per-demonstration offsets of a few mm.
-    let (dx, mut aim, dx2) = (jitter(rng, 0.006), jitter(rng, 0.004), jitter(rng, 0.008));
+    let (dx, mut aim, dx2) = (jitter(rng, 0.006), jitter(rng, 0.004), jitter(rng, 0.006));
     let mut steps = Vec::new();
     let mut ok = true;
     // A partial insertion is recovered by pressing on through the lips; a cord beside the
@@ -254,7 +268,7 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
             break;
         }
         // Each retry presses a little closer to the clip.
-        let px = 0.045 + dx - 0.007 * attempt as f64;
+        let px = PRESS_X + dx - RETRY_CLOSER * attempt as f64;
         let press_on = partial && attempt == 0;
         if !press_on && (attempt > 0 || kind == DemoKind::Recovery) {
             // Lift clear of the clip, then aim so that the cord crosses the slot.
@@ -278,7 +292,7 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
         }
         let insertion = [
             Waypoint::new(Vec3::new(px, aim, 0.003), true, 0).at_speed(PRESS_SPEED),
-            Waypoint::new(Vec3::new(px + 0.03 + dx2, aim, 0.003), true, 0),
+            Waypoint::new(Vec3::new(px + DRAW + dx2, aim, 0.003), true, 0),
         ];
         ok = follow(backend, &insertion, &mut steps, rng);
         if ok && routed(backend) {

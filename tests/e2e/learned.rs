@@ -155,6 +155,54 @@ fn collect_train_and_evaluate_the_learned_route() {
     assert!(route_rows.iter().all(|l| !l.contains("error")), "{trials}");
 }
 
+/// Successes per primitive from `single_clip.csv`, both cord shapes together.
+fn successes(csv: &str, primitive: &str) -> u32 {
+    csv.lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r.first() == Some(&primitive))
+        .map(|r| {
+            r.get(2)
+                .and_then(|v| v.parse::<u32>().ok())
+                .expect("successes column")
+        })
+        .sum()
+}
+
+#[test]
+fn the_shipped_route_model_routes_more_often_than_the_papers_scripted_strategy() {
+    // The shipped models and the paper's scripted baseline (configs/single_clip), the same
+    // seeded trials: what a user gets from `models/route` without training anything.
+    let tmp = tempfile::tempdir().expect("temp");
+    let out = tether(&[
+        "eval",
+        "--single-clip",
+        "--primitives",
+        "route,route_scripted",
+        "--config",
+        root()
+            .join("configs/single_clip/paper_scripted.toml")
+            .to_str()
+            .expect("utf8"),
+        "--models",
+        root().join("models/route").to_str().expect("utf8"),
+        "--trials",
+        "2",
+        "--seed",
+        "0",
+        "--out",
+        tmp.path().to_str().expect("utf8"),
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    let csv = std::fs::read_to_string(tmp.path().join("single_clip.csv")).expect("csv");
+    let (learned, scripted) = (successes(&csv, "route"), successes(&csv, "route_scripted"));
+    assert!(
+        learned > scripted && learned >= 10,
+        "learned {learned}/20 vs scripted {scripted}/20:\n{stdout}"
+    );
+}
+
 #[test]
 fn a_missing_model_directory_is_named() {
     let tmp = tempfile::tempdir().expect("temp");
