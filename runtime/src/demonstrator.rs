@@ -411,4 +411,54 @@ mod tests {
         }
         assert!(kept >= 2, "only {kept} of 4 demonstrations succeeded");
     }
+
+    /// A policy that imitates the demonstrations must end where the `route` plugin's own
+    /// check looks for a still head (its defaults: more than 5 cm past the clip, within 2 cm of
+    /// the slot axis, below 8 mm), and presses where the cord runs down into the slot.
+    #[test]
+    fn demonstrations_press_near_the_clip_and_end_where_route_looks() {
+        let mut kept = 0;
+        for i in 0..6u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(70 + i);
+            let clip = Scene::sample_single_clip_pose(&mut rng);
+            let shape = if i % 2 == 0 {
+                CordShape::Easy
+            } else {
+                CordShape::Hard
+            };
+            let scene = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
+            let start = scene.sample_route_start(0, &mut rng);
+            let task = task_for(&clip, toml::Table::new());
+            let mut backend = start_backend(scene, &task, 70 + i, start, None).expect("scene");
+            let frame = backend.sim().truth().clips[0];
+            let demo = demonstrate(&mut backend, DemoKind::Insertion, &mut rng);
+            if !demo.success {
+                continue;
+            }
+            kept += 1;
+            let local: Vec<Vec3> = demo
+                .steps
+                .iter()
+                .map(|s| frame.to_local(&Vec3::new(s.tcp[0], s.tcp[1], s.tcp[2])))
+                .collect();
+            // The press ends within `ARRIVED` of its 3 mm target: the first time the TCP is
+            // below 1 cm is where it landed.
+            let press = local.iter().find(|q| q.z < 0.01).expect("a press");
+            assert!(
+                (0.018..0.036).contains(&press.x),
+                "demo {i}: pressed {:.3} m past the clip",
+                press.x
+            );
+            let end = backend.sim().tcp_pose().position;
+            let end = frame.to_local(&end);
+            assert!(
+                end.x > 0.05 && end.y.abs() < 0.02 && end.z < 0.008,
+                "demo {i}: ended at ({:.3}, {:.3}, {:.3}) in the clip frame",
+                end.x,
+                end.y,
+                end.z
+            );
+        }
+        assert!(kept >= 4, "only {kept} of 6 insertions succeeded");
+    }
 }
