@@ -357,6 +357,23 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use tether_sim::{CordLay, CordShape, Scene};
 
+    /// A single-clip scene from `seed` (easy cord for even seeds, hard for odd), laid anew,
+    /// the arm at a start in the route box; and the generator the demonstration goes on with.
+    fn demo_start(seed: u64) -> (SimBackend, ChaCha8Rng) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let clip = Scene::sample_single_clip_pose(&mut rng);
+        let shape = if seed % 2 == 0 {
+            CordShape::Easy
+        } else {
+            CordShape::Hard
+        };
+        let scene = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
+        let start = scene.sample_route_start(0, &mut rng);
+        let task = task_for(&clip, toml::Table::new());
+        let backend = start_backend(scene, &task, seed, start, None).expect("scene");
+        (backend, rng)
+    }
+
     /// The `route` plugin's success check relies on this: the demonstrations hold still only
     /// once the cord is in, for their last `HOLD_IN` steps.
     #[test]
@@ -371,18 +388,7 @@ mod tests {
         .into_iter()
         .enumerate()
         {
-            let mut rng = ChaCha8Rng::seed_from_u64(40 + i as u64);
-            let clip = Scene::sample_single_clip_pose(&mut rng);
-            let shape = if i % 2 == 0 {
-                CordShape::Easy
-            } else {
-                CordShape::Hard
-            };
-            let scene = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
-            let start = scene.sample_route_start(0, &mut rng);
-            let task = task_for(&clip, toml::Table::new());
-            let mut backend =
-                start_backend(scene, &task, 40 + i as u64, start, None).expect("scene");
+            let (mut backend, mut rng) = demo_start(40 + i as u64);
             let demo = demonstrate(&mut backend, kind, &mut rng);
             let still: Vec<bool> = demo
                 .steps
@@ -419,17 +425,7 @@ mod tests {
     fn demonstrations_press_near_the_clip_and_end_where_route_looks() {
         let mut kept = 0;
         for i in 0..6u64 {
-            let mut rng = ChaCha8Rng::seed_from_u64(70 + i);
-            let clip = Scene::sample_single_clip_pose(&mut rng);
-            let shape = if i % 2 == 0 {
-                CordShape::Easy
-            } else {
-                CordShape::Hard
-            };
-            let scene = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
-            let start = scene.sample_route_start(0, &mut rng);
-            let task = task_for(&clip, toml::Table::new());
-            let mut backend = start_backend(scene, &task, 70 + i, start, None).expect("scene");
+            let (mut backend, mut rng) = demo_start(70 + i);
             let frame = backend.sim().truth().clips[0];
             let demo = demonstrate(&mut backend, DemoKind::Insertion, &mut rng);
             if !demo.success {
