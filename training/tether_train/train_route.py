@@ -72,7 +72,7 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
     ignores what it sees, as a constant does)."""
     policy.eval()
     total, n = 0.0, 0
-    errs, lows, labs, sq = [], [], [], []
+    errs, lows, labs = [], [], []
     with torch.no_grad():
         for s in range(0, len(rows), chunk):
             r = rows[s : s + chunk]
@@ -81,7 +81,6 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
             total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
             errs.append((torch.tanh(mean) - a).abs())
             labs.append(a)
-            sq.append((torch.tanh(mean) - a) ** 2)
             lows.append(z.reshape(-1) < LOW_Z)
             n += len(r)
     policy.train()
@@ -96,7 +95,7 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
         "val_action_mae": float(err.mean()),
         "val_action_mae_per_dim": [float(v) for v in err.mean(dim=0)],
         "val_action_mae_low": float(err[low].mean()) if bool(low.any()) else 0.0,
-        "val_action_r2_per_dim": [float(v) for v in 1.0 - torch.cat(sq).mean(dim=0) / labels.var(dim=0, unbiased=False).clamp_min(1e-9)],
+        "val_action_r2_per_dim": [float(v) for v in 1.0 - (err ** 2).mean(dim=0) / labels.var(dim=0, unbiased=False).clamp_min(1e-9)],
     }
 
 
