@@ -75,7 +75,7 @@ def export_route(policy, cfg, out: Path, image_size: tuple[int, int], action_sca
     with torch.no_grad():
         _export(policy.encoder, (torch.rand(2, 3, h, w),), out / "encoder.onnx", ["image"], ["features"])
         feats = tuple(torch.randn(2, d) for _ in cams)
-        _export(_HeadGraph(policy.head, len(cams)), feats + (torch.rand(2, 1) * 0.1,),
+        _export(_HeadGraph(policy.head, len(cams)).eval(), feats + (torch.rand(2, 1) * 0.1,),
                 out / "route_head.onnx", [f"features_{c}" for c in cams] + ["z"], ["mean", "log_std"], varargs=True)
     provenance = {"version": version, "dataset": dataset, "trained_with": command, "config": cfg.name}
     write_manifest(

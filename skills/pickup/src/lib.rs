@@ -7,7 +7,7 @@ use tether_marker_detect::{grasp_at_marker, GraspOutcome, GraspParams};
 use tether_skill_api::{export_plugin, Hardware, Pose, Primitive, SkillError, StartBox, Status};
 
 /// Configuration (`[primitives.pickup]`).
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// How to find and grasp the marker.
@@ -15,8 +15,22 @@ pub struct Config {
     /// Height to lift the cable to after grasping (m).
     pub lift: f64,
     /// Then carry it to a start drawn from the route start box of the current clip (where the
-    /// learned route's demonstrations start), instead of leaving it over the marker.
+    /// learned route's demonstrations start), instead of leaving it over the marker. Set it when
+    /// the learned `route` follows: it never saw the cord shapes left over a marker (state
+    /// machine, one_clip_a/b, 10 trials: 10/10 and 8/10 with the carry, 0/10 without). Off by
+    /// default: it costs `route_scripted` (one_clip_c/d: 6/10 and 6/10 with, 10/10 and 8/10
+    /// without).
     pub carry_to_route_start: bool,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            grasp: GraspParams::default(),
+            lift: 0.05,
+            carry_to_route_start: false,
+        }
+    }
 }
 
 /// The pickup primitive (one tick: the whole scripted motion).
@@ -27,10 +41,13 @@ pub struct Pickup {
 impl Pickup {
     /// From the task file's table.
     pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let mut config: Config =
+        let config: Config =
             toml::from_str(toml_text).map_err(|e| SkillError::config(format!("pickup: {e}")))?;
-        if config.lift == 0.0 {
-            config.lift = 0.05;
+        if !(0.0..=0.3).contains(&config.lift) {
+            return Err(SkillError::config(format!(
+                "pickup: lift {} m must be in 0-0.3 m",
+                config.lift
+            )));
         }
         Ok(Self { config })
     }
@@ -61,4 +78,24 @@ impl Primitive for Pickup {
 export_plugin! {
     primitives: ["pickup": "grasp the cable at the current clip's marker seen by the top camera" => Pickup::create],
     selectors: [],
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_table_lifts_5_cm_and_leaves_the_cable_over_the_marker() {
+        let p = Pickup::create("").expect("empty table is valid");
+        assert_eq!(p.config.lift, 0.05);
+        assert!(!p.config.carry_to_route_start);
+        let p = Pickup::create("carry_to_route_start = true").expect("valid");
+        assert!(p.config.carry_to_route_start);
+    }
+
+    #[test]
+    fn a_lift_out_of_range_is_refused_naming_the_primitive() {
+        let e = Pickup::create("lift = 1.5").err().expect("1.5 m is refused");
+        assert!(e.to_string().contains("pickup: lift 1.5"), "{e}");
+    }
 }
