@@ -9,14 +9,13 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use tether_runtime::backend::{Backend, SimBackend};
-use tether_runtime::safety::{check_twist, gripper_to_base};
-use tether_runtime::task::{Limits, Task, Workspace};
+use tether_runtime::backends::NullBackend;
+use tether_runtime::context::HostContext;
+use tether_runtime::scheduler::Calls;
+use tether_runtime::task::Task;
+use tether_runtime::watchdog::{lock, Shared};
 use tether_skill_api::host::{HostHardware, PrimitiveHandle};
-use tether_skill_api::{
-    CameraCalibration, ClipEstimate, Features, GripperCommand, Hardware, Image, Pose, Primitive,
-    SkillError, Status, Twist4,
-};
+use tether_skill_api::{Hardware, Pose, Primitive, SkillError, Status, Twist4};
 
 /// The benchmark primitive's logic: a small periodic twist, as a learned policy would send.
 fn wave_twist(tick: u64) -> Twist4 {
@@ -41,82 +40,39 @@ impl Primitive for Wave {
     }
 }
 
-/// Hardware that does everything the host does for a twist except move anything.
-struct NullHardware {
-    pose: nalgebra::Isometry3<f64>,
-    limits: Limits,
-    workspace: Workspace,
-}
-
-impl HostHardware for NullHardware {
-    fn tcp_pose(&self) -> Pose {
-        Pose::from_isometry(&self.pose)
-    }
-    fn send_twist(&mut self, t: Twist4) -> Result<(), SkillError> {
-        let (v, w) = gripper_to_base(&self.pose, [t.vx, t.vy, t.vz, t.wz]);
-        let p = self.pose.translation.vector;
-        let c = check_twist(v, w, [p.x, p.y, p.z], 0.2, &self.limits, &self.workspace)
-            .map_err(|e| SkillError::hardware(e.to_string()))?;
-        black_box(c);
-        Ok(())
-    }
-    fn move_to(&mut self, _: Pose) -> Result<(), SkillError> {
-        Ok(())
-    }
-    fn gripper(&mut self, _: GripperCommand) -> Result<(), SkillError> {
-        Ok(())
-    }
-    fn holding(&self) -> bool {
-        true
-    }
-    fn capture(&mut self, _: &str) -> Result<Image, SkillError> {
-        Err(SkillError::unavailable("null"))
-    }
-    fn calibration(&self, _: &str) -> Result<CameraCalibration, SkillError> {
-        Err(SkillError::unavailable("null"))
-    }
-    fn current_clip(&self) -> usize {
-        0
-    }
-    fn clip(&self, _: usize) -> Option<ClipEstimate> {
-        None
-    }
-    fn clip_count(&self) -> usize {
-        0
-    }
-    fn privileged_clip_pose(&self, _: usize) -> Result<ClipEstimate, SkillError> {
-        Err(SkillError::unavailable("null"))
-    }
-    fn random_unit(&mut self) -> f64 {
-        0.5
-    }
-    fn features(&self, _: &str, _: Option<u64>) -> Option<Features> {
-        None
-    }
-    fn log(&self, _: &str) {}
-}
-
-fn null_hw() -> NullHardware {
-    NullHardware {
-        pose: nalgebra::Isometry3::translation(0.0, 0.0, 0.1)
-            * nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.4),
-        limits: Limits::default(),
-        workspace: Workspace::default(),
-    }
-}
-
-fn sim_hw() -> SimBackend {
+fn task() -> Task {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../configs/tasks/three_clips_a.toml");
-    let task = Task::load(&path).expect("shipped task");
-    let sim = tether_sim::Sim::new(task.scene(1).expect("scene"), 1).expect("sim");
-    SimBackend::new(sim, &task, 1)
+    Task::load(&path).expect("shipped task")
 }
 
-/// One tick the way the scheduler runs it: through the ABI, with its tick span.
+/// The host context over the null backend: everything the host does for a twist, no physics.
+fn null_hw() -> HostContext {
+    let start = Pose::from_xyz_yaw(0.0, 0.0, 0.1, 0.4);
+    HostContext::new(Box::new(NullBackend::new(start)), &task(), 1)
+}
+
+fn sim_hw() -> HostContext {
+    tether_runtime::backends::context(&task(), 1, Some("sim")).expect("sim")
+}
+
+/// One tick through the ABI on this thread, with its tick span.
 fn abi_tick(p: &mut PrimitiveHandle, hw: &mut dyn HostHardware) {
     let _t = tracing::trace_span!("tick").entered();
     black_box(p.tick(hw).expect("tick"));
+}
+
+/// One tick the way the scheduler runs it: through the ABI on the plugin thread under the
+/// watchdog, its hardware requests served back on this thread.
+fn watched_tick(p: &Shared<PrimitiveHandle>, calls: &mut Calls, hw: &mut HostContext) {
+    let _t = tracing::trace_span!("tick").entered();
+    let p = p.clone();
+    black_box(
+        calls
+            .call(hw, move |h| lock(&p).tick(h))
+            .expect("in time")
+            .expect("tick"),
+    );
 }
 
 /// The same logic and safety, called directly.
@@ -146,6 +102,14 @@ fn main() {
         .configure_from_args();
     let mut hw = null_hw();
     let mut handle = PrimitiveHandle::in_process(Wave { tick: 0 });
+    let shared: Shared<PrimitiveHandle> =
+        std::sync::Arc::new(std::sync::Mutex::new(PrimitiveHandle::in_process(Wave {
+            tick: 0,
+        })));
+    let mut calls = Calls::start(Duration::from_secs(1)).expect("plugin thread");
+    c.bench_function("tick_null_backend/watched", |b| {
+        b.iter(|| watched_tick(&shared, &mut calls, &mut hw))
+    });
     c.bench_function("tick_null_backend/abi", |b| {
         b.iter(|| abi_tick(&mut handle, &mut hw))
     });
@@ -155,45 +119,60 @@ fn main() {
     });
     c.final_summary();
 
-    // Side by side in one run: batches of 10,000 null ticks, then 0.2 s simulator ticks.
-    let batch = 10_000;
-    let abi = median(21, || {
+    // Side by side in one run: batches of 2,000 null ticks, then 0.2 s simulator ticks.
+    let batch = 2_000;
+    let per = |d: Duration| d.as_secs_f64() / batch as f64;
+    let watched = per(median(21, || {
+        (0..batch).for_each(|_| watched_tick(&shared, &mut calls, &mut hw))
+    }));
+    let abi = per(median(21, || {
         (0..batch).for_each(|_| abi_tick(&mut handle, &mut hw))
-    })
-    .as_secs_f64()
-        / batch as f64;
-    let direct = median(21, || (0..batch).for_each(|_| direct_tick(&mut s, &mut hw))).as_secs_f64()
-        / batch as f64;
+    }));
+    let direct = per(median(21, || {
+        (0..batch).for_each(|_| direct_tick(&mut s, &mut hw))
+    }));
     // Two identical simulations fed identical twists, ticked in alternation so that machine
-    // noise hits both alike.
+    // noise hits both alike; each tick holds for its control period.
     let (mut sim_a, mut sim_b) = (sim_hw(), sim_hw());
-    let mut handle_sim = PrimitiveHandle::in_process(Wave { tick: 0 });
+    let shared_sim: Shared<PrimitiveHandle> =
+        std::sync::Arc::new(std::sync::Mutex::new(PrimitiveHandle::in_process(Wave {
+            tick: 0,
+        })));
     let mut state_b = 0u64;
     let (mut ta, mut tb) = (Vec::new(), Vec::new());
     for _ in 0..41 {
         let t = Instant::now();
-        abi_tick(&mut handle_sim, &mut sim_a);
+        watched_tick(&shared_sim, &mut calls, &mut sim_a);
+        sim_a.wait_period();
         ta.push(t.elapsed());
         let t = Instant::now();
         direct_tick(&mut state_b, &mut sim_b);
+        sim_b.wait_period();
         tb.push(t.elapsed());
     }
     ta.sort();
     tb.sort();
-    let (abi_sim, direct_sim) = (ta[20].as_secs_f64(), tb[20].as_secs_f64());
+    let (watched_sim, direct_sim) = (ta[20].as_secs_f64(), tb[20].as_secs_f64());
     assert_eq!(
         sim_a.state_digest(),
         sim_b.state_digest(),
         "both paths must do the same work"
     );
     println!("\n== scheduler overhead per control tick (this run) ==");
-    println!("null backend:      through the ABI {:.3} us, direct {:.3} us, overhead {:.3} us, ratio {:.2}", abi * 1e6, direct * 1e6, (abi - direct) * 1e6, abi / direct);
     println!(
-        "simulator (0.2 s): through the ABI {:.3} ms, direct {:.3} ms, ratio {:.4} (the ABI's {:.3} us against a {:.2} ms tick)",
-        abi_sim * 1e3,
+        "null backend:      direct {:.3} us; through the ABI {:.3} us (ratio {:.2}); on the plugin thread under the watchdog {:.3} us (ratio {:.2})",
+        direct * 1e6,
+        abi * 1e6,
+        abi / direct,
+        watched * 1e6,
+        watched / direct
+    );
+    println!(
+        "simulator (0.2 s): watched {:.3} ms, direct {:.3} ms, ratio {:.4} (the watchdog's {:.1} us against a {:.2} ms tick)",
+        watched_sim * 1e3,
         direct_sim * 1e3,
-        abi_sim / direct_sim,
-        (abi - direct) * 1e6,
+        watched_sim / direct_sim,
+        (watched - direct) * 1e6,
         direct_sim * 1e3
     );
 }

@@ -34,9 +34,16 @@ fn main() {
                 };
                 let d = demonstrate(&mut b, kind, &mut rng);
                 if args.iter().any(|a| a == "why") && !d.success {
-                    let t = b.sim().truth();
+                    let t = tether_runtime::backends::sim::sim_of(&b)
+                        .expect("simulator")
+                        .truth();
                     let c = t.clips[0];
-                    let tcp = c.to_local(&b.sim().tcp_pose().position);
+                    let tcp = c.to_local(
+                        &tether_runtime::backends::sim::sim_of(&b)
+                            .expect("simulator")
+                            .tcp_pose()
+                            .position,
+                    );
                     println!("  fail {shape:?} {i}: cord offset {:?} behind {} tcp ({:.3},{:.3},{:.3}) steps {}",
                         tether_runtime::demonstrator::cord_offset_at_clip(&b), t.behind[0], tcp.x, tcp.y, tcp.z, d.steps.len());
                 }

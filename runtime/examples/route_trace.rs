@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tether_runtime::backend::Backend;
+use tether_runtime::backends::sim::sim_of;
 use tether_runtime::demonstrator::cord_offset_at_clip;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
@@ -41,16 +41,17 @@ fn main() {
     p.start(&mut b).expect("start");
     for t in 0..50 {
         b.refresh_perception().expect("perception");
-        let before = b.sim().tcp_pose();
+        let before = sim_of(&b).expect("simulator").tcp_pose();
         let s = p.tick(&mut b);
-        let c = b.sim().truth().clips[0];
-        let q = c.to_local(&b.sim().tcp_pose().position);
-        let d = b.sim().tcp_pose().position - before.position;
+        b.wait_period();
+        let c = sim_of(&b).expect("simulator").truth().clips[0];
+        let q = c.to_local(&sim_of(&b).expect("simulator").tcp_pose().position);
+        let d = sim_of(&b).expect("simulator").tcp_pose().position - before.position;
         println!(
             "{t:2} tcp clip frame ({:+.3} {:+.3} {:.3}) moved ({:+.4} {:+.4} {:+.4}) yaw err {:+.2} cord at slot {} routed {} {:?}",
             q.x, q.y, q.z, d.x, d.y, d.z, before.yaw - c.yaw,
             cord_offset_at_clip(&b).map_or("-".into(), |o| format!("{o:+.3}")),
-            b.sim().truth().routed[0], s
+            sim_of(&b).expect("simulator").truth().routed[0], s
         );
         if !matches!(s, Ok(Status::Running)) {
             break;

@@ -156,7 +156,7 @@ pub fn route_tick(
             let _ = head.run(&head_in);
             let tcp = backend.tcp_pose().to_isometry();
             let (lin, w) = gripper_to_base(&tcp, [0.01, 0.0, -0.01, 0.1]);
-            let _ = check_twist(lin, w, [0.0, 0.0, 0.1], 0.2, &limits, &ws);
+            let _ = check_twist(lin, w, [0.0, 0.0, 0.1], 0.2, 2.0, &limits, &ws);
         },
         iters,
     );

@@ -7,7 +7,16 @@ use tether_sim::Vec3;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{Image, Twist4};
 
-use crate::backend::{Backend, SimBackend};
+use crate::backends::SimHardware;
+use crate::context::HostContext;
+
+/// The simulation behind `ctx`: the demonstrator sees the truth, as the paper's operator sees
+/// the scene.
+fn sim(ctx: &HostContext) -> &tether_sim::Sim {
+    ctx.backend_as::<SimHardware>()
+        .expect("demonstrations run on the simulator backend")
+        .sim()
+}
 
 /// Cameras recorded with every step: both wrist cameras (the policy's) and the side camera
 /// (the ablation's).
@@ -131,8 +140,8 @@ const AIM_MAX: f64 = 0.03;
 
 /// Where the cord crosses the clip's slot line, sideways from the slot axis (m, clip frame):
 /// what the operator sees when the cord misses.
-fn cord_offset(backend: &SimBackend) -> Option<f64> {
-    let truth = backend.sim().truth();
+fn cord_offset(backend: &HostContext) -> Option<f64> {
+    let truth = sim(backend).truth();
     let clip = truth.clips[0];
     truth
         .cord
@@ -146,12 +155,12 @@ fn cord_offset(backend: &SimBackend) -> Option<f64> {
 /// Drives to each waypoint in turn with 5 Hz twists, recording every step. Returns false if
 /// the step budget ran out or a command was refused.
 fn follow(
-    backend: &mut SimBackend,
+    backend: &mut HostContext,
     plan: &[Waypoint],
     steps: &mut Vec<DemoStep>,
     rng: &mut impl Rng,
 ) -> bool {
-    let clip = backend.sim().truth().clips[0];
+    let clip = sim(backend).truth().clips[0];
     let noise = Normal::new(0.0, 0.006).expect("positive sigma");
     let mut held = 0;
     let mut k = 0;
@@ -160,7 +169,7 @@ fn follow(
             return false;
         }
         let wp = &plan[k];
-        let tcp = backend.sim().tcp_pose();
+        let tcp = sim(backend).tcp_pose();
         let target = clip.to_world(&wp.at);
         let e = target - tcp.position;
         let arrived = e.norm() < ARRIVED;
@@ -209,6 +218,7 @@ fn follow(
         if backend.send_twist(twist).is_err() {
             return false;
         }
+        backend.wait_period();
         steps.push(DemoStep {
             images,
             tcp: pose,
@@ -220,12 +230,12 @@ fn follow(
 }
 
 /// Where the TCP is in the true clip frame (m).
-fn tcp_in_clip(backend: &SimBackend) -> Vec3 {
-    let clip = backend.sim().truth().clips[0];
-    clip.to_local(&backend.sim().tcp_pose().position)
+fn tcp_in_clip(backend: &HostContext) -> Vec3 {
+    let clip = sim(backend).truth().clips[0];
+    clip.to_local(&sim(backend).tcp_pose().position)
 }
 
-fn routed(backend: &SimBackend) -> bool {
+fn routed(backend: &HostContext) -> bool {
     backend
         .judge()
         .is_some_and(|r| r.first().copied().unwrap_or(false))
@@ -234,7 +244,7 @@ fn routed(backend: &SimBackend) -> bool {
 /// Runs one demonstration of `kind` from the backend's current pose. The demonstrator
 /// watches the cord: after each press it looks whether the cord is in, and if not, lifts,
 /// shifts sideways by where the cord crossed the slot, and tries again.
-pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng) -> Demo {
+pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng) -> Demo {
     let jitter = |rng: &mut dyn rand::RngCore, a: f64| rng.gen_range(-a..a);
     // A human does not hit the same point twice: per-demonstration offsets of a few mm.
     let (dx, mut aim, dx2) = (jitter(rng, 0.006), jitter(rng, 0.004), jitter(rng, 0.006));
@@ -330,7 +340,8 @@ pub fn demonstrate(backend: &mut SimBackend, kind: DemoKind, rng: &mut impl Rng)
         );
     }
     backend.stop_arm();
-    backend.sim_mut().step_for(0.5);
+    let settled = backend.now() + 0.5;
+    backend.wait_until(settled);
     let success = ok && success && routed(backend);
     Demo {
         kind,
@@ -345,7 +356,7 @@ fn wrap(a: f64) -> f64 {
 
 /// The cord's sideways offset where it crosses the clip's slot line (m, clip frame), for
 /// diagnostics.
-pub fn cord_offset_at_clip(backend: &SimBackend) -> Option<f64> {
+pub fn cord_offset_at_clip(backend: &HostContext) -> Option<f64> {
     cord_offset(backend)
 }
 
@@ -359,10 +370,10 @@ mod tests {
 
     /// A single-clip scene from `seed` (easy cord for even seeds, hard for odd), laid anew,
     /// the arm at a start in the route box; and the generator the demonstration goes on with.
-    fn demo_start(seed: u64) -> (SimBackend, ChaCha8Rng) {
+    fn demo_start(seed: u64) -> (HostContext, ChaCha8Rng) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let clip = Scene::sample_single_clip_pose(&mut rng);
-        let shape = if seed % 2 == 0 {
+        let shape = if seed & 1 == 0 {
             CordShape::Easy
         } else {
             CordShape::Hard
@@ -426,7 +437,7 @@ mod tests {
         let mut kept = 0;
         for i in 0..6u64 {
             let (mut backend, mut rng) = demo_start(70 + i);
-            let frame = backend.sim().truth().clips[0];
+            let frame = sim(&backend).truth().clips[0];
             let demo = demonstrate(&mut backend, DemoKind::Insertion, &mut rng);
             if !demo.success {
                 continue;
@@ -445,7 +456,7 @@ mod tests {
                 "demo {i}: pressed {:.3} m past the clip",
                 press.x
             );
-            let end = backend.sim().tcp_pose().position;
+            let end = sim(&backend).tcp_pose().position;
             let end = frame.to_local(&end);
             assert!(
                 end.x > 0.05 && end.y.abs() < 0.02 && end.z < 0.008,

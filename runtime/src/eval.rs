@@ -5,10 +5,11 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::backend::SimBackend;
+use crate::backends::BackendError;
+use crate::outcome::EpisodeResult;
 use crate::perception::Perception;
 use crate::registry::Registry;
-use crate::scheduler::{run_episode, EpisodeResult, RunError};
+use crate::scheduler::{run_episode, RunError};
 use crate::task::Task;
 
 /// One trial, as written to `trials.csv`.
@@ -22,10 +23,18 @@ pub struct TrialRow {
     pub seed: u64,
     /// Routed through every clip.
     pub success: bool,
-    /// What went wrong, or empty.
+    /// What went wrong (a `FailureClass` in snake_case), or empty.
     pub failure_class: String,
+    /// The clip at which it failed, or empty.
+    pub failed_clip: Option<usize>,
+    /// The plugin a `plugin_error` or `plugin_timeout` names, or empty.
+    pub failed_plugin: String,
+    /// Per clip, routed at the end: `1` or `0`, space-separated.
+    pub routed: String,
     /// The primitives run, space-separated.
     pub primitives: String,
+    /// Fingerprint of the final state (bit-exact replays give the same), or empty.
+    pub state_digest: String,
 }
 
 /// Successes per task and selector, as written to `summary.csv`.
@@ -53,6 +62,9 @@ pub enum EvalError {
     /// The simulator refused the scene.
     #[error(transparent)]
     Sim(#[from] tether_sim::SimError),
+    /// The backend could not be opened.
+    #[error(transparent)]
+    Backend(#[from] BackendError),
     /// Models could not be loaded.
     #[error(transparent)]
     Models(#[from] tether_inference::InferenceError),
@@ -66,18 +78,26 @@ pub enum EvalError {
     },
 }
 
-/// Runs one episode of `task` with `selector` from `seed`, in the simulator.
+/// What every trial of an evaluation runs with.
+#[derive(Clone, Copy, Default)]
+pub struct Setup<'a> {
+    /// Models (ONNX + manifests), if any.
+    pub perception: Option<&'a Perception>,
+    /// The backend by name; each task's `[backend]` when `None`.
+    pub backend: Option<&'a str>,
+}
+
+/// Runs one episode of `task` with `selector` from `seed`.
 pub fn run_trial(
     registry: &Registry,
     task: &Task,
     selector: &str,
     seed: u64,
-    perception: Option<&Perception>,
+    setup: Setup<'_>,
 ) -> Result<EpisodeResult, EvalError> {
-    let sim = tether_sim::Sim::new(task.scene(seed)?, seed)?;
-    let mut backend = SimBackend::new(sim, task, seed);
-    if let Some(p) = perception {
-        backend = backend.with_perception(p.clone());
+    let mut ctx = crate::backends::context(task, seed, setup.backend)?;
+    if let Some(p) = setup.perception {
+        ctx = ctx.with_perception(p.clone());
     }
     let config = if selector == task.file.selector.name {
         task.file.selector.config.clone()
@@ -90,7 +110,7 @@ pub fn run_trial(
         selector,
         &config,
         seed,
-        &mut backend,
+        &mut ctx,
         &crate::scheduler::Hooks::default(),
     )?)
 }
@@ -104,20 +124,29 @@ pub fn evaluate(
     selectors: &[String],
     trials: u32,
     seed: u64,
-    perception: Option<&Perception>,
+    setup: Setup<'_>,
     mut on_trial: impl FnMut(&TrialRow),
 ) -> Result<Vec<TrialRow>, EvalError> {
     let mut rows = Vec::new();
     for task in tasks {
         for selector in selectors {
             for k in 0..trials {
-                let r = run_trial(registry, task, selector, seed + k as u64, perception)?;
+                let r = run_trial(registry, task, selector, seed + k as u64, setup)?;
                 let row = TrialRow {
                     task: r.task.clone(),
                     selector: r.selector.clone(),
                     seed: r.seed,
                     success: r.success,
-                    failure_class: r.failure_class.clone().unwrap_or_default(),
+                    failure_class: r.failure_class.map(|c| c.to_string()).unwrap_or_default(),
+                    failed_clip: r.failed_clip,
+                    failed_plugin: r.failed_plugin.clone().unwrap_or_default(),
+                    routed: r
+                        .routed
+                        .iter()
+                        .map(|&b| if b { "1" } else { "0" })
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                    state_digest: r.state_digest.clone().unwrap_or_default(),
                     primitives: r
                         .primitives
                         .iter()

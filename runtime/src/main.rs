@@ -4,7 +4,6 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
-use tether_runtime::backend::SimBackend;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{run_episode, Hooks};
@@ -56,6 +55,9 @@ enum Command {
         /// Models directory (default: the task's `models`).
         #[arg(long)]
         models: Option<PathBuf>,
+        /// Hardware backend (default: the task's `[backend]`, else `sim`).
+        #[arg(long)]
+        backend: Option<String>,
     },
     /// Records demonstrations in the simulator as a dataset (LeRobot v3 layout).
     Collect {
@@ -98,6 +100,9 @@ enum Command {
         /// Directory for the records.
         #[arg(long)]
         out: PathBuf,
+        /// Hardware backend (default: each task's `[backend]`, else `sim`).
+        #[arg(long)]
+        backend: Option<String>,
     },
     /// Writes the four camera views of a task's episode start (after the cord has settled).
     Render {
@@ -200,6 +205,7 @@ fn main() -> ExitCode {
             record,
             operator,
             models,
+            backend,
         } => run(
             &cli.plugin_dir,
             task,
@@ -209,6 +215,7 @@ fn main() -> ExitCode {
             record.as_deref(),
             *operator,
             models.as_deref(),
+            backend.as_deref(),
         ),
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
         Command::Render { task, seed, out } => render(task, *seed, out),
@@ -241,6 +248,7 @@ fn main() -> ExitCode {
             seed,
             out,
             models,
+            backend,
             ..
         } => eval(
             &cli.plugin_dir,
@@ -250,6 +258,7 @@ fn main() -> ExitCode {
             *seed,
             out,
             models.as_deref(),
+            backend.as_deref(),
         ),
         Command::Collect {
             what:
@@ -455,6 +464,7 @@ fn eval(
     seed: u64,
     out: &std::path::Path,
     models: Option<&Path>,
+    backend: Option<&str>,
 ) -> anyhow::Result<ExitCode> {
     use tether_runtime::eval::{evaluate, summarise, table, write_records};
     let tasks = paths
@@ -490,7 +500,10 @@ fn eval(
             sels,
             trials,
             seed,
-            perception.as_ref(),
+            tether_runtime::eval::Setup {
+                perception: perception.as_ref(),
+                backend,
+            },
             |r| {
                 bar.set_message(format!("{} {}", r.task, r.selector));
                 bar.inc(1);
@@ -507,12 +520,15 @@ fn eval(
 
 fn render(path: &std::path::Path, seed: u64, out: &std::path::Path) -> anyhow::Result<ExitCode> {
     let task = Task::load(path)?;
-    let sim = tether_sim::Sim::new(task.scene(seed)?, seed)?;
-    let mut backend = SimBackend::new(sim, &task, seed);
+    let mut ctx = tether_runtime::backends::context(&task, seed, Some("sim"))?;
+    let sim = ctx
+        .backend_as_mut::<tether_runtime::backends::SimHardware>()
+        .ok_or_else(|| anyhow::anyhow!("rendering needs the simulator backend"))?
+        .sim_mut();
     std::fs::create_dir_all(out)?;
     for id in tether_sim::CameraId::ALL {
         let file = out.join(format!("{}.png", id.name()));
-        backend.sim_mut().render(id).save_png(&file)?;
+        sim.render(id).save_png(&file)?;
         println!("{}", file.display());
     }
     Ok(ExitCode::SUCCESS)
@@ -562,17 +578,16 @@ fn run(
     record: Option<&std::path::Path>,
     operator: bool,
     models: Option<&Path>,
+    backend: Option<&str>,
 ) -> anyhow::Result<ExitCode> {
     let task = Task::load(path)?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
     }
-    let scene = task.scene(seed)?;
-    let sim = tether_sim::Sim::new(scene, seed)?;
-    let mut backend = SimBackend::new(sim, &task, seed);
+    let mut ctx = tether_runtime::backends::context(&task, seed, backend)?;
     if let Some(p) = task_models(&task, models)? {
-        backend = backend.with_perception(p);
+        ctx = ctx.with_perception(p);
     }
     let (name, config) = match selector {
         Some(s) if s != task.file.selector.name => (s.to_string(), toml::Table::new()),
@@ -589,7 +604,7 @@ fn run(
         record: recorder.as_ref().map(|r| r.sender()),
         operator: op.as_ref().map(|(link, _)| link),
     };
-    let result = run_episode(&registry, &task, &name, &config, seed, &mut backend, &hooks)?;
+    let result = run_episode(&registry, &task, &name, &config, seed, &mut ctx, &hooks)?;
     drop(hooks);
     if let Some(r) = recorder {
         for f in r.finish().map_err(anyhow::Error::msg)? {
@@ -606,7 +621,7 @@ fn run(
             result.selector,
             result.seed,
             if result.success { "SUCCESS" } else { "FAILURE" },
-            result.failure_class.as_deref().unwrap_or("-"),
+            result.failure_class.map_or("-", |c| c.as_str()),
             result.routed,
             primitives.join(" ")
         );
@@ -614,7 +629,18 @@ fn run(
             println!("  {d}");
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(run_exit_code(&result))
+}
+
+/// `tether run`'s exit status: 0 the episode succeeded, 1 it ran and failed, 3 a plugin
+/// ended it (an error, a panic, or the watchdog); 2 is any error before it could run.
+fn run_exit_code(result: &tether_runtime::outcome::EpisodeResult) -> ExitCode {
+    use tether_runtime::outcome::FailureClass;
+    match result.failure_class {
+        None if result.success => ExitCode::SUCCESS,
+        Some(FailureClass::PluginError | FailureClass::PluginTimeout) => ExitCode::from(3),
+        _ => ExitCode::from(1),
+    }
 }
 
 fn plugins(dirs: &[PathBuf]) -> ExitCode {

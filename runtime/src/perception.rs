@@ -115,7 +115,6 @@ pub struct Perception {
     store: ModelStore,
     encoder: Option<Arc<EncoderService>>,
     cameras: Vec<String>,
-    stamp: Option<u64>,
 }
 
 impl Perception {
@@ -132,7 +131,6 @@ impl Perception {
             store,
             encoder,
             cameras,
-            stamp: None,
         })
     }
 
@@ -141,28 +139,21 @@ impl Perception {
         &self.store
     }
 
-    /// A copy for a new episode: same models and thread, nothing observed yet.
+    /// A copy for a new episode: same models and encoder thread.
     pub fn fork(&self) -> Self {
-        Self {
-            stamp: None,
-            ..self.clone()
-        }
+        self.clone()
     }
 
-    /// Encodes the encoder's cameras once per world state `stamp` and publishes the features;
-    /// a no-op when nothing changed since the last call.
+    /// Encodes the encoder's cameras and publishes the features (the host context calls it
+    /// once per world state).
     pub fn refresh(
         &mut self,
-        stamp: u64,
         capture: &mut dyn FnMut(&str) -> Result<Image, SkillError>,
         board: &mut Blackboard,
     ) -> Result<(), SkillError> {
         let Some(enc) = &self.encoder else {
             return Ok(());
         };
-        if self.stamp == Some(stamp) {
-            return Ok(());
-        }
         let frames = self
             .cameras
             .iter()
@@ -178,7 +169,6 @@ impl Perception {
         for ((camera, id), f) in ids.into_iter().zip(feats) {
             board.publish(&camera, id, f);
         }
-        self.stamp = Some(stamp);
         Ok(())
     }
 

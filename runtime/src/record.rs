@@ -9,7 +9,7 @@ use std::thread::JoinHandle;
 use crossbeam_channel::{Receiver, Sender};
 use serde::Serialize;
 
-use crate::scheduler::EpisodeResult;
+use crate::outcome::{EpisodeResult, Outcome};
 
 /// What happened in an episode, one JSON line each.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -57,7 +57,7 @@ pub enum Event {
         /// Ticks.
         ticks: u32,
         /// Outcome.
-        outcome: String,
+        outcome: Outcome,
     },
     /// The episode ended.
     End {

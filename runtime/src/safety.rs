@@ -64,12 +64,21 @@ pub struct Checked {
     pub clamped: bool,
 }
 
-/// Checks and limits a base-frame twist for one control period `dt` starting at `position`.
+/// The fastest speed toward a wall `distance` away that still stops at it: held for `dt`,
+/// then braked at `decel` (solves v dt + v^2 / 2a = d).
+pub fn stopping_speed(distance: f64, dt: f64, decel: f64) -> f64 {
+    let d = distance.max(0.0);
+    decel * (-dt + (dt * dt + 2.0 * d / decel).sqrt())
+}
+
+/// Checks and limits a base-frame twist for one control period `dt` starting at `position`,
+/// for an arm that brakes at `decel` (m/s^2): the TCP must be able to stop inside the box.
 pub fn check_twist(
     linear: [f64; 3],
     yaw_rate: f64,
     position: [f64; 3],
     dt: f64,
+    decel: f64,
     limits: &Limits,
     ws: &Workspace,
 ) -> Result<Checked, Refused> {
@@ -100,14 +109,17 @@ pub fn check_twist(
     }
     let w = yaw_rate.clamp(-limits.max_yaw_rate, limits.max_yaw_rate);
     clamped |= w != yaw_rate;
-    // Keep the TCP inside the box over the whole control period.
+    // Keep the TCP inside the box over the control period and the braking after it: a TCP
+    // cut only to reach the wall at the end of the period overshoots it by v^2 / 2a.
     for k in 0..3 {
-        let next = position[k] + v[k] * dt;
-        if next > ws.max[k] {
-            v[k] = ((ws.max[k] - position[k]) / dt).max(0.0).min(v[k]);
-            clamped = true;
-        } else if next < ws.min[k] {
-            v[k] = ((ws.min[k] - position[k]) / dt).min(0.0).max(v[k]);
+        let room = if v[k] > 0.0 {
+            ws.max[k] - position[k]
+        } else {
+            position[k] - ws.min[k]
+        };
+        let allowed = stopping_speed(room, dt, decel);
+        if v[k].abs() > allowed {
+            v[k] = allowed.copysign(v[k]);
             clamped = true;
         }
     }
@@ -181,31 +193,54 @@ mod tests {
     fn unsafe_commands_are_rejected_or_clamped() {
         let (l, ws) = (Limits::default(), Workspace::default());
         assert!(matches!(
-            check_twist([f64::NAN, 0.0, 0.0], 0.0, [0.0, 0.0, 0.1], 0.2, &l, &ws),
+            check_twist(
+                [f64::NAN, 0.0, 0.0],
+                0.0,
+                [0.0, 0.0, 0.1],
+                0.2,
+                2.0,
+                &l,
+                &ws
+            ),
             Err(Refused::NonFinite(_))
         ));
         assert!(matches!(
-            check_twist([10.0, 0.0, 0.0], 0.0, [0.0, 0.0, 0.1], 0.2, &l, &ws),
+            check_twist([10.0, 0.0, 0.0], 0.0, [0.0, 0.0, 0.1], 0.2, 2.0, &l, &ws),
             Err(Refused::OutOfRange { .. })
         ));
-        let c = check_twist([0.3, 0.4, 0.0], 5.0, [0.0, 0.0, 0.1], 0.2, &l, &ws)
+        let c = check_twist([0.3, 0.4, 0.0], 5.0, [0.0, 0.0, 0.1], 0.2, 2.0, &l, &ws)
             .expect("clamped, not refused");
         assert!(
             c.clamped
                 && ((c.linear[0].hypot(c.linear[1])) - l.max_speed).abs() < 1e-12
                 && c.yaw_rate == l.max_yaw_rate
         );
-        // At the box's top, an upward command is cut to stop at the wall.
+        // At the box's top, an upward command is cut so that holding it for the period and
+        // braking at 2 m/s^2 ends at the wall: v 0.2 + v^2 / 4 = 0.01.
         let c = check_twist(
             [0.0, 0.0, 0.2],
             0.0,
             [0.0, 0.0, ws.max[2] - 0.01],
             0.2,
+            2.0,
             &l,
             &ws,
         )
         .expect("ok");
-        assert!((0.0 + c.linear[2] * 0.2 - 0.01).abs() < 1e-12, "{c:?}");
+        let v = c.linear[2];
+        assert!((v * 0.2 + v * v / 4.0 - 0.01).abs() < 1e-12, "{c:?}");
+        // Moving away from a wall is never cut.
+        let c = check_twist(
+            [0.0, 0.0, -0.2],
+            0.0,
+            [0.0, 0.0, ws.max[2]],
+            0.2,
+            2.0,
+            &l,
+            &ws,
+        )
+        .expect("ok");
+        assert_eq!(c.linear[2], -0.2);
         assert!(
             check_target([0.0, 0.0, 1.0], &ws).is_err()
                 && check_target([0.0, 0.0, 0.1], &ws).is_ok()

@@ -1,18 +1,26 @@
 //! The episode loop (DESIGN section 1): the selector decides, the chosen primitive is started
-//! and ticked until it ends or hits its budget, and the bookkeeping moves through the clips.
+//! and ticked at the control period until it ends or hits its budget, and the bookkeeping
+//! moves through the stages. The scheduler owns the clock: every tick takes at least one
+//! control period on the backend's clock, and every plugin call runs under the watchdog.
+//!
+//! The scheduler names no primitive: which primitives advance the stage is the task's
+//! `[stages] advance_on`, and what a failure means for the task is `verdict.rs`'s.
 
 use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use serde::Serialize;
 use tether_skill_api::host::{PrimitiveHandle, SelectorHandle};
-use tether_skill_api::{Decision, GripperCommand, SkillError, Status, TaskInfo};
+use tether_skill_api::{Decision, ErrorKind, SkillError, Status, TaskInfo};
 
 use crossbeam_channel::Sender;
 
-use crate::backend::Backend;
+use crate::context::HostContext;
+use crate::outcome::{EpisodeResult, FailureClass, Outcome, PrimitiveRun};
 use crate::record::{Event, OperatorLink, Proposal, Verdict};
 use crate::registry::Registry;
 use crate::task::Task;
+use crate::watchdog::{lock, CallError, Shared, Worker};
 
 /// Optional companions of an episode: the recorder's channel and the operator's.
 #[derive(Default)]
@@ -26,50 +34,7 @@ pub struct Hooks<'a> {
 /// Most primitives remembered per clip (the paper's history length).
 pub const HISTORY_LEN: usize = 6;
 
-/// The primitive that moves on to the next clip; it resets the history.
-pub const GO_NEXT: &str = "go_next";
-
-/// How one primitive ended.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct PrimitiveRun {
-    /// Its name.
-    pub name: String,
-    /// Clip it worked on.
-    pub clip: usize,
-    /// Ticks it took.
-    pub ticks: u32,
-    /// `succeeded`, `failed: why`, `tick_budget`, or `error: why`.
-    pub outcome: String,
-}
-
-/// The record of one episode.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct EpisodeResult {
-    /// Task name.
-    pub task: String,
-    /// Selector name.
-    pub selector: String,
-    /// Seed.
-    pub seed: u64,
-    /// Routed through every clip, as judged by the backend.
-    pub success: bool,
-    /// What went wrong, when it did (e.g. `go_next_unrouted`, `budget`, `plugin_error`).
-    pub failure_class: Option<String>,
-    /// Details of the failure.
-    pub failure_detail: Option<String>,
-    /// Per clip, routed at the end.
-    pub routed: Vec<bool>,
-    /// Every primitive run, in order.
-    pub primitives: Vec<PrimitiveRun>,
-    /// Simulated (or wall) seconds.
-    pub duration: f64,
-    /// TCP speed when the episode ended (m/s): zero after any stop.
-    pub final_tcp_speed: f64,
-    /// Fingerprint of the final backend state (bit-exact replays give the same).
-    pub state_digest: Option<String>,
-}
-
-/// Why an episode could not run at all.
+/// Why an episode could not run at all (nothing has moved).
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     /// The selector is not registered.
@@ -83,21 +48,126 @@ pub enum RunError {
         /// Its error.
         error: SkillError,
     },
+    /// A primitive configured in the task refused its table.
+    #[error("primitive {name:?} refused its configuration [primitives.{name}]: {error}")]
+    PrimitiveConfig {
+        /// Primitive name.
+        name: String,
+        /// Its error.
+        error: SkillError,
+    },
+    /// The plugin thread could not be started, or a constructor hung.
+    #[error("plugin {name:?}: {reason}")]
+    Plugin {
+        /// The plugin.
+        name: String,
+        /// What happened.
+        reason: String,
+    },
 }
 
+/// How an episode loop ended.
 enum End {
     Finished,
-    Failed(&'static str, String),
+    Failed {
+        class: FailureClass,
+        detail: String,
+        plugin: Option<String>,
+    },
 }
 
-/// Runs one episode of `task` with the selector `selector_name` on `backend`.
+impl End {
+    fn failed(class: FailureClass, detail: impl Into<String>) -> Self {
+        End::Failed {
+            class,
+            detail: detail.into(),
+            plugin: None,
+        }
+    }
+    fn plugin(class: FailureClass, plugin: &str, detail: impl Into<String>) -> Self {
+        End::Failed {
+            class,
+            detail: detail.into(),
+            plugin: Some(plugin.to_string()),
+        }
+    }
+}
+
+/// The plugin calls of one episode: the worker thread and the deadline of each call.
+pub struct Calls {
+    worker: Worker,
+    deadline: Duration,
+}
+
+impl Calls {
+    /// A worker thread for one episode; each call may take `deadline` of its own time.
+    pub fn start(deadline: Duration) -> std::io::Result<Self> {
+        Ok(Self {
+            worker: Worker::start()?,
+            deadline,
+        })
+    }
+
+    /// Runs `job` on the worker under the deadline.
+    pub fn call<R: Send + 'static>(
+        &mut self,
+        ctx: &mut HostContext,
+        job: impl FnOnce(&mut dyn tether_skill_api::host::HostHardware) -> R + Send + 'static,
+    ) -> Result<R, CallError> {
+        self.worker.call(ctx, self.deadline, job)
+    }
+
+    /// Runs a job that needs no hardware (constructors, `reset`, `observe_outcome`).
+    fn call_plain<R: Send + 'static>(
+        &mut self,
+        ctx: &mut HostContext,
+        job: impl FnOnce() -> R + Send + 'static,
+    ) -> Result<R, CallError> {
+        self.worker.call(ctx, self.deadline, move |_| job())
+    }
+}
+
+/// The watchdog deadline of a task's plugin calls.
+pub fn deadline_of(task: &Task) -> Duration {
+    Duration::from_secs_f64(task.file.watchdog.deadline)
+}
+
+/// Creates the primitive `name` from its table in `task` on the worker.
+fn create_primitive(
+    registry: &Registry,
+    task: &Task,
+    name: &str,
+    calls: &mut Calls,
+    ctx: &mut HostContext,
+) -> Result<Shared<PrimitiveHandle>, RunError> {
+    let entry = registry.primitives[name].entry;
+    let config = task
+        .file
+        .primitives
+        .get(name)
+        .map(|t| t.to_string())
+        .unwrap_or_default();
+    match calls.call_plain(ctx, move || entry.create(&config)) {
+        Ok(Ok(p)) => Ok(Arc::new(Mutex::new(p))),
+        Ok(Err(error)) => Err(RunError::PrimitiveConfig {
+            name: name.to_string(),
+            error,
+        }),
+        Err(e) => Err(RunError::Plugin {
+            name: name.to_string(),
+            reason: format!("constructor {e}"),
+        }),
+    }
+}
+
+/// Runs one episode of `task` with the selector `selector_name` on the host context `ctx`.
 pub fn run_episode(
     registry: &Registry,
     task: &Task,
     selector_name: &str,
     selector_config: &toml::Table,
     seed: u64,
-    backend: &mut dyn Backend,
+    ctx: &mut HostContext,
     hooks: &Hooks<'_>,
 ) -> Result<EpisodeResult, RunError> {
     let emit = |ev: Event| {
@@ -111,16 +181,39 @@ pub fn run_episode(
     let entry = registry
         .selectors
         .get(selector_name)
-        .ok_or_else(|| RunError::UnknownSelector(selector_name.to_string()))?;
-    let mut selector: SelectorHandle =
-        entry
-            .entry
-            .create(&selector_config.to_string())
-            .map_err(|error| RunError::SelectorConfig {
-                name: selector_name.to_string(),
-                error,
-            })?;
-    let clip_count = backend.clip_count();
+        .ok_or_else(|| RunError::UnknownSelector(selector_name.to_string()))?
+        .entry;
+    let mut calls = Calls::start(deadline_of(task)).map_err(|e| RunError::Plugin {
+        name: selector_name.to_string(),
+        reason: format!("cannot start the plugin thread: {e}"),
+    })?;
+    let config_text = selector_config.to_string();
+    let selector: Shared<SelectorHandle> =
+        match calls.call_plain(ctx, move || entry.create(&config_text)) {
+            Ok(Ok(s)) => Arc::new(Mutex::new(s)),
+            Ok(Err(error)) => {
+                return Err(RunError::SelectorConfig {
+                    name: selector_name.to_string(),
+                    error,
+                })
+            }
+            Err(e) => {
+                return Err(RunError::Plugin {
+                    name: selector_name.to_string(),
+                    reason: format!("constructor {e}"),
+                })
+            }
+        };
+    // Every primitive the task configures is built before anything moves, so that a bad
+    // table fails here and not mid-episode.
+    let mut primitives: HashMap<String, Shared<PrimitiveHandle>> = HashMap::new();
+    for name in task.file.primitives.keys() {
+        if registry.primitives.contains_key(name) {
+            let p = create_primitive(registry, task, name, &mut calls, ctx)?;
+            primitives.insert(name.clone(), p);
+        }
+    }
+    let clip_count = tether_skill_api::host::HostHardware::clip_count(ctx);
     emit(Event::Start {
         task: task.name.clone(),
         selector: selector_name.to_string(),
@@ -130,61 +223,115 @@ pub fn run_episode(
     let info = TaskInfo {
         name: task.name.as_str().into(),
         clips: (0..clip_count)
-            .filter_map(|i| backend.clip(i))
+            .filter_map(|i| tether_skill_api::host::HostHardware::clip(ctx, i))
             .collect::<Vec<_>>()
             .into(),
     };
 
-    let budgets = &task.file.budgets;
+    let budgets = task.file.budgets.clone();
+    let advance_on = task.file.stages.advance_on.clone();
+    let start_time = ctx.now();
     let mut runs: Vec<PrimitiveRun> = Vec::new();
-    let mut primitives: HashMap<String, PrimitiveHandle> = HashMap::new();
     let mut history: Vec<String> = Vec::new();
     let mut clip = 0usize;
     let mut per_clip = 0u32;
-    let mut unrouted_go_next = None;
-    backend.set_current_clip(0);
+    let mut primitive_runs = 0u32;
+    let mut actions = 0u32;
+    let mut at_advance: Vec<Option<bool>> = vec![None; clip_count];
+    ctx.set_current_clip(0);
 
     let end = (|| -> End {
-        if let Err(e) = selector.reset(&info) {
-            return End::Failed("plugin_error", format!("selector reset: {e}"));
+        let sel = selector.clone();
+        match calls.call_plain(ctx, move || lock(&sel).reset(&info)) {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                return End::plugin(
+                    FailureClass::PluginError,
+                    selector_name,
+                    format!("selector reset: {e}"),
+                )
+            }
+            Err(e) => {
+                return End::plugin(
+                    FailureClass::PluginTimeout,
+                    selector_name,
+                    format!("selector {selector_name} reset {e}"),
+                )
+            }
         }
         let mut clip_span = tracing::info_span!("clip", index = clip).entered();
         loop {
-            if runs.len() as u32 >= budgets.primitives_per_episode {
-                return End::Failed(
-                    "budget",
-                    format!("{} primitives in the episode", runs.len()),
+            if primitive_runs >= budgets.primitives_per_episode {
+                return End::failed(
+                    FailureClass::Budget,
+                    format!("{primitive_runs} primitives in the episode"),
                 );
             }
             if per_clip >= budgets.primitives_per_clip {
-                return End::Failed("budget", format!("{per_clip} primitives on clip {clip}"));
+                return End::failed(
+                    FailureClass::Budget,
+                    format!("{per_clip} primitives on clip {clip}"),
+                );
             }
-            if let Err(e) = backend.refresh_perception() {
-                return End::Failed("perception", e.to_string());
+            let tick_start = ctx.now();
+            if let Err(e) = ctx.refresh_perception() {
+                return End::failed(FailureClass::Perception, e.to_string());
             }
-            let z = backend.tcp_pose().position[2];
-            let decision = match selector.decide(clip, clip_count, &history, z, &mut *backend) {
-                Ok(d) => d,
+            let z = tether_skill_api::host::HostHardware::tcp_pose(ctx).position[2];
+            let sel = selector.clone();
+            let hist = history.clone();
+            let decision = match calls.call(ctx, move |hw| {
+                lock(&sel).decide(clip, clip_count, &hist, z, hw)
+            }) {
+                Ok(Ok(d)) => d,
+                Ok(Err(e)) => {
+                    return End::plugin(
+                        FailureClass::PluginError,
+                        selector_name,
+                        format!("selector {selector_name}: {e}"),
+                    )
+                }
                 Err(e) => {
-                    return End::Failed("plugin_error", format!("selector {selector_name}: {e}"))
+                    return End::plugin(
+                        FailureClass::PluginTimeout,
+                        selector_name,
+                        format!("selector {selector_name} decide {e}"),
+                    )
                 }
             };
             let proposed = match decision {
                 Decision::Finish => return End::Finished,
                 Decision::Act(twist, grip) => {
-                    if let Err(e) = backend
-                        .gripper(grip)
-                        .and_then(|_| backend.send_twist(twist))
-                    {
-                        tracing::warn!(error = %e, "direct action refused");
+                    if actions >= budgets.actions_per_episode {
+                        return End::failed(
+                            FailureClass::Budget,
+                            format!("{actions} direct actions in the episode"),
+                        );
                     }
-                    per_clip += 1;
+                    actions += 1;
+                    // A direct action holds for one control period, as a primitive's tick.
+                    let refusals = ctx.refusals();
+                    let r = ctx.act(twist, grip);
+                    ctx.wait_until(tick_start + ctx.control_period());
+                    let r = r.and_then(|_| ctx.check_inside());
+                    let outcome = match r {
+                        Ok(()) => Outcome::Succeeded,
+                        Err(e) if ctx.refusals() > refusals => Outcome::Refused {
+                            reason: e.message.to_string(),
+                        },
+                        Err(e) => Outcome::Error {
+                            message: e.to_string(),
+                        },
+                    };
                     runs.push(PrimitiveRun {
                         name: "act".into(),
                         clip,
                         ticks: 1,
-                        outcome: format!("{twist:?} {:?}", grip == GripperCommand::Close),
+                        outcome: outcome.clone(),
                     });
+                    if let Outcome::Error { message } = outcome {
+                        return End::plugin(FailureClass::PluginError, selector_name, message);
+                    }
                     continue;
                 }
                 Decision::Run(name) => name,
@@ -206,9 +353,9 @@ pub fn run_episode(
                         None | Some(Verdict::Accept) => (proposed.clone(), "selector"),
                         Some(Verdict::Override(n)) => (n, "operator"),
                         Some(Verdict::Stop) => {
-                            return End::Failed(
-                                "operator_stop",
-                                "the operator stopped the episode".into(),
+                            return End::failed(
+                                FailureClass::OperatorStop,
+                                "the operator stopped the episode",
                             )
                         }
                     }
@@ -222,42 +369,30 @@ pub fn run_episode(
                 by,
             });
             if !registry.primitives.contains_key(&name) {
-                return End::Failed(
-                    "unknown_primitive",
+                return End::failed(
+                    FailureClass::UnknownPrimitive,
                     format!("selector asked for {name:?}, which no loaded plugin provides"),
                 );
             }
             if !primitives.contains_key(&name) {
-                let config = task
-                    .file
-                    .primitives
-                    .get(&name)
-                    .map(|t| t.to_string())
-                    .unwrap_or_default();
-                match registry.primitives[&name].entry.create(&config) {
+                match create_primitive(registry, task, &name, &mut calls, ctx) {
                     Ok(p) => {
                         primitives.insert(name.clone(), p);
                     }
-                    Err(e) => {
-                        return End::Failed(
-                            "plugin_error",
-                            format!("primitive {name} refused its configuration: {e}"),
-                        )
-                    }
+                    Err(e) => return End::plugin(FailureClass::PluginError, &name, e.to_string()),
                 }
             }
-            let prim = primitives.get_mut(&name).expect("inserted above");
+            let prim = primitives[&name].clone();
             let _p = tracing::info_span!("primitive", name = %name).entered();
             let (ticks, outcome) = run_primitive(
-                prim,
+                &prim,
                 &name,
                 budgets.ticks_per_primitive,
-                backend,
+                ctx,
+                &mut calls,
                 hooks.record.as_ref(),
             );
             drop(_p);
-            let ok = outcome == "succeeded";
-            let error = outcome.starts_with("error");
             runs.push(PrimitiveRun {
                 name: name.clone(),
                 clip,
@@ -270,23 +405,43 @@ pub fn run_episode(
                 ticks,
                 outcome: outcome.clone(),
             });
-            selector.observe_outcome(&name, ok);
-            if error {
-                return End::Failed(
-                    "plugin_error",
-                    format!("{name}: {}", outcome.trim_start_matches("error: ")),
+            match &outcome {
+                Outcome::Error { message } => {
+                    return End::plugin(
+                        FailureClass::PluginError,
+                        &name,
+                        format!("{name}: {message}"),
+                    )
+                }
+                Outcome::Timeout { message } => {
+                    return End::plugin(
+                        FailureClass::PluginTimeout,
+                        &name,
+                        format!("{name}: {message}"),
+                    )
+                }
+                _ => {}
+            }
+            let sel = selector.clone();
+            let (n, ok) = (name.clone(), outcome.clone());
+            if let Err(e) =
+                calls.call_plain(ctx, move || lock(&sel).observe_outcome(&n, ok.succeeded()))
+            {
+                return End::plugin(
+                    FailureClass::PluginTimeout,
+                    selector_name,
+                    format!("selector {selector_name} observe_outcome {e}"),
                 );
             }
             per_clip += 1;
+            primitive_runs += 1;
             history.push(name.clone());
             if history.len() > HISTORY_LEN {
                 history.remove(0);
             }
-            if name == GO_NEXT {
-                if let Some(routed) = backend.judge() {
-                    if !routed.get(clip).copied().unwrap_or(false) && unrouted_go_next.is_none() {
-                        unrouted_go_next = Some(clip);
-                    }
+            if advance_on.contains(&name) {
+                if let (Some(routed), Some(slot)) = (ctx.judge(), at_advance.get_mut(clip)) {
+                    *slot = Some(routed.get(clip).copied().unwrap_or(false));
                 }
                 if clip + 1 >= clip_count {
                     return End::Finished;
@@ -294,57 +449,54 @@ pub fn run_episode(
                 clip += 1;
                 per_clip = 0;
                 history.clear();
-                backend.set_current_clip(clip);
+                ctx.set_current_clip(clip);
                 drop(clip_span);
                 clip_span = tracing::info_span!("clip", index = clip).entered();
             }
         }
     })();
 
-    backend.stop_arm();
-    let routed = backend.judge().unwrap_or_default();
+    ctx.stop_arm();
+    let routed = ctx.judge().unwrap_or_default();
+    let judged = ctx.judge().is_some();
     let success = !routed.is_empty() && routed.iter().all(|r| *r);
-    let (failure_class, failure_detail) = match (&end, success) {
-        (End::Failed(class, detail), _) => (Some(class.to_string()), Some(detail.clone())),
-        (End::Finished, true) => (None, None),
-        (End::Finished, false) => {
-            // The first clip left unrouted says what went wrong: no cable in hand, or moving on.
-            let first = routed.iter().position(|r| !r).unwrap_or(0);
-            let on_first: Vec<&PrimitiveRun> = runs.iter().filter(|p| p.clip == first).collect();
-            let picked = on_first
-                .iter()
-                .any(|p| p.name == "pickup" && p.outcome == "succeeded");
-            let tried = on_first.iter().any(|p| p.name == "pickup");
-            if tried && !picked {
-                (
-                    Some("pickup_missed".into()),
-                    Some(format!("no pickup succeeded on clip {first}")),
-                )
-            } else if let Some(c) = unrouted_go_next {
-                (
-                    Some("go_next_unrouted".into()),
-                    Some(format!("go_next while clip {c} was not routed")),
-                )
-            } else {
-                (
-                    Some("not_routed".into()),
-                    Some(format!("routed {routed:?}")),
-                )
-            }
+    let (failure_class, failure_detail, failed_plugin, failed_clip) = match end {
+        End::Failed {
+            class,
+            detail,
+            plugin,
+        } => (Some(class), Some(detail), plugin, Some(clip)),
+        End::Finished if success => (None, None, None, None),
+        End::Finished if !judged => (
+            Some(FailureClass::Unjudged),
+            Some(format!(
+                "the {} backend cannot judge the stages",
+                ctx.backend().name()
+            )),
+            None,
+            None,
+        ),
+        End::Finished => {
+            let (class, detail, at) = crate::verdict::classify(&routed, &runs, &at_advance);
+            (Some(class), Some(detail), None, Some(at))
         }
     };
     let result = EpisodeResult {
         task: task.name.clone(),
         selector: selector_name.to_string(),
+        backend: ctx.backend().name().to_string(),
         seed,
         success,
         failure_class,
         failure_detail,
+        failed_clip,
+        failed_plugin,
         routed,
         primitives: runs,
-        duration: backend.elapsed(),
-        final_tcp_speed: backend.tcp_speed(),
-        state_digest: backend.state_digest(),
+        duration: ctx.now() - start_time,
+        final_tcp_speed: ctx.tcp_speed(),
+        safety_events: ctx.safety_events.clone(),
+        state_digest: ctx.state_digest(),
     };
     tracing::info!(success = result.success, failure = ?result.failure_class, "episode done");
     emit(Event::End {
@@ -353,29 +505,67 @@ pub fn run_episode(
     Ok(result)
 }
 
-/// Starts and ticks one primitive; returns the ticks used and its outcome. Any error or panic
-/// stops the arm at once.
+/// Starts and ticks one primitive at the control period; returns the ticks used and its
+/// outcome. Any error, refusal, panic or timeout stops the arm at once.
 pub fn run_primitive(
-    prim: &mut PrimitiveHandle,
+    prim: &Shared<PrimitiveHandle>,
     name: &str,
     tick_budget: u32,
-    backend: &mut dyn Backend,
+    ctx: &mut HostContext,
+    calls: &mut Calls,
     record: Option<&Sender<Event>>,
-) -> (u32, String) {
-    if let Err(e) = backend
-        .refresh_perception()
-        .and_then(|_| prim.start(&mut *backend))
-    {
-        backend.stop_arm();
-        return (0, format!("error: start: {e}"));
+) -> (u32, Outcome) {
+    let refusals = ctx.refusals();
+    let refused = |ctx: &HostContext, e: &SkillError| {
+        (e.kind == ErrorKind::Hardware && ctx.refusals() > refusals).then(|| Outcome::Refused {
+            reason: e.message.to_string(),
+        })
+    };
+    let timeout = |e: CallError| Outcome::Timeout {
+        message: e.to_string(),
+    };
+    if let Err(e) = ctx.refresh_perception() {
+        ctx.stop_arm();
+        return (
+            0,
+            Outcome::Error {
+                message: format!("perception: {e}"),
+            },
+        );
+    }
+    let p = prim.clone();
+    match calls.call(ctx, move |hw| lock(&p).start(hw)) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            ctx.stop_arm();
+            return (
+                0,
+                refused(ctx, &e).unwrap_or(Outcome::Error {
+                    message: format!("start: {e}"),
+                }),
+            );
+        }
+        Err(e) => return (0, timeout(e)),
     }
     for tick in 0..tick_budget {
         let _t = tracing::trace_span!("tick", n = tick).entered();
-        let status = backend
-            .refresh_perception()
-            .and_then(|_| prim.tick(&mut *backend));
+        let deadline = ctx.now() + ctx.control_period();
+        let status = match ctx.refresh_perception() {
+            Ok(()) => {
+                let p = prim.clone();
+                match calls.call(ctx, move |hw| lock(&p).tick(hw)) {
+                    Ok(s) => s,
+                    Err(e) => return (tick + 1, timeout(e)),
+                }
+            }
+            Err(e) => Err(SkillError::hardware(format!("perception: {e}"))),
+        };
+        // The tick holds for the rest of its control period (a tick that moved the arm for
+        // longer has already used it up).
+        ctx.wait_until(deadline);
+        let status = status.and_then(|s| ctx.check_inside().map(|_| s));
         if let Some(tx) = record {
-            let p = backend.tcp_pose();
+            let p = tether_skill_api::host::HostHardware::tcp_pose(ctx);
             let tcp = [p.position[0], p.position[1], p.position[2], p.yaw()];
             let _ = tx.send(Event::Tick {
                 primitive: name.to_string(),
@@ -383,18 +573,218 @@ pub fn run_primitive(
                 tcp,
             });
         }
+        let ticks = tick + 1;
         match status {
             Ok(Status::Running) => continue,
-            Ok(Status::Succeeded) => return (tick + 1, "succeeded".into()),
-            Ok(Status::Failed(why)) => return (tick + 1, format!("failed: {why}")),
+            Ok(_) if ctx.refusals() > refusals => {
+                // A command was refused during the run: whatever the plugin says, it did not
+                // do what it set out to.
+                ctx.stop_arm();
+                let reason = ctx
+                    .safety_events
+                    .last()
+                    .cloned()
+                    .unwrap_or_else(|| "a command was refused".into());
+                return (ticks, Outcome::Refused { reason });
+            }
+            Ok(Status::Succeeded) => return (ticks, Outcome::Succeeded),
+            Ok(Status::Failed(reason)) => return (ticks, Outcome::Failed { reason }),
             Err(e) => {
-                backend.stop_arm();
+                ctx.stop_arm();
+                if let Some(o) = refused(ctx, &e) {
+                    tracing::warn!(primitive = name, error = %e, "command refused; primitive failed, arm stopped");
+                    return (ticks, o);
+                }
                 tracing::error!(primitive = name, error = %e, "primitive error; arm stopped");
-                return (tick + 1, format!("error: {e}"));
+                return (
+                    ticks,
+                    Outcome::Error {
+                        message: e.to_string(),
+                    },
+                );
             }
         }
     }
-    prim.abort(&mut *backend);
-    backend.stop_arm();
-    (tick_budget, "tick_budget".into())
+    let p = prim.clone();
+    let aborted = calls.call(ctx, move |hw| lock(&p).abort(hw));
+    ctx.stop_arm();
+    match aborted {
+        Ok(()) => (tick_budget, Outcome::TickBudget),
+        Err(e) => (tick_budget, timeout(e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+
+    use tether_skill_api::host::PrimitiveHandle;
+    use tether_skill_api::{
+        CameraCalibration, GripperCommand, Hardware, Image, Pose, Primitive, SkillError, Status,
+        Twist4,
+    };
+
+    use super::*;
+    use crate::backend::Backend;
+    use crate::backends::NullBackend;
+
+    /// The null backend, noting when it was told to stop (wall clock).
+    struct Watched {
+        inner: NullBackend,
+        stopped: Arc<Mutex<Option<Instant>>>,
+    }
+
+    impl Backend for Watched {
+        fn name(&self) -> &str {
+            "watched"
+        }
+        fn tcp_pose(&self) -> Pose {
+            self.inner.tcp_pose()
+        }
+        fn tcp_speed(&self) -> f64 {
+            self.inner.tcp_speed()
+        }
+        fn command_twist(&mut self, l: [f64; 3], w: f64) -> Result<(), SkillError> {
+            self.inner.command_twist(l, w)
+        }
+        fn start_move(&mut self, p: Pose) -> Result<(), SkillError> {
+            self.inner.start_move(p)
+        }
+        fn command_gripper(&mut self, c: GripperCommand) -> Result<(), SkillError> {
+            self.inner.command_gripper(c)
+        }
+        fn motion_done(&self) -> bool {
+            self.inner.motion_done()
+        }
+        fn holding(&self) -> bool {
+            false
+        }
+        fn cameras(&self) -> Vec<String> {
+            self.inner.cameras()
+        }
+        fn capture(&mut self, c: &str) -> Result<Image, SkillError> {
+            self.inner.capture(c)
+        }
+        fn calibration(&self, c: &str) -> Result<CameraCalibration, SkillError> {
+            self.inner.calibration(c)
+        }
+        fn stop(&mut self) {
+            let mut s = self.stopped.lock().unwrap_or_else(|e| e.into_inner());
+            s.get_or_insert_with(Instant::now);
+            self.inner.stop();
+        }
+        fn now(&self) -> f64 {
+            self.inner.now()
+        }
+        fn wait_until(&mut self, t: f64) {
+            self.inner.wait_until(t)
+        }
+    }
+
+    /// Moves on its first tick, then never returns.
+    struct Hang(u32);
+
+    impl Primitive for Hang {
+        fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+            self.0 += 1;
+            if self.0 == 1 {
+                hw.send_twist(Twist4 {
+                    vx: 0.05,
+                    ..Twist4::default()
+                })?;
+                return Ok(Status::Running);
+            }
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
+        }
+    }
+
+    /// Sends a twist and says it succeeded, whatever the host answered.
+    struct IgnoresRefusal;
+
+    impl Primitive for IgnoresRefusal {
+        fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+            let _ = hw.send_twist(Twist4 {
+                vx: f64::NAN,
+                ..Twist4::default()
+            });
+            Ok(Status::Succeeded)
+        }
+    }
+
+    fn task() -> Task {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/tasks/one_clip_a.toml");
+        Task::load(&p).expect("shipped task")
+    }
+
+    #[test]
+    fn a_hung_tick_is_stopped_within_one_control_period_of_its_deadline() {
+        let stopped = Arc::new(Mutex::new(None));
+        let backend = Watched {
+            inner: NullBackend::default(),
+            stopped: stopped.clone(),
+        };
+        let mut ctx = HostContext::new(Box::new(backend), &task(), 0);
+        let deadline = Duration::from_millis(300);
+        let mut calls = Calls::start(deadline).expect("worker");
+        let prim = Arc::new(Mutex::new(PrimitiveHandle::in_process(Hang(0))));
+        let started = Instant::now();
+        let (ticks, outcome) = run_primitive(&prim, "hang", 10, &mut ctx, &mut calls, None);
+        assert_eq!(ticks, 2);
+        assert!(matches!(outcome, Outcome::Timeout { .. }), "{outcome:?}");
+        let at = stopped
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .expect("the arm was stopped");
+        let late = at.duration_since(started).saturating_sub(deadline);
+        assert!(
+            late < Duration::from_secs_f64(CONTROL_PERIOD_S),
+            "stopped {late:?} after the deadline"
+        );
+        assert_eq!(ctx.tcp_speed(), 0.0);
+        assert!(calls.worker.abandoned());
+        let p = prim.clone();
+        assert!(
+            matches!(
+                calls.call(&mut ctx, move |hw| lock(&p).tick(hw)),
+                Err(CallError::Gone(_))
+            ),
+            "a given-up worker takes no more calls"
+        );
+    }
+
+    #[test]
+    fn a_primitive_whose_command_was_refused_cannot_succeed() {
+        let mut ctx = HostContext::new(Box::new(NullBackend::default()), &task(), 0);
+        let mut calls = Calls::start(Duration::from_secs(1)).expect("worker");
+        let prim = Arc::new(Mutex::new(PrimitiveHandle::in_process(IgnoresRefusal)));
+        let (_, outcome) = run_primitive(&prim, "ignores", 10, &mut ctx, &mut calls, None);
+        assert!(matches!(outcome, Outcome::Refused { .. }), "{outcome:?}");
+    }
+
+    #[test]
+    fn ticks_hold_for_the_control_period() {
+        let mut ctx = HostContext::new(Box::new(NullBackend::default()), &task(), 0);
+        let mut calls = Calls::start(Duration::from_secs(1)).expect("worker");
+        struct Idle;
+        impl Primitive for Idle {
+            fn tick(&mut self, _: &mut Hardware<'_>) -> Result<Status, SkillError> {
+                Ok(Status::Running)
+            }
+        }
+        let prim = Arc::new(Mutex::new(PrimitiveHandle::in_process(Idle)));
+        let t0 = ctx.now();
+        let (ticks, outcome) = run_primitive(&prim, "idle", 20, &mut ctx, &mut calls, None);
+        assert_eq!((ticks, outcome), (20, Outcome::TickBudget));
+        let took = ctx.now() - t0;
+        assert!(
+            (took - 20.0 * CONTROL_PERIOD_S).abs() < 0.01,
+            "20 ticks took {took} s"
+        );
+    }
+
+    const CONTROL_PERIOD_S: f64 = crate::context::CONTROL_PERIOD;
 }

@@ -11,11 +11,12 @@ use tether_sim::{ClipSpec, CordLay, CordShape, Pose4, Scene, Sim, Vec3};
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
-use crate::backend::{Backend, SimBackend};
+use crate::backends::SimHardware;
+use crate::context::HostContext;
 use crate::eval::EvalError;
 use crate::perception::Perception;
 use crate::registry::Registry;
-use crate::scheduler::run_primitive;
+use crate::scheduler::{deadline_of, run_primitive, Calls};
 use crate::task::{ClipEntry, Colour, Task, TaskFile};
 
 /// Ticks a route primitive gets per trial (the paper's 50 timesteps).
@@ -66,16 +67,23 @@ pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Task {
     }
 }
 
-/// A settled backend over `scene` with the gripper moved to `start`, the cord in hand.
+/// A host context over a settled simulator of `scene` with the gripper moved to `start`,
+/// the cord in hand.
 pub fn start_backend(
     scene: Scene,
     task: &Task,
     seed: u64,
     start: Pose4,
     perception: Option<&Perception>,
-) -> Result<SimBackend, EvalError> {
+) -> Result<HostContext, EvalError> {
     let sim = Sim::new(scene, seed)?;
-    let mut backend = SimBackend::new(sim, task, seed);
+    let markers = task
+        .file
+        .clips
+        .iter()
+        .map(|c| c.marker.rgb().unwrap_or([255; 3]))
+        .collect();
+    let mut backend = HostContext::new(Box::new(SimHardware::new(sim, markers)), task, seed);
     if let Some(p) = perception {
         backend = backend.with_perception(p.clone());
     }
@@ -187,13 +195,19 @@ pub fn evaluate(
                         .and_then(|v| v.as_table())
                         .map(|t| t.to_string())
                         .unwrap_or_default();
-                    let mut prim = entry.entry.create(&cfg).map_err(|e| EvalError::Write {
+                    let prim = entry.entry.create(&cfg).map_err(|e| EvalError::Write {
                         path: PathBuf::from(name),
                         reason: format!("primitive {name} refused its configuration: {e}"),
                     })?;
+                    let prim = std::sync::Arc::new(std::sync::Mutex::new(prim));
+                    let mut calls =
+                        Calls::start(deadline_of(&task)).map_err(|e| EvalError::Write {
+                            path: PathBuf::from(name),
+                            reason: format!("cannot start the plugin thread: {e}"),
+                        })?;
                     let _span = tracing::info_span!("single_clip", primitive = %name, position = pi, ?shape, trial = k).entered();
                     let (ticks, outcome) =
-                        run_primitive(&mut prim, name, TICKS, &mut backend, None);
+                        run_primitive(&prim, name, TICKS, &mut backend, &mut calls, None);
                     backend.stop_arm();
                     let success = backend
                         .judge()
@@ -206,7 +220,7 @@ pub fn evaluate(
                         seed: trial_seed,
                         success,
                         ticks,
-                        outcome,
+                        outcome: outcome.to_string(),
                     };
                     on_trial(&t);
                     out.push(t);

@@ -97,6 +97,9 @@ pub struct Budgets {
     pub primitives_per_episode: u32,
     /// Most control ticks of one primitive.
     pub ticks_per_primitive: u32,
+    /// Most direct actions (`Decision::Act`, one control period each) in one episode; they do
+    /// not count as primitives.
+    pub actions_per_episode: u32,
 }
 
 impl Default for Budgets {
@@ -105,6 +108,7 @@ impl Default for Budgets {
             primitives_per_clip: 10,
             primitives_per_episode: 30,
             ticks_per_primitive: 100,
+            actions_per_episode: 3000,
         }
     }
 }
@@ -125,6 +129,55 @@ impl Default for Estimation {
             position_sigma: 0.003,
             yaw_sigma_deg: 3.0,
         }
+    }
+}
+
+/// The watchdog over plugin calls.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Watchdog {
+    /// Longest one plugin call (a tick, a decision, a constructor) may take of its own time,
+    /// not counting the host's work for it (s). Past it the arm is stopped and the episode
+    /// fails as `plugin_timeout`.
+    pub deadline: f64,
+}
+
+impl Default for Watchdog {
+    fn default() -> Self {
+        // Five control periods: a learned tick takes milliseconds, a scripted one less.
+        Self { deadline: 1.0 }
+    }
+}
+
+/// How the episode moves through its stages (clips).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stages {
+    /// Primitives whose run advances to the next stage (and clears the history); after the
+    /// last stage the episode ends.
+    pub advance_on: Vec<String>,
+}
+
+impl Default for Stages {
+    fn default() -> Self {
+        // The cable-routing cell's primitive that moves to the next clip.
+        Self {
+            advance_on: vec!["go_next".into()],
+        }
+    }
+}
+
+/// Which hardware backend runs the task.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct BackendEntry {
+    /// Backend name (`sim`, `null`); `--backend` overrides it.
+    pub name: String,
+}
+
+impl Default for BackendEntry {
+    fn default() -> Self {
+        Self { name: "sim".into() }
     }
 }
 
@@ -176,6 +229,15 @@ pub struct TaskFile {
     /// Clip estimation error.
     #[serde(default)]
     pub estimation: Estimation,
+    /// The watchdog over plugin calls.
+    #[serde(default)]
+    pub watchdog: Watchdog,
+    /// How stages advance.
+    #[serde(default)]
+    pub stages: Stages,
+    /// The hardware backend.
+    #[serde(default)]
+    pub backend: BackendEntry,
     /// The default selector.
     pub selector: SelectorEntry,
     /// Directory of the models (ONNX + manifests) the task's learned skills use, relative to
@@ -212,10 +274,12 @@ pub enum TaskError {
         message: String,
     },
     /// Well-formed but not a task the system can run.
-    #[error("{}: {message}", path.display())]
+    #[error("{}{}: {message}", path.display(), at.map_or(String::new(), |(l, c)| format!(":{l}:{c}")))]
     Invalid {
         /// The file.
         path: PathBuf,
+        /// 1-based line and column of the offending value, when it is written in the file.
+        at: Option<(usize, usize)>,
         /// What is wrong and how to fix it.
         message: String,
     },
@@ -255,6 +319,7 @@ impl Task {
         })?;
         let invalid = |message: String| TaskError::Invalid {
             path: path.to_path_buf(),
+            at: None,
             message,
         };
         if file.clips.is_empty() {
@@ -262,29 +327,40 @@ impl Task {
         }
         for (i, c) in file.clips.iter().enumerate() {
             if c.marker.rgb().is_none() {
-                return Err(invalid(format!(
-                    "clips[{i}].marker {:?}: use red, green, blue, yellow or [r, g, b]",
-                    c.marker
-                )));
-            }
-            if !(c.x.is_finite() && c.y.is_finite() && c.yaw_deg.is_finite()) {
-                return Err(invalid(format!(
-                    "clips[{i}]: coordinates must be finite numbers"
-                )));
+                let at = crate::validate::locate(
+                    text,
+                    &[
+                        crate::validate::Key::Name("clips".into()),
+                        crate::validate::Key::Index(i),
+                        crate::validate::Key::Name("marker".into()),
+                    ],
+                )
+                .map(|o| line_col(text, o));
+                return Err(TaskError::Invalid {
+                    path: path.to_path_buf(),
+                    at,
+                    message: format!(
+                        "clips[{i}].marker {:?}: use red, green, blue, yellow or [r, g, b]",
+                        c.marker
+                    ),
+                });
             }
         }
-        let w = &file.workspace;
-        #[allow(clippy::neg_cmp_op_on_partial_ord)] // written so that NaN bounds are refused too
-        if (0..3).any(|k| !(w.min[k] < w.max[k])) {
-            return Err(invalid(format!(
-                "workspace: min {:?} must be below max {:?} on every axis",
-                w.min, w.max
-            )));
-        }
-        if !(file.limits.max_speed > 0.0 && file.limits.max_yaw_rate > 0.0) {
-            return Err(invalid(
-                "limits: max_speed and max_yaw_rate must be positive".into(),
-            ));
+        let problems = crate::validate::check(&file);
+        if let Some(first) = problems.first() {
+            let at = crate::validate::locate(text, &first.path).map(|o| line_col(text, o));
+            let mut message = format!("{}: {}", first.key(), first.message);
+            for p in &problems[1..] {
+                let place = crate::validate::locate(text, &p.path)
+                    .map(|o| line_col(text, o))
+                    .map_or(String::new(), |(l, c)| format!(" (line {l}, column {c})"));
+                message += &format!("\n  also {}: {}{place}", p.key(), p.message);
+            }
+            return Err(TaskError::Invalid {
+                path: path.to_path_buf(),
+                at,
+                message,
+            });
         }
         let name = path
             .file_stem()
@@ -335,6 +411,7 @@ impl Task {
             .lay_cord_flat(anchor, &mut rng)
             .map_err(|e| TaskError::Invalid {
                 path: self.path.clone(),
+                at: None,
                 message: e.to_string(),
             })?;
         for (m, c) in scene.cord.markers.iter_mut().zip(&self.file.clips) {
@@ -342,6 +419,7 @@ impl Task {
         }
         scene.validate().map_err(|e| TaskError::Invalid {
             path: self.path.clone(),
+            at: None,
             message: e.to_string(),
         })?;
         Ok(scene)
@@ -393,6 +471,9 @@ pub fn sample_task(n: usize, seed: u64, ood: bool) -> TaskFile {
         limits: Limits::default(),
         budgets: Budgets::default(),
         estimation: Estimation::default(),
+        watchdog: Watchdog::default(),
+        stages: Stages::default(),
+        backend: BackendEntry::default(),
         selector: SelectorEntry {
             name: "state_machine".into(),
             config: toml::Table::new(),

@@ -20,7 +20,10 @@ fn run_json(
         dir.to_str().expect("utf8"),
     ]);
     let (stdout, stderr) = text(&out);
-    assert!(out.status.success(), "tether run failed: {stderr}");
+    assert!(
+        matches!(out.status.code(), Some(0 | 1 | 3)),
+        "tether run could not run the episode: {stderr}"
+    );
     let line = stdout
         .lines()
         .last()
@@ -47,8 +50,10 @@ fn hello_and_panicky() -> tempfile::TempDir {
 #[test]
 fn an_episode_completes_with_the_simulators_verdict() {
     let dir = hello_and_panicky();
-    let (_, r) = run_json("wave_twice", 3, dir.path());
+    let (out, r) = run_json("wave_twice", 3, dir.path());
     assert_eq!(r["success"], false, "nothing routes a cable by waving: {r}");
+    assert_eq!(out.status.code(), Some(1), "a failed episode exits 1");
+    assert_eq!(r["failed_clip"], 0);
     assert_eq!(r["routed"], serde_json::json!([false]));
     assert_eq!(r["failure_class"], "not_routed");
     let names: Vec<&str> = r["primitives"]
@@ -82,9 +87,11 @@ fn the_same_seed_replays_the_same_episode() {
 #[test]
 fn a_panicking_plugin_leaves_the_host_alive_the_arm_stopped_and_the_episode_failed() {
     let dir = hello_and_panicky();
-    let (_, r) = run_json("run_panicky", 1, dir.path());
+    let (out, r) = run_json("run_panicky", 1, dir.path());
     assert_eq!(r["success"], false);
     assert_eq!(r["failure_class"], "plugin_error");
+    assert_eq!(r["failed_plugin"], "panicky");
+    assert_eq!(out.status.code(), Some(3), "a plugin fault exits 3");
     assert!(
         r["failure_detail"]
             .as_str()
@@ -98,6 +105,44 @@ fn a_panicking_plugin_leaves_the_host_alive_the_arm_stopped_and_the_episode_fail
         0.0,
         "the arm was moving when it panicked and must be stopped: {r}"
     );
+}
+
+#[test]
+fn direct_actions_run_at_the_control_rate() {
+    let dir = hello_and_panicky();
+    let (_, r) = run_json("act_twenty", 2, dir.path());
+    let acts = r["primitives"].as_array().expect("list");
+    assert_eq!(acts.len(), 20, "{r}");
+    assert!(
+        acts.iter()
+            .all(|a| a["name"] == "act" && a["outcome"]["status"] == "succeeded"),
+        "{r}"
+    );
+    let d = r["duration"].as_f64().expect("duration");
+    assert!(
+        (d - 4.0).abs() < 0.01,
+        "20 direct actions at 5 Hz take 4 s, took {d} s"
+    );
+}
+
+#[test]
+fn a_plugin_stuck_in_tick_is_timed_out_with_the_arm_stopped_and_the_run_ends() {
+    let dir = hello_and_panicky();
+    let started = std::time::Instant::now();
+    let (out, r) = run_json("run_stuck", 1, dir.path());
+    let took = started.elapsed();
+    assert_eq!(out.status.code(), Some(3), "{r}");
+    assert_eq!(r["failure_class"], "plugin_timeout", "{r}");
+    assert_eq!(r["failed_plugin"], "stuck", "{r}");
+    assert_eq!(r["primitives"][0]["outcome"]["status"], "timeout", "{r}");
+    assert_eq!(
+        r["final_tcp_speed"].as_f64().expect("speed"),
+        0.0,
+        "the arm was moving when the plugin hung and must be stopped: {r}"
+    );
+    // The default deadline is 1 s of the plugin's own time; the rest is start-up and the
+    // simulator's settling.
+    assert!(took.as_secs() < 60, "the run ended cleanly, in {took:?}");
 }
 
 #[test]

@@ -129,7 +129,11 @@ fn the_operator_overrides_a_decision_through_the_channel() {
         .expect("write");
     let out = child.wait_with_output().expect("run");
     let (stdout, stderr) = text(&out);
-    assert!(out.status.success(), "{stderr}");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "moving on at once fails the episode, which exits 1: {stderr}"
+    );
     assert!(
         stderr.contains("selector proposes \"pickup\""),
         "the proposal is shown: {stderr}"

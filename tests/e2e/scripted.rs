@@ -12,7 +12,8 @@ fn episode(task: &str, seed: u64) -> serde_json::Value {
         "--json",
     ]);
     let (stdout, stderr) = text(&out);
-    assert!(out.status.success(), "{task}: {stderr}");
+    // 0: routed, 1: ran and failed; anything else could not run the episode.
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{task}: {stderr}");
     assert!(
         !stderr.contains("no selector"),
         "the shipped plugins must sit next to the tether binary (`cargo build --workspace`, which `make test` runs): {stderr}"
@@ -32,6 +33,7 @@ fn the_state_machine_completes_one_two_and_three_clip_episodes() {
     ] {
         let r = episode(task, 1);
         assert!(r["success"].is_boolean(), "{task}: {r}");
+        assert_eq!(r["backend"], "sim", "{task}: the default backend");
         assert_eq!(
             r["routed"].as_array().map(Vec::len),
             Some(clips),

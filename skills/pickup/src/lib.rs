@@ -95,7 +95,9 @@ mod tests {
 
     #[test]
     fn a_lift_out_of_range_is_refused_naming_the_primitive() {
-        let e = Pickup::create("lift = 1.5").err().expect("1.5 m is refused");
+        let e = Pickup::create("lift = 1.5")
+            .err()
+            .expect("1.5 m is refused");
         assert!(e.to_string().contains("pickup: lift 1.5"), "{e}");
     }
 }

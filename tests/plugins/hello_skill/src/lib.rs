@@ -2,8 +2,8 @@
 //! from --plugin-dir with no change to the runtime.
 
 use tether_skill_api::{
-    export_plugin, Decision, Hardware, Primitive, Selector, SelectorView, SkillError, Status,
-    Twist4,
+    export_plugin, Decision, GripperCommand, Hardware, Primitive, Selector, SelectorView,
+    SkillError, Status, Twist4,
 };
 
 /// Nudges the gripper up for `ticks` control steps.
@@ -57,7 +57,34 @@ impl Selector for WaveTwice {
     }
 }
 
+/// Acts directly (a slow climb, fingers open) for 20 decisions, then finishes: a flat policy.
+struct ActTwenty(u32);
+
+impl Selector for ActTwenty {
+    fn decide(
+        &mut self,
+        _view: &SelectorView<'_>,
+        _hw: &mut Hardware<'_>,
+    ) -> Result<Decision, SkillError> {
+        self.0 += 1;
+        Ok(if self.0 <= 20 {
+            Decision::Act(
+                Twist4 {
+                    vz: 0.01,
+                    ..Twist4::default()
+                },
+                GripperCommand::Open,
+            )
+        } else {
+            Decision::Finish
+        })
+    }
+}
+
 export_plugin! {
     primitives: ["wave": "nudge the gripper up a few times (test plugin)" => wave],
-    selectors: ["wave_twice": "run wave twice, then finish (test plugin)" => |_: &str| Ok(WaveTwice)],
+    selectors: [
+        "wave_twice": "run wave twice, then finish (test plugin)" => |_: &str| Ok(WaveTwice),
+        "act_twenty": "act directly for 20 control periods, then finish (test plugin)" => |_: &str| Ok(ActTwenty(0)),
+    ],
 }
