@@ -33,6 +33,12 @@ struct Wave {
 }
 
 impl Primitive for Wave {
+    const NAME: &'static str = "wave";
+    const DESCRIPTION: &'static str = "a small periodic twist";
+    type Config = ();
+    fn new(_: ()) -> Result<Self, SkillError> {
+        Ok(Wave { tick: 0 })
+    }
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         self.tick += 1;
         hw.send_twist(wave_twist(self.tick))?;

@@ -25,7 +25,7 @@ impl Blackboard {
         q.push_back(Features {
             camera: camera.into(),
             frame_id,
-            data: data.into(),
+            data,
         });
         while q.len() > FRAMES_KEPT {
             q.pop_front();

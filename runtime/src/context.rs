@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{
-    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, Tensor,
-    Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Level, Pose, SkillError,
+    Tensor, Twist4,
 };
 
 use crate::backend::Backend;
@@ -278,6 +278,20 @@ impl HostHardware for HostContext {
         }
     }
 
+    fn start_move(&mut self, pose: Pose) -> Result<(), SkillError> {
+        if let Err(r) = check_target(pose.position, &self.workspace) {
+            return Err(self.refuse(r.to_string()));
+        }
+        if !pose.yaw().is_finite() {
+            return Err(self.refuse(format!("non-finite orientation {:?}", pose.orientation)));
+        }
+        self.backend.start_move(pose)
+    }
+
+    fn move_done(&self) -> bool {
+        self.backend.motion_done()
+    }
+
     fn gripper(&mut self, command: GripperCommand) -> Result<(), SkillError> {
         self.backend.command_gripper(command)?;
         self.backend.wait_motion(GRIPPER_TIMEOUT);
@@ -345,6 +359,26 @@ impl HostHardware for HostContext {
         }
     }
 
+    fn infer_head(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        let Some(p) = &self.perception else {
+            return Err(SkillError::unavailable(format!(
+                "no models are loaded (asked for {model:?}); give the task a `models` directory or pass --models DIR"
+            )));
+        };
+        let mut all = Vec::new();
+        for cam in p.head_cameras(model)? {
+            let f = self.blackboard.get(&cam, None).ok_or_else(|| {
+                SkillError::unavailable(format!(
+                    "{model}: no encoder features for camera {cam} on the blackboard (is an encoder model loaded?)"
+                ))
+            })?;
+            let n = f.data.len() as i64;
+            all.push(Tensor::new(&format!("features_{cam}"), &[1, n], f.data));
+        }
+        all.extend(inputs);
+        p.infer(model, all)
+    }
+
     fn model_manifest(&self, model: &str) -> Result<String, SkillError> {
         match &self.perception {
             Some(p) => p.manifest_toml(model),
@@ -354,7 +388,20 @@ impl HostHardware for HostContext {
         }
     }
 
-    fn log(&self, message: &str) {
-        tracing::info!(target: "plugin", "{message}");
+    fn log(&self, level: Level, message: &str) {
+        match level {
+            Level::Error => tracing::error!(target: "plugin", "{message}"),
+            Level::Warn => tracing::warn!(target: "plugin", "{message}"),
+            Level::Info => tracing::info!(target: "plugin", "{message}"),
+            Level::Debug => tracing::debug!(target: "plugin", "{message}"),
+        }
+    }
+
+    fn now(&self) -> f64 {
+        self.backend.now()
+    }
+
+    fn control_period(&self) -> f64 {
+        self.period
     }
 }

@@ -28,7 +28,8 @@ struct Cli {
 enum Command {
     /// Lists the loaded plugin libraries, their skills, and any library that was skipped.
     Plugins,
-    /// Checks a task file and prints what it describes.
+    /// Checks a task file in full, builds the selector and every configured primitive with
+    /// their tables (nothing moves), and prints what it describes; exits 2 on any problem.
     Check {
         /// The task file (TOML).
         task: PathBuf,
@@ -115,7 +116,8 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Prints the JSON schema of task files.
+    /// Prints the JSON schema of task files, with the configuration tables of every loaded
+    /// plugin (`configs/task.schema.json` is this, with the shipped plugins).
     Schema,
     /// Measures the learned route tick: encoder through ONNX Runtime (one call per camera vs
     /// one batched call), the head, the safety check; prints the figures.
@@ -196,7 +198,7 @@ fn main() -> ExitCode {
     }
     let result = match &cli.command {
         Command::Plugins => return plugins(&cli.plugin_dir),
-        Command::Check { task } => check(task),
+        Command::Check { task } => check(&cli.plugin_dir, task),
         Command::Run {
             task,
             selector,
@@ -220,7 +222,8 @@ fn main() -> ExitCode {
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
         Command::Render { task, seed, out } => render(task, *seed, out),
         Command::Schema => {
-            print!("{}", tether_runtime::task::schema_json());
+            let registry = Registry::discover(&cli.plugin_dir);
+            print!("{}", tether_runtime::task::schema_json_with(&registry));
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {
@@ -548,9 +551,25 @@ fn sample(clips: usize, seed: u64, ood: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn check(path: &std::path::Path) -> anyhow::Result<ExitCode> {
+fn check(dirs: &[PathBuf], path: &std::path::Path) -> anyhow::Result<ExitCode> {
     let task = Task::load(path)?;
     task.scene(0)?;
+    let registry = Registry::discover(dirs);
+    for p in &registry.problems {
+        tracing::warn!("{p}");
+    }
+    let problems = tether_runtime::scheduler::check_plugins(
+        &registry,
+        &task,
+        &task.file.selector.name,
+        &task.file.selector.config,
+    );
+    if !problems.is_empty() {
+        for p in &problems {
+            eprintln!("error: {p}");
+        }
+        return Ok(ExitCode::from(2));
+    }
     let f = &task.file;
     println!(
         "{}: {} clip(s), selector {}",
@@ -565,6 +584,11 @@ fn check(path: &std::path::Path) -> anyhow::Result<ExitCode> {
         );
     }
     println!("  budgets: {:?}", f.budgets);
+    println!(
+        "  plugins: selector {} and {} configured primitive(s) built with their tables",
+        f.selector.name,
+        f.primitives.len()
+    );
     Ok(ExitCode::SUCCESS)
 }
 

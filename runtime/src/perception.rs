@@ -181,6 +181,25 @@ impl Perception {
         toml::to_string(&model.manifest).map_err(|e| SkillError::other(e.to_string()))
     }
 
+    /// The cameras whose features head `name` reads, from its manifest's `[head]`.
+    pub fn head_cameras(&self, name: &str) -> Result<Vec<String>, SkillError> {
+        let model = self
+            .store
+            .get(name)
+            .map_err(|e| SkillError::unavailable(e.to_string()))?;
+        model
+            .manifest
+            .head
+            .as_ref()
+            .map(|h| h.cameras.clone())
+            .ok_or_else(|| {
+                SkillError::config(format!(
+                    "{} has no [head] table: run it with infer, not infer_head",
+                    model.manifest_path.display()
+                ))
+            })
+    }
+
     /// Runs model `name` for a plugin.
     pub fn infer(&self, name: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
         let model = self
@@ -191,8 +210,8 @@ impl Perception {
             .into_iter()
             .map(|t| NamedTensor {
                 name: t.name.to_string(),
-                shape: t.shape.into_vec(),
-                data: t.data.into_vec(),
+                shape: t.shape,
+                data: t.data,
             })
             .collect();
         let out = model

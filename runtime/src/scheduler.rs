@@ -40,21 +40,14 @@ pub enum RunError {
     /// The selector is not registered.
     #[error("no selector {0:?} is loaded; `tether plugins` lists what is")]
     UnknownSelector(String),
-    /// The selector's constructor refused its configuration.
-    #[error("selector {name:?} refused its configuration: {error}")]
-    SelectorConfig {
-        /// Selector name.
+    /// A plugin refused its configuration table: the message names the task file, the line
+    /// and column of the key where it is written, the plugin and what is wrong.
+    #[error("{message}")]
+    Config {
+        /// The plugin.
         name: String,
-        /// Its error.
-        error: SkillError,
-    },
-    /// A primitive configured in the task refused its table.
-    #[error("primitive {name:?} refused its configuration [primitives.{name}]: {error}")]
-    PrimitiveConfig {
-        /// Primitive name.
-        name: String,
-        /// Its error.
-        error: SkillError,
+        /// `file:line:column: ...`.
+        message: String,
     },
     /// The plugin thread could not be started, or a constructor hung.
     #[error("plugin {name:?}: {reason}")]
@@ -127,6 +120,84 @@ impl Calls {
     }
 }
 
+/// `file:line:column: ...` for a plugin's configuration error, at the key it names inside
+/// `table` (e.g. `primitives.pickup`), or at the table.
+fn config_error(task: &Task, table: &str, kind: &str, name: &str, error: &SkillError) -> String {
+    let mut keys = vec![table];
+    if let Some(k) = &error.key {
+        keys.push(k);
+    }
+    // The glue of `export_plugin!` starts the message with the plugin's name.
+    let message = if error.message.starts_with(name) {
+        error.message.clone()
+    } else {
+        format!("{kind} {name}: {}", error.message)
+    };
+    task.error_at(&keys, &message)
+}
+
+/// Builds the selector and every primitive `task` configures, as an episode would before the
+/// arm moves, and checks that the primitives the stages advance on are loaded: every problem,
+/// each naming the task file, line and column.
+pub fn check_plugins(
+    registry: &Registry,
+    task: &Task,
+    selector_name: &str,
+    selector_config: &toml::Table,
+) -> Vec<String> {
+    let mut problems = Vec::new();
+    let mut ctx = HostContext::new(Box::new(crate::backends::NullBackend::default()), task, 0);
+    let mut calls = match Calls::start(deadline_of(task)) {
+        Ok(c) => c,
+        Err(e) => return vec![format!("cannot start the plugin thread: {e}")],
+    };
+    match registry.selectors.get(selector_name) {
+        None => problems.push(task.error_at(
+            &["selector.name"],
+            &format!("no selector {selector_name:?} is loaded; `tether plugins` lists what is"),
+        )),
+        Some(s) => {
+            let entry = s.entry;
+            let text = selector_config.to_string();
+            match calls.call(&mut ctx, move |_| entry.create(&text).map(|_| ())) {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => problems.push(config_error(
+                    task,
+                    "selector.config",
+                    "selector",
+                    selector_name,
+                    &e,
+                )),
+                Err(e) => problems.push(format!("selector {selector_name:?}: constructor {e}")),
+            }
+        }
+    }
+    for name in task.file.primitives.keys() {
+        if !registry.primitives.contains_key(name) {
+            problems.push(task.error_at(
+                &[&format!("primitives.{name}")],
+                &format!("[primitives.{name}]: no loaded plugin provides {name:?}; `tether plugins` lists what is"),
+            ));
+            continue;
+        }
+        if calls.worker.abandoned() {
+            break;
+        }
+        if let Err(e) = create_primitive(registry, task, name, &mut calls, &mut ctx) {
+            problems.push(e.to_string());
+        }
+    }
+    for (i, name) in task.file.stages.advance_on.iter().enumerate() {
+        if !registry.primitives.contains_key(name) {
+            problems.push(task.error_at(
+                &[&format!("stages.advance_on[{i}]")],
+                &format!("stages.advance_on names {name:?}, which no loaded plugin provides"),
+            ));
+        }
+    }
+    problems
+}
+
 /// The watchdog deadline of a task's plugin calls.
 pub fn deadline_of(task: &Task) -> Duration {
     Duration::from_secs_f64(task.file.watchdog.deadline)
@@ -149,9 +220,15 @@ fn create_primitive(
         .unwrap_or_default();
     match calls.call_plain(ctx, move || entry.create(&config)) {
         Ok(Ok(p)) => Ok(Arc::new(Mutex::new(p))),
-        Ok(Err(error)) => Err(RunError::PrimitiveConfig {
+        Ok(Err(error)) => Err(RunError::Config {
             name: name.to_string(),
-            error,
+            message: config_error(
+                task,
+                &format!("primitives.{name}"),
+                "primitive",
+                name,
+                &error,
+            ),
         }),
         Err(e) => Err(RunError::Plugin {
             name: name.to_string(),
@@ -188,22 +265,23 @@ pub fn run_episode(
         reason: format!("cannot start the plugin thread: {e}"),
     })?;
     let config_text = selector_config.to_string();
-    let selector: Shared<SelectorHandle> =
-        match calls.call_plain(ctx, move || entry.create(&config_text)) {
-            Ok(Ok(s)) => Arc::new(Mutex::new(s)),
-            Ok(Err(error)) => {
-                return Err(RunError::SelectorConfig {
-                    name: selector_name.to_string(),
-                    error,
-                })
-            }
-            Err(e) => {
-                return Err(RunError::Plugin {
-                    name: selector_name.to_string(),
-                    reason: format!("constructor {e}"),
-                })
-            }
-        };
+    let selector: Shared<SelectorHandle> = match calls
+        .call_plain(ctx, move || entry.create(&config_text))
+    {
+        Ok(Ok(s)) => Arc::new(Mutex::new(s)),
+        Ok(Err(error)) => {
+            return Err(RunError::Config {
+                name: selector_name.to_string(),
+                message: config_error(task, "selector.config", "selector", selector_name, &error),
+            })
+        }
+        Err(e) => {
+            return Err(RunError::Plugin {
+                name: selector_name.to_string(),
+                reason: format!("constructor {e}"),
+            })
+        }
+    };
     // Every primitive the task configures is built before anything moves, so that a bad
     // table fails here and not mid-episode.
     let mut primitives: HashMap<String, Shared<PrimitiveHandle>> = HashMap::new();
@@ -224,8 +302,7 @@ pub fn run_episode(
         name: task.name.as_str().into(),
         clips: (0..clip_count)
             .filter_map(|i| tether_skill_api::host::HostHardware::clip(ctx, i))
-            .collect::<Vec<_>>()
-            .into(),
+            .collect(),
     };
 
     let budgets = task.file.budgets.clone();
@@ -425,7 +502,7 @@ pub fn run_episode(
             let sel = selector.clone();
             let (n, ok) = (name.clone(), outcome.clone());
             if let Err(e) =
-                calls.call_plain(ctx, move || lock(&sel).observe_outcome(&n, ok.succeeded()))
+                calls.call_plain(ctx, move || lock(&sel).observe_outcome(&n, &ending_of(&ok)))
             {
                 return End::plugin(
                     FailureClass::PluginTimeout,
@@ -505,9 +582,8 @@ pub fn run_episode(
     Ok(result)
 }
 
-/// Starts and ticks one primitive at the control period; returns the ticks used and its
-/// outcome. Any error, refusal, panic or timeout stops the arm at once.
-pub fn run_primitive(
+/// Starts and ticks one primitive; returns the ticks used and its outcome.
+fn run_ticks(
     prim: &Shared<PrimitiveHandle>,
     name: &str,
     tick_budget: u32,
@@ -605,12 +681,47 @@ pub fn run_primitive(
             }
         }
     }
-    let p = prim.clone();
-    let aborted = calls.call(ctx, move |hw| lock(&p).abort(hw));
     ctx.stop_arm();
-    match aborted {
-        Ok(()) => (tick_budget, Outcome::TickBudget),
-        Err(e) => (tick_budget, timeout(e)),
+    (tick_budget, Outcome::TickBudget)
+}
+
+/// How a run ended, as plugins hear it (`None` for a timeout: the plugin is not called again).
+pub fn ending_of(outcome: &Outcome) -> tether_skill_api::Ending {
+    use tether_skill_api::Ending;
+    match outcome {
+        Outcome::Succeeded => Ending::Succeeded,
+        Outcome::Failed { reason } => Ending::Failed(reason.clone()),
+        Outcome::TickBudget => Ending::TickBudget,
+        Outcome::Refused { reason } => Ending::Refused(reason.clone()),
+        Outcome::Error { message } | Outcome::Timeout { message } => Ending::Error(message.clone()),
+    }
+}
+
+/// Starts and ticks one primitive at the control period, then calls its `stop` with how it
+/// ended (except after a timeout); returns the ticks used and the outcome. Any error,
+/// refusal, panic or timeout stops the arm at once.
+pub fn run_primitive(
+    prim: &Shared<PrimitiveHandle>,
+    name: &str,
+    tick_budget: u32,
+    ctx: &mut HostContext,
+    calls: &mut Calls,
+    record: Option<&Sender<Event>>,
+) -> (u32, Outcome) {
+    let (ticks, outcome) = run_ticks(prim, name, tick_budget, ctx, calls, record);
+    if matches!(outcome, Outcome::Timeout { .. }) {
+        return (ticks, outcome);
+    }
+    let p = prim.clone();
+    let ending = ending_of(&outcome);
+    match calls.call(ctx, move |hw| lock(&p).stop(hw, &ending)) {
+        Ok(()) => (ticks, outcome),
+        Err(e) => (
+            ticks,
+            Outcome::Timeout {
+                message: format!("stop {e}"),
+            },
+        ),
     }
 }
 
@@ -686,6 +797,12 @@ mod tests {
     struct Hang(u32);
 
     impl Primitive for Hang {
+        const NAME: &'static str = "hang";
+        const DESCRIPTION: &'static str = "moves, then never returns";
+        type Config = ();
+        fn new(_: ()) -> Result<Self, SkillError> {
+            Ok(Hang(0))
+        }
         fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
             self.0 += 1;
             if self.0 == 1 {
@@ -705,6 +822,12 @@ mod tests {
     struct IgnoresRefusal;
 
     impl Primitive for IgnoresRefusal {
+        const NAME: &'static str = "ignores";
+        const DESCRIPTION: &'static str = "claims success after a refused command";
+        type Config = ();
+        fn new(_: ()) -> Result<Self, SkillError> {
+            Ok(IgnoresRefusal)
+        }
         fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
             let _ = hw.send_twist(Twist4 {
                 vx: f64::NAN,
@@ -771,6 +894,12 @@ mod tests {
         let mut calls = Calls::start(Duration::from_secs(1)).expect("worker");
         struct Idle;
         impl Primitive for Idle {
+            const NAME: &'static str = "idle";
+            const DESCRIPTION: &'static str = "runs forever, doing nothing";
+            type Config = ();
+            fn new(_: ()) -> Result<Self, SkillError> {
+                Ok(Idle)
+            }
             fn tick(&mut self, _: &mut Hardware<'_>) -> Result<Status, SkillError> {
                 Ok(Status::Running)
             }
@@ -787,4 +916,35 @@ mod tests {
     }
 
     const CONTROL_PERIOD_S: f64 = crate::context::CONTROL_PERIOD;
+}
+
+#[cfg(test)]
+mod generic {
+    /// The scheduler names no primitive of the repository's plugins: what a primitive means
+    /// for a task is the task's (`[stages] advance_on`) or `verdict.rs`'s.
+    #[test]
+    fn the_scheduler_names_no_primitive() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let mut names = Vec::new();
+        for group in ["skills", "selectors"] {
+            for e in std::fs::read_dir(root.join(group)).expect("plugin dirs") {
+                let src = e.expect("entry").path().join("src/lib.rs");
+                let text = std::fs::read_to_string(&src).unwrap_or_default();
+                for l in text.lines() {
+                    if let Some(rest) = l.trim().strip_prefix("const NAME: &'static str = \"") {
+                        names.push(rest.trim_end_matches("\";").to_string());
+                    }
+                }
+            }
+        }
+        assert!(names.len() >= 6, "found {names:?}");
+        let text = std::fs::read_to_string(root.join("runtime/src/scheduler.rs")).expect("source");
+        let code = text.split("#[cfg(test)]").next().unwrap_or("");
+        for n in &names {
+            assert!(
+                !code.contains(&format!("\"{n}\"")),
+                "scheduler.rs names the primitive {n:?}"
+            );
+        }
+    }
 }

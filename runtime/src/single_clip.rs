@@ -64,6 +64,7 @@ pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Task {
         name: "single_clip".into(),
         path: PathBuf::from("<single-clip protocol>"),
         file,
+        text: String::new(),
     }
 }
 

@@ -297,6 +297,29 @@ pub fn check(file: &TaskFile) -> Vec<Problem> {
     c.problems
 }
 
+/// A key path from dotted parts with `[i]` indices (`primitives.pickup`, `grasp.offsets[1]`).
+pub fn parse_keys(parts: &[&str]) -> Vec<Key> {
+    let mut out = Vec::new();
+    for part in parts {
+        for seg in part.split('.').filter(|s| !s.is_empty()) {
+            let mut rest = seg;
+            if let Some(i) = rest.find('[') {
+                out.push(Key::Name(rest[..i].to_string()));
+                rest = &rest[i..];
+                while let (Some(a), Some(b)) = (rest.find('['), rest.find(']')) {
+                    if let Ok(n) = rest[a + 1..b].parse() {
+                        out.push(Key::Index(n));
+                    }
+                    rest = &rest[b + 1..];
+                }
+            } else {
+                out.push(Key::Name(rest.to_string()));
+            }
+        }
+    }
+    out
+}
+
 /// The 0-based byte offset in `text` where the value at `path` is written, if it is.
 pub fn locate(text: &str, path: &[Key]) -> Option<usize> {
     let doc = toml_edit::ImDocument::parse(text).ok()?;

@@ -5,6 +5,7 @@
 //! at once and gives the worker up: the stuck thread is left behind (Rust cannot kill a
 //! thread), never joined, and a new episode gets a new worker.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -14,8 +15,8 @@ use tether_skill_api::host::HostHardware;
 
 use crate::context::HostContext;
 use tether_skill_api::{
-    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, Tensor,
-    Twist4,
+    CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Level, Pose, SkillError,
+    Tensor, Twist4,
 };
 
 /// A hardware request from the plugin thread, run on the host's thread.
@@ -50,6 +51,7 @@ pub struct Worker {
     requests: Receiver<Request>,
     thread: Option<JoinHandle<()>>,
     abandoned: bool,
+    cancel: Arc<AtomicBool>,
 }
 
 impl Worker {
@@ -57,10 +59,15 @@ impl Worker {
     pub fn start() -> std::io::Result<Self> {
         let (jobs, job_rx) = unbounded::<Job>();
         let (req_tx, requests) = unbounded::<Request>();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
         let thread = std::thread::Builder::new()
             .name("plugin".into())
             .spawn(move || {
-                let mut proxy = Proxy { requests: req_tx };
+                let mut proxy = Proxy {
+                    requests: req_tx,
+                    cancel: flag,
+                };
                 while let Ok(job) = job_rx.recv() {
                     job(&mut proxy);
                 }
@@ -70,6 +77,7 @@ impl Worker {
             requests,
             thread: Some(thread),
             abandoned: false,
+            cancel,
         })
     }
 
@@ -114,6 +122,7 @@ impl Worker {
                 }
                 default(left) => {
                     ctx.stop_arm();
+                    self.cancel.store(true, Ordering::SeqCst);
                     self.abandon();
                     return Err(CallError::Timeout(budget));
                 }
@@ -144,6 +153,7 @@ impl Drop for Worker {
 /// answer neutral values (the plugin's results are ignored then).
 struct Proxy {
     requests: Sender<Request>,
+    cancel: Arc<AtomicBool>,
 }
 
 impl Proxy {
@@ -178,6 +188,13 @@ impl HostHardware for Proxy {
         self.ask(move |hw| hw.move_to(pose))
             .unwrap_or_else(|| Err(Self::gone()))
     }
+    fn start_move(&mut self, pose: Pose) -> Result<(), SkillError> {
+        self.ask(move |hw| hw.start_move(pose))
+            .unwrap_or_else(|| Err(Self::gone()))
+    }
+    fn move_done(&self) -> bool {
+        self.ask(|hw| hw.move_done()).unwrap_or(true)
+    }
     fn gripper(&mut self, command: GripperCommand) -> Result<(), SkillError> {
         self.ask(move |hw| hw.gripper(command))
             .unwrap_or_else(|| Err(Self::gone()))
@@ -211,13 +228,30 @@ impl HostHardware for Proxy {
     fn random_unit(&mut self) -> f64 {
         self.ask(|hw| hw.random_unit()).unwrap_or(0.5)
     }
+    fn random_normal(&mut self) -> f64 {
+        self.ask(|hw| hw.random_normal()).unwrap_or(0.0)
+    }
     fn features(&self, camera: &str, frame_id: Option<u64>) -> Option<Features> {
         let camera = camera.to_string();
         self.ask(move |hw| hw.features(&camera, frame_id)).flatten()
     }
-    fn log(&self, message: &str) {
+    fn log(&self, level: Level, message: &str) {
         let message = message.to_string();
-        let _ = self.ask(move |hw| hw.log(&message));
+        let _ = self.ask(move |hw| hw.log(level, &message));
+    }
+    fn now(&self) -> f64 {
+        self.ask(|hw| hw.now()).unwrap_or(f64::NAN)
+    }
+    fn control_period(&self) -> f64 {
+        self.ask(|hw| hw.control_period()).unwrap_or(0.2)
+    }
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::SeqCst)
+    }
+    fn infer_head(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        let model = model.to_string();
+        self.ask(move |hw| hw.infer_head(&model, inputs))
+            .unwrap_or_else(|| Err(Self::gone()))
     }
     fn infer(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
         let model = model.to_string();

@@ -8,10 +8,12 @@ use abi_stable::sabi_trait::TD_Opaque;
 use abi_stable::std_types::{ROption, RResult, RStr, RString, RVec};
 
 use crate::abi::{
-    DecisionAbi, HardwareAbi, HardwareAbi_TO, HardwareMut, PrimitiveBox, PrimitiveFactory,
-    SelectorBox, SelectorFactory, SelectorViewAbi, SkillLib_Ref, TickStatusAbi,
+    res_from_abi, res_to_abi, tensors_from_abi, tensors_to_abi, DecisionAbi, FeaturesAbi,
+    HardwareAbi, HardwareAbi_TO, HardwareMut, ImageAbi, PrimitiveBox, PrimitiveFactory,
+    SelectorBox, SelectorFactory, SelectorViewAbi, SkillErrorAbi, SkillLib_Ref, TaskInfoAbi,
+    TensorAbi, TickStatusAbi,
 };
-use crate::plugin::{Decision, Status};
+use crate::plugin::{Decision, Ending, Level, Status};
 use crate::types::{
     CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, TaskInfo,
     Tensor, Twist4,
@@ -22,10 +24,14 @@ use crate::{ABI_VERSION, ROOT_MODULE_NAME};
 pub trait HostHardware {
     /// Current TCP pose.
     fn tcp_pose(&self) -> Pose;
-    /// Executes a gripper-frame twist for one control step (after the host's safety checks).
+    /// Commands a gripper-frame twist (after the host's safety checks).
     fn send_twist(&mut self, twist: Twist4) -> Result<(), SkillError>;
     /// Moves the TCP to a pose, blocking until it arrives.
     fn move_to(&mut self, pose: Pose) -> Result<(), SkillError>;
+    /// Starts a move to a pose and returns at once.
+    fn start_move(&mut self, pose: Pose) -> Result<(), SkillError>;
+    /// Whether the last move and gripper command have finished.
+    fn move_done(&self) -> bool;
     /// Opens or closes the fingers, blocking until they stop.
     fn gripper(&mut self, command: GripperCommand) -> Result<(), SkillError>;
     /// Whether the fingers hold something.
@@ -44,12 +50,25 @@ pub trait HostHardware {
     fn privileged_clip_pose(&self, index: usize) -> Result<ClipEstimate, SkillError>;
     /// Seeded uniform random number in [0, 1).
     fn random_unit(&mut self) -> f64;
+    /// Seeded standard normal sample (Box-Muller on two `random_unit` draws).
+    fn random_normal(&mut self) -> f64 {
+        let u1 = self.random_unit().max(1e-300);
+        let u2 = self.random_unit();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
     /// Encoder features of a camera from the blackboard: the latest, or those of one frame.
     fn features(&self, camera: &str, frame_id: Option<u64>) -> Option<Features>;
     /// A log line from the plugin.
-    fn log(&self, message: &str);
+    fn log(&self, level: Level, message: &str);
     /// Runs the host's model `model` on `inputs`; hosts without models refuse.
     fn infer(&mut self, model: &str, _inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        Err(SkillError::unavailable(format!(
+            "this host has no models loaded (asked for {model:?}); pass --models DIR"
+        )))
+    }
+    /// Runs the head `model` with the blackboard features its manifest names bound by the
+    /// host, plus `inputs`.
+    fn infer_head(&mut self, model: &str, _inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
         Err(SkillError::unavailable(format!(
             "this host has no models loaded (asked for {model:?}); pass --models DIR"
         )))
@@ -60,6 +79,14 @@ pub trait HostHardware {
             "this host has no models loaded (asked for {model:?}); pass --models DIR"
         )))
     }
+    /// The host's clock (s).
+    fn now(&self) -> f64;
+    /// The control period (s).
+    fn control_period(&self) -> f64;
+    /// Whether the host wants the current call to end.
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
 
 struct Lent<'a>(&'a mut dyn HostHardware);
@@ -68,23 +95,29 @@ impl HardwareAbi for Lent<'_> {
     fn tcp_pose(&self) -> Pose {
         self.0.tcp_pose()
     }
-    fn send_twist(&mut self, twist: Twist4) -> RResult<(), SkillError> {
-        self.0.send_twist(twist).into()
+    fn send_twist(&mut self, twist: Twist4) -> RResult<(), SkillErrorAbi> {
+        res_to_abi(self.0.send_twist(twist))
     }
-    fn move_to(&mut self, pose: Pose) -> RResult<(), SkillError> {
-        self.0.move_to(pose).into()
+    fn move_to(&mut self, pose: Pose) -> RResult<(), SkillErrorAbi> {
+        res_to_abi(self.0.move_to(pose))
     }
-    fn gripper(&mut self, command: GripperCommand) -> RResult<(), SkillError> {
-        self.0.gripper(command).into()
+    fn start_move(&mut self, pose: Pose) -> RResult<(), SkillErrorAbi> {
+        res_to_abi(self.0.start_move(pose))
+    }
+    fn move_done(&self) -> bool {
+        self.0.move_done()
+    }
+    fn gripper(&mut self, command: GripperCommand) -> RResult<(), SkillErrorAbi> {
+        res_to_abi(self.0.gripper(command))
     }
     fn holding(&self) -> bool {
         self.0.holding()
     }
-    fn capture(&mut self, camera: RStr<'_>) -> RResult<Image, SkillError> {
-        self.0.capture(camera.as_str()).into()
+    fn capture(&mut self, camera: RStr<'_>) -> RResult<ImageAbi, SkillErrorAbi> {
+        res_to_abi(self.0.capture(camera.as_str()))
     }
-    fn calibration(&self, camera: RStr<'_>) -> RResult<CameraCalibration, SkillError> {
-        self.0.calibration(camera.as_str()).into()
+    fn calibration(&self, camera: RStr<'_>) -> RResult<CameraCalibration, SkillErrorAbi> {
+        res_to_abi(self.0.calibration(camera.as_str()))
     }
     fn current_clip(&self) -> u32 {
         self.0.current_clip() as u32
@@ -95,35 +128,57 @@ impl HardwareAbi for Lent<'_> {
     fn clip_count(&self) -> u32 {
         self.0.clip_count() as u32
     }
-    fn privileged_clip_pose(&self, index: u32) -> RResult<ClipEstimate, SkillError> {
-        self.0.privileged_clip_pose(index as usize).into()
+    fn privileged_clip_pose(&self, index: u32) -> RResult<ClipEstimate, SkillErrorAbi> {
+        res_to_abi(self.0.privileged_clip_pose(index as usize))
     }
     fn random_unit(&mut self) -> f64 {
         self.0.random_unit()
     }
-    fn features(&self, camera: RStr<'_>, frame_id: ROption<u64>) -> ROption<Features> {
+    fn random_normal(&mut self) -> f64 {
+        self.0.random_normal()
+    }
+    fn features(&self, camera: RStr<'_>, frame_id: ROption<u64>) -> ROption<FeaturesAbi> {
         self.0
             .features(camera.as_str(), frame_id.into_option())
+            .map(FeaturesAbi::from)
             .into()
-    }
-    fn log(&self, message: RStr<'_>) {
-        self.0.log(message.as_str())
     }
     fn infer(
         &mut self,
         model: RStr<'_>,
-        inputs: RVec<Tensor>,
-    ) -> RResult<RVec<Tensor>, SkillError> {
-        self.0
-            .infer(model.as_str(), inputs.into_vec())
-            .map(RVec::from)
-            .into()
+        inputs: RVec<TensorAbi>,
+    ) -> RResult<RVec<TensorAbi>, SkillErrorAbi> {
+        res_to_abi::<_, RVec<TensorAbi>>(
+            self.0
+                .infer(model.as_str(), tensors_from_abi(inputs))
+                .map(tensors_to_abi),
+        )
     }
-    fn model_manifest(&self, model: RStr<'_>) -> RResult<RString, SkillError> {
-        self.0
-            .model_manifest(model.as_str())
-            .map(RString::from)
-            .into()
+    fn infer_head(
+        &mut self,
+        model: RStr<'_>,
+        inputs: RVec<TensorAbi>,
+    ) -> RResult<RVec<TensorAbi>, SkillErrorAbi> {
+        res_to_abi::<_, RVec<TensorAbi>>(
+            self.0
+                .infer_head(model.as_str(), tensors_from_abi(inputs))
+                .map(tensors_to_abi),
+        )
+    }
+    fn model_manifest(&self, model: RStr<'_>) -> RResult<RString, SkillErrorAbi> {
+        res_to_abi(self.0.model_manifest(model.as_str()))
+    }
+    fn now(&self) -> f64 {
+        self.0.now()
+    }
+    fn control_period(&self) -> f64 {
+        self.0.control_period()
+    }
+    fn cancelled(&self) -> bool {
+        self.0.cancelled()
+    }
+    fn log(&self, level: u8, message: RStr<'_>) {
+        self.0.log(Level::from_code(level), message.as_str())
     }
 }
 
@@ -152,12 +207,12 @@ impl PrimitiveHandle {
 
     /// Calls the primitive's `start`.
     pub fn start(&mut self, hw: &mut dyn HostHardware) -> Result<(), SkillError> {
-        lend(hw, |h| self.inner.start(h).into_result())
+        lend(hw, |h| res_from_abi(self.inner.start(h)))
     }
 
     /// Calls the primitive's `tick`.
     pub fn tick(&mut self, hw: &mut dyn HostHardware) -> Result<Status, SkillError> {
-        let status = lend(hw, |h| self.inner.tick(h).into_result())?;
+        let status: crate::abi::TickStatusAbi_NE = lend(hw, |h| res_from_abi(self.inner.tick(h)))?;
         match status.as_enum() {
             Ok(TickStatusAbi::Running) => Ok(Status::Running),
             Ok(TickStatusAbi::Succeeded) => Ok(Status::Succeeded),
@@ -166,9 +221,10 @@ impl PrimitiveHandle {
         }
     }
 
-    /// Calls the primitive's `abort`.
-    pub fn abort(&mut self, hw: &mut dyn HostHardware) {
-        lend(hw, |h| self.inner.abort(h))
+    /// Calls the primitive's `stop` with how its run ended.
+    pub fn stop(&mut self, hw: &mut dyn HostHardware, ending: &Ending) {
+        let e = ending.to_abi();
+        lend(hw, |h| self.inner.stop(h, &e))
     }
 }
 
@@ -178,9 +234,17 @@ pub struct SelectorHandle {
 }
 
 impl SelectorHandle {
+    /// A handle over a selector compiled into the host itself (same ABI path as a plugin's).
+    pub fn in_process<S: crate::Selector>(selector: S) -> Self {
+        use crate::abi::SelectorAbi_TO;
+        Self {
+            inner: SelectorAbi_TO::from_value(crate::plugin::GuardedSelector(selector), TD_Opaque),
+        }
+    }
+
     /// Calls the selector's `reset`.
     pub fn reset(&mut self, task: &TaskInfo) -> Result<(), SkillError> {
-        self.inner.reset(task).into_result()
+        res_from_abi(self.inner.reset(&TaskInfoAbi::from(task)))
     }
 
     /// Asks the selector for its next decision.
@@ -199,7 +263,7 @@ impl SelectorHandle {
             history: history.as_slice().into(),
             tcp_z,
         };
-        let d = lend(hw, |h| self.inner.decide(view, h).into_result())?;
+        let d: crate::abi::DecisionAbi_NE = lend(hw, |h| res_from_abi(self.inner.decide(view, h)))?;
         match d.as_enum() {
             Ok(DecisionAbi::Run(name)) => Ok(Decision::Run(name.to_string())),
             Ok(DecisionAbi::Act(t, g)) => Ok(Decision::Act(*t, *g)),
@@ -209,9 +273,9 @@ impl SelectorHandle {
     }
 
     /// Tells the selector how the primitive it chose ended.
-    pub fn observe_outcome(&mut self, primitive: &str, succeeded: bool) {
+    pub fn observe_outcome(&mut self, primitive: &str, ending: &Ending) {
         self.inner
-            .observe_outcome(RStr::from_str(primitive), succeeded)
+            .observe_outcome(RStr::from_str(primitive), &ending.to_abi())
     }
 }
 
@@ -228,10 +292,13 @@ impl PrimitiveEntry {
     pub fn description(&self) -> &'static str {
         self.0.description.as_str()
     }
+    /// The JSON schema of its configuration table.
+    pub fn config_schema(&self) -> String {
+        (self.0.config_schema)().into_string()
+    }
     /// Creates an instance from a TOML table (as text).
     pub fn create(&self, config_toml: &str) -> Result<PrimitiveHandle, SkillError> {
-        (self.0.create)(RStr::from_str(config_toml))
-            .into_result()
+        res_from_abi::<PrimitiveBox, PrimitiveBox>((self.0.create)(RStr::from_str(config_toml)))
             .map(|inner| PrimitiveHandle { inner })
     }
 }
@@ -249,10 +316,13 @@ impl SelectorEntry {
     pub fn description(&self) -> &'static str {
         self.0.description.as_str()
     }
+    /// The JSON schema of its configuration table.
+    pub fn config_schema(&self) -> String {
+        (self.0.config_schema)().into_string()
+    }
     /// Creates an instance from a TOML table (as text).
     pub fn create(&self, config_toml: &str) -> Result<SelectorHandle, SkillError> {
-        (self.0.create)(RStr::from_str(config_toml))
-            .into_result()
+        res_from_abi::<SelectorBox, SelectorBox>((self.0.create)(RStr::from_str(config_toml)))
             .map(|inner| SelectorHandle { inner })
     }
 }
@@ -281,6 +351,16 @@ pub enum LoadError {
         path: PathBuf,
         /// The loader's message.
         reason: String,
+    },
+    /// A shared library built for another processor.
+    #[error("{}: built for {theirs}, this host runs on {ours}; rebuild the plugin for this machine", path.display())]
+    WrongArchitecture {
+        /// The file.
+        path: PathBuf,
+        /// The library's architecture.
+        theirs: String,
+        /// The host's.
+        ours: String,
     },
     /// A shared library, but not a tether plugin.
     #[error("{}: not a tether plugin (it exports no abi_stable root module; plugins are built with tether_skill_api::export_plugin!)", path.display())]
@@ -329,6 +409,19 @@ pub fn abi_compatible(plugin: &str, host: &str) -> bool {
     }
 }
 
+/// The architecture this host was built for, as `object` names it.
+fn host_architecture() -> object::Architecture {
+    use object::Architecture as A;
+    match std::env::consts::ARCH {
+        "x86_64" => A::X86_64,
+        "aarch64" => A::Aarch64,
+        "x86" => A::I386,
+        "arm" => A::Arm,
+        "riscv64" => A::Riscv64,
+        _ => A::Unknown,
+    }
+}
+
 /// Checks that `path` is a complete shared library before the system loader maps it: a
 /// truncated file would otherwise be mapped past its end and kill the process with SIGBUS
 /// when touched.
@@ -344,6 +437,15 @@ fn check_complete(path: &Path) -> Result<(), LoadError> {
             "not a valid shared library ({e}); truncated or corrupt?"
         ))
     })?;
+    let theirs = file.architecture();
+    let ours = host_architecture();
+    if ours != object::Architecture::Unknown && theirs != ours {
+        return Err(LoadError::WrongArchitecture {
+            path: path.to_path_buf(),
+            theirs: format!("{theirs:?}"),
+            ours: format!("{ours:?}"),
+        });
+    }
     let len = data.len() as u64;
     for seg in file.segments() {
         let (offset, size) = seg.file_range();

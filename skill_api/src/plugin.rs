@@ -1,12 +1,14 @@
-//! What a plugin author writes against: the `Primitive` and `Selector` traits and the
-//! `Hardware` handle the host lends to every call.
+//! What a plugin author writes against: the `Primitive` and `Selector` traits, their typed
+//! configuration, and the `Hardware` handle the host lends to every call.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use abi_stable::std_types::{RErr, ROk, ROption, RResult, RStr, RString};
+use abi_stable::std_types::{ROption, RResult, RStr, RString};
+use serde::de::DeserializeOwned;
 
 use crate::abi::{
-    DecisionAbi, DecisionAbi_NE, HardwareMut, PrimitiveAbi, SelectorAbi, SelectorViewAbi,
+    res_from_abi, res_to_abi, tensors_from_abi, tensors_to_abi, DecisionAbi, DecisionAbi_NE,
+    EndingAbi, HardwareMut, PrimitiveAbi, SelectorAbi, SelectorViewAbi, SkillErrorAbi, TaskInfoAbi,
     TickStatusAbi, TickStatusAbi_NE,
 };
 use crate::types::{
@@ -17,7 +19,7 @@ use crate::types::{
 /// The state of a primitive after a tick.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Status {
-    /// Still working; tick again next control step.
+    /// Still working; tick again next control period.
     Running,
     /// Done, successfully by the primitive's own judgement.
     Succeeded,
@@ -30,32 +32,136 @@ pub enum Status {
 pub enum Decision {
     /// Run the primitive with this name.
     Run(String),
-    /// Act directly for one control step (flat end-to-end policies).
+    /// Act directly for one control period (flat end-to-end policies).
     Act(Twist4, GripperCommand),
     /// The episode is over.
     Finish,
 }
 
-/// A primitive skill: created from its TOML table, then started and ticked by the scheduler.
-pub trait Primitive: Send + 'static {
-    /// Called once before the first tick.
+/// How a primitive run ended, as `Primitive::stop` and `Selector::observe_outcome` hear it.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum Ending {
+    /// The primitive said it succeeded (and no command of it was refused).
+    Succeeded,
+    /// The primitive gave up, with its reason.
+    Failed(String),
+    /// It used its whole tick budget.
+    TickBudget,
+    /// The host's safety layer refused one of its commands; the arm was stopped.
+    Refused(String),
+    /// It returned an error or panicked; the episode ends.
+    Error(String),
+    /// The operator stopped the episode.
+    OperatorStop,
+}
+
+impl Ending {
+    /// Whether the primitive succeeded.
+    pub fn succeeded(&self) -> bool {
+        matches!(self, Ending::Succeeded)
+    }
+
+    /// The reason, if the ending has one.
+    pub fn reason(&self) -> Option<&str> {
+        match self {
+            Ending::Failed(r) | Ending::Refused(r) | Ending::Error(r) => Some(r),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn to_abi(&self) -> EndingAbi {
+        let (code, reason) = match self {
+            Ending::Succeeded => (0, ""),
+            Ending::Failed(r) => (1, r.as_str()),
+            Ending::TickBudget => (2, ""),
+            Ending::Refused(r) => (3, r.as_str()),
+            Ending::Error(r) => (4, r.as_str()),
+            Ending::OperatorStop => (5, ""),
+        };
+        EndingAbi {
+            code,
+            reason: reason.into(),
+        }
+    }
+
+    pub(crate) fn from_abi(e: &EndingAbi) -> Self {
+        let r = e.reason.to_string();
+        match e.code {
+            0 => Ending::Succeeded,
+            1 => Ending::Failed(r),
+            2 => Ending::TickBudget,
+            3 => Ending::Refused(r),
+            5 => Ending::OperatorStop,
+            _ => Ending::Error(r),
+        }
+    }
+}
+
+/// How loud a plugin's log line is. The host shows `Warn` and `Error` by default.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Level {
+    /// Something failed.
+    Error = 1,
+    /// Something the user should see.
+    Warn = 2,
+    /// Progress.
+    Info = 3,
+    /// Detail.
+    Debug = 4,
+}
+
+impl Level {
+    /// From its number on the boundary (unknown numbers read as `Info`).
+    pub fn from_code(c: u8) -> Self {
+        match c {
+            1 => Level::Error,
+            2 => Level::Warn,
+            4 => Level::Debug,
+            _ => Level::Info,
+        }
+    }
+}
+
+/// A primitive skill: built from its typed configuration, then started and ticked by the
+/// scheduler at the control period, and stopped however it ended.
+///
+/// `Config` is the primitive's table in the task file (`[primitives.NAME]`), parsed by the
+/// host-side glue of `export_plugin!` (errors name the skill and the key); its JSON schema joins
+/// the task file schema. Give it `#[serde(deny_unknown_fields, default)]` so that a missing
+/// table means the defaults and a misspelt key is an error.
+pub trait Primitive: Send + Sized + 'static {
+    /// The name selectors and task files use.
+    const NAME: &'static str;
+    /// One line saying what it does.
+    const DESCRIPTION: &'static str;
+    /// Its configuration table.
+    type Config: DeserializeOwned + schemars::JsonSchema + Default;
+    /// Builds it from its configuration; refuse values out of range here.
+    fn new(config: Self::Config) -> Result<Self, SkillError>;
+    /// Called once before the first tick of each run.
     fn start(&mut self, _hw: &mut Hardware<'_>) -> Result<(), SkillError> {
         Ok(())
     }
-    /// One control step.
+    /// One control period.
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError>;
-    /// Called when the scheduler stops the primitive early (budget, operator, error).
-    fn abort(&mut self, _hw: &mut Hardware<'_>) {}
+    /// Called once after every run, however it ended (not after a watchdog timeout: the
+    /// plugin's thread is then abandoned). The host has already stopped the arm if it had to.
+    fn stop(&mut self, _hw: &mut Hardware<'_>, _ending: &Ending) {}
 }
 
 /// What a selector sees when it decides.
 #[derive(Clone, Copy, Debug)]
 pub struct SelectorView<'a> {
-    /// Index of the current clip.
+    /// Index of the current clip (stage).
     pub clip_index: usize,
     /// Number of clips in the task.
     pub clip_count: usize,
-    history: &'a [RString],
+    /// Primitives run for the current clip, oldest first: at most six, failed ones included
+    /// (a direct action is not a primitive and does not enter it); cleared when the stage
+    /// advances.
+    pub history: &'a [&'a str],
     /// Current TCP height (m).
     pub tcp_z: f64,
 }
@@ -63,12 +169,21 @@ pub struct SelectorView<'a> {
 impl<'a> SelectorView<'a> {
     /// Primitives run for the current clip, oldest first (at most six).
     pub fn history(&self) -> impl ExactSizeIterator<Item = &'a str> + 'a {
-        self.history.iter().map(|s| s.as_str())
+        self.history.iter().copied()
     }
 }
 
-/// A selector policy: decides which primitive runs next.
-pub trait Selector: Send + 'static {
+/// A selector policy: decides which primitive runs next. After the last stage advances the
+/// episode ends without asking it again.
+pub trait Selector: Send + Sized + 'static {
+    /// The name task files and `--selector` use.
+    const NAME: &'static str;
+    /// One line saying what it does.
+    const DESCRIPTION: &'static str;
+    /// Its configuration table (`[selector.config]`); see [`Primitive::Config`].
+    type Config: DeserializeOwned + schemars::JsonSchema + Default;
+    /// Builds it from its configuration.
+    fn new(config: Self::Config) -> Result<Self, SkillError>;
     /// Called when an episode starts.
     fn reset(&mut self, _task: &TaskInfo) -> Result<(), SkillError> {
         Ok(())
@@ -80,11 +195,11 @@ pub trait Selector: Send + 'static {
         hw: &mut Hardware<'_>,
     ) -> Result<Decision, SkillError>;
     /// How the last primitive it chose ended.
-    fn observe_outcome(&mut self, _primitive: &str, _succeeded: bool) {}
+    fn observe_outcome(&mut self, _primitive: &str, _ending: &Ending) {}
 }
 
 /// The host's hardware, lent for one call. Every command goes through the host's safety
-/// checks; a refused command comes back as an error.
+/// checks; a refused command comes back as an error (and the host stops the arm).
 pub struct Hardware<'a> {
     inner: HardwareMut<'a>,
 }
@@ -94,21 +209,31 @@ impl<'a> Hardware<'a> {
         Self { inner }
     }
 
-    /// Current TCP pose (base frame).
+    /// Current TCP pose (base frame); its yaw is the gripper frame's (see [`Twist4`]).
     pub fn tcp_pose(&self) -> Pose {
         self.inner.tcp_pose()
     }
-    /// Sends a gripper-frame twist for this control step.
+    /// Commands a gripper-frame twist, held until the next command (the scheduler ticks at
+    /// the control period).
     pub fn send_twist(&mut self, twist: Twist4) -> Result<(), SkillError> {
-        self.inner.send_twist(twist).into_result()
+        res_from_abi(self.inner.send_twist(twist))
     }
-    /// Moves the TCP to `pose` and waits until it arrives.
+    /// Moves the TCP to `pose` and waits until it arrives (at most 10 s).
     pub fn move_to(&mut self, pose: Pose) -> Result<(), SkillError> {
-        self.inner.move_to(pose).into_result()
+        res_from_abi(self.inner.move_to(pose))
+    }
+    /// Starts a move to `pose` and returns at once: poll [`Hardware::move_done`] in later
+    /// ticks, so that a long move can be interrupted. A new command replaces it.
+    pub fn start_move(&mut self, pose: Pose) -> Result<(), SkillError> {
+        res_from_abi(self.inner.start_move(pose))
+    }
+    /// Whether the last move (and gripper command) has finished.
+    pub fn move_done(&self) -> bool {
+        self.inner.move_done()
     }
     /// Opens or closes the fingers and waits until they stop.
     pub fn gripper(&mut self, command: GripperCommand) -> Result<(), SkillError> {
-        self.inner.gripper(command).into_result()
+        res_from_abi(self.inner.gripper(command))
     }
     /// Whether the fingers hold something.
     pub fn holding(&self) -> bool {
@@ -116,13 +241,13 @@ impl<'a> Hardware<'a> {
     }
     /// A fresh image from `camera`.
     pub fn capture(&mut self, camera: &str) -> Result<Image, SkillError> {
-        self.inner.capture(RStr::from_str(camera)).into_result()
+        res_from_abi(self.inner.capture(RStr::from_str(camera)))
     }
     /// The calibration of `camera`.
     pub fn calibration(&self, camera: &str) -> Result<CameraCalibration, SkillError> {
-        self.inner.calibration(RStr::from_str(camera)).into_result()
+        res_from_abi(self.inner.calibration(RStr::from_str(camera)))
     }
-    /// Index of the clip being routed.
+    /// Index of the clip (stage) being worked on.
     pub fn current_clip(&self) -> usize {
         self.inner.current_clip() as usize
     }
@@ -136,7 +261,7 @@ impl<'a> Hardware<'a> {
     }
     /// The exact clip pose: a privileged capability only the simulator grants.
     pub fn privileged_clip_pose(&self, index: usize) -> Result<ClipEstimate, SkillError> {
-        self.inner.privileged_clip_pose(index as u32).into_result()
+        res_from_abi(self.inner.privileged_clip_pose(index as u32))
     }
     /// A uniform random number in [0, 1) from the host's seeded generator (so that episodes
     /// replay exactly).
@@ -145,41 +270,67 @@ impl<'a> Hardware<'a> {
     }
     /// A standard normal sample from the host's seeded generator.
     pub fn random_normal(&mut self) -> f64 {
-        // Box-Muller on two host uniforms.
-        let u1 = self.random_unit().max(1e-300);
-        let u2 = self.random_unit();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        self.inner.random_normal()
     }
     /// The latest encoder features of `camera` on the host's blackboard, if any.
     pub fn features(&self, camera: &str) -> Option<Features> {
         self.inner
             .features(RStr::from_str(camera), ROption::RNone)
             .into_option()
+            .map(Features::from)
     }
     /// The encoder features of frame `frame_id` of `camera`, if still on the blackboard.
     pub fn features_at(&self, camera: &str, frame_id: u64) -> Option<Features> {
         self.inner
             .features(RStr::from_str(camera), ROption::RSome(frame_id))
             .into_option()
+            .map(Features::from)
     }
-    /// Runs the host's model `model` (a manifest name, e.g. `route_head`) on `inputs` and
-    /// returns its outputs. Models run in the host, so plugins need no ONNX Runtime of their own.
+    /// Runs the host's model `model` (a manifest name) on `inputs` and returns its outputs.
+    /// Models run in the host, so plugins need no ONNX Runtime of their own.
     pub fn infer(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
-        self.inner
-            .infer(RStr::from_str(model), inputs.into())
-            .into_result()
-            .map(|v| v.into_vec())
+        let r = self
+            .inner
+            .infer(RStr::from_str(model), tensors_to_abi(inputs));
+        res_from_abi::<_, _>(r.map(tensors_from_abi))
+    }
+    /// Runs the head `model`, whose manifest names the cameras it reads: the host binds the
+    /// latest features of each (`features_CAMERA`) from its blackboard, so they never cross
+    /// the boundary; `inputs` are the others (e.g. `z`).
+    pub fn infer_head(
+        &mut self,
+        model: &str,
+        inputs: Vec<Tensor>,
+    ) -> Result<Vec<Tensor>, SkillError> {
+        let r = self
+            .inner
+            .infer_head(RStr::from_str(model), tensors_to_abi(inputs));
+        res_from_abi::<_, _>(r.map(tensors_from_abi))
     }
     /// The manifest (TOML text) of the host's model `model`: its inputs, cameras, action scale.
     pub fn model_manifest(&self, model: &str) -> Result<String, SkillError> {
-        self.inner
-            .model_manifest(RStr::from_str(model))
-            .into_result()
-            .map(|s| s.into_string())
+        res_from_abi::<RString, RString>(self.inner.model_manifest(RStr::from_str(model)))
+            .map(RString::into_string)
     }
-    /// Writes a message to the host's log, attributed to the running plugin.
-    pub fn log(&self, message: &str) {
-        self.inner.log(RStr::from_str(message));
+    /// The host's clock (s): simulated time in the simulator, wall time on a robot.
+    pub fn now(&self) -> f64 {
+        self.inner.now()
+    }
+    /// The scheduler's control period (s): one tick lasts at least this long.
+    pub fn control_period(&self) -> f64 {
+        self.inner.control_period()
+    }
+    /// Whether the host wants the call to end (operator stop, watchdog): return soon.
+    pub fn cancelled(&self) -> bool {
+        self.inner.cancelled()
+    }
+    /// Writes a message to the host's log at `level`, attributed to the running plugin.
+    pub fn log(&self, level: Level, message: &str) {
+        self.inner.log(level as u8, RStr::from_str(message));
+    }
+    /// Writes a warning to the host's log (shown by default).
+    pub fn warn(&self, message: &str) {
+        self.log(Level::Warn, message);
     }
 }
 
@@ -196,15 +347,46 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 pub(crate) fn guard<T>(
     what: &str,
     f: impl FnOnce() -> Result<T, SkillError>,
-) -> RResult<T, SkillError> {
+) -> Result<T, SkillError> {
     match catch_unwind(AssertUnwindSafe(f)) {
-        Ok(Ok(v)) => ROk(v),
-        Ok(Err(e)) => RErr(e),
-        Err(payload) => RErr(SkillError::new(
+        Ok(r) => r,
+        Err(payload) => Err(SkillError::new(
             ErrorKind::Panic,
             format!("panicked in {what}: {}", panic_message(&*payload)),
         )),
     }
+}
+
+/// Parses a skill's TOML table into its typed configuration: an error names the skill, says
+/// what is wrong and carries the dotted key it is about.
+pub fn parse_config<C: DeserializeOwned + Default>(
+    skill: &str,
+    toml_text: &str,
+) -> Result<C, SkillError> {
+    if toml_text.trim().is_empty() {
+        return Ok(C::default());
+    }
+    let de = toml::Deserializer::new(toml_text);
+    serde_path_to_error::deserialize::<_, C>(de).map_err(|e| {
+        let key = e.path().to_string();
+        let inner = e.into_inner();
+        let msg = inner.message().trim().to_string();
+        let err = SkillError::config(if key == "." || key.is_empty() {
+            format!("{skill}: {msg}")
+        } else {
+            format!("{skill}: {key}: {msg}")
+        });
+        if key == "." || key.is_empty() {
+            err
+        } else {
+            err.at_key(key)
+        }
+    })
+}
+
+/// The JSON schema of a configuration type.
+pub fn config_schema<C: schemars::JsonSchema>() -> String {
+    serde_json::to_string(&schemars::schema_for!(C)).unwrap_or_else(|_| "{}".into())
 }
 
 /// Wraps a plugin's primitive for the ABI, catching panics.
@@ -212,11 +394,11 @@ pub(crate) fn guard<T>(
 pub struct GuardedPrimitive<P>(pub P);
 
 impl<P: Primitive> PrimitiveAbi for GuardedPrimitive<P> {
-    fn start(&mut self, hw: HardwareMut<'_>) -> RResult<(), SkillError> {
-        guard("start", || self.0.start(&mut Hardware::new(hw)))
+    fn start(&mut self, hw: HardwareMut<'_>) -> RResult<(), SkillErrorAbi> {
+        res_to_abi(guard("start", || self.0.start(&mut Hardware::new(hw))))
     }
-    fn tick(&mut self, hw: HardwareMut<'_>) -> RResult<TickStatusAbi_NE, SkillError> {
-        guard("tick", || {
+    fn tick(&mut self, hw: HardwareMut<'_>) -> RResult<TickStatusAbi_NE, SkillErrorAbi> {
+        res_to_abi(guard("tick", || {
             Ok(TickStatusAbi_NE::new(
                 match self.0.tick(&mut Hardware::new(hw))? {
                     Status::Running => TickStatusAbi::Running,
@@ -224,11 +406,12 @@ impl<P: Primitive> PrimitiveAbi for GuardedPrimitive<P> {
                     Status::Failed(why) => TickStatusAbi::Failed(why.into()),
                 },
             ))
-        })
+        }))
     }
-    fn abort(&mut self, hw: HardwareMut<'_>) {
-        let _ = guard("abort", || {
-            self.0.abort(&mut Hardware::new(hw));
+    fn stop(&mut self, hw: HardwareMut<'_>, ending: &EndingAbi) {
+        let ending = Ending::from_abi(ending);
+        let _ = guard("stop", || {
+            self.0.stop(&mut Hardware::new(hw), &ending);
             Ok(())
         });
     }
@@ -239,19 +422,21 @@ impl<P: Primitive> PrimitiveAbi for GuardedPrimitive<P> {
 pub struct GuardedSelector<S>(pub S);
 
 impl<S: Selector> SelectorAbi for GuardedSelector<S> {
-    fn reset(&mut self, task: &TaskInfo) -> RResult<(), SkillError> {
-        guard("reset", || self.0.reset(task))
+    fn reset(&mut self, task: &TaskInfoAbi) -> RResult<(), SkillErrorAbi> {
+        let task = TaskInfo::from(task);
+        res_to_abi(guard("reset", || self.0.reset(&task)))
     }
     fn decide(
         &mut self,
         view: SelectorViewAbi<'_>,
         hw: HardwareMut<'_>,
-    ) -> RResult<DecisionAbi_NE, SkillError> {
-        guard("decide", || {
+    ) -> RResult<DecisionAbi_NE, SkillErrorAbi> {
+        res_to_abi(guard("decide", || {
+            let history: Vec<&str> = view.history.iter().map(|s| s.as_str()).collect();
             let v = SelectorView {
                 clip_index: view.clip_index as usize,
                 clip_count: view.clip_count as usize,
-                history: view.history.as_slice(),
+                history: &history,
                 tcp_z: view.tcp_z,
             };
             Ok(DecisionAbi_NE::new(
@@ -261,11 +446,12 @@ impl<S: Selector> SelectorAbi for GuardedSelector<S> {
                     Decision::Finish => DecisionAbi::Finish,
                 },
             ))
-        })
+        }))
     }
-    fn observe_outcome(&mut self, primitive: RStr<'_>, succeeded: bool) {
+    fn observe_outcome(&mut self, primitive: RStr<'_>, ending: &EndingAbi) {
+        let ending = Ending::from_abi(ending);
         let _ = guard("observe_outcome", || {
-            self.0.observe_outcome(primitive.as_str(), succeeded);
+            self.0.observe_outcome(primitive.as_str(), &ending);
             Ok(())
         });
     }

@@ -1,6 +1,8 @@
-//! Plain data that crosses the plugin boundary. All `#[repr(C)]` and `StableAbi`.
+//! The data plugins see: plain Rust. The small fixed-size values (`Pose`, `Twist4`,
+//! `GripperCommand`, `ClipEstimate`, `CameraCalibration`) are `#[repr(C)]` and cross the
+//! boundary as they are; those that own buffers (`Image`, `Features`, `Tensor`, `TaskInfo`,
+//! `SkillError`) have `#[repr(C)]` mirrors in the hidden `abi` module and are converted there.
 
-use abi_stable::std_types::{RString, RVec};
 use abi_stable::StableAbi;
 
 /// A pose in the robot's base (table) frame: position in metres, unit quaternion (x, y, z, w).
@@ -51,6 +53,11 @@ impl Pose {
 
 /// A 4-DoF twist *in the gripper frame*: linear velocity (m/s) and yaw rate (rad/s). The
 /// host maps it to the base frame and enforces every safety limit.
+///
+/// The gripper frame is the TCP frame of `Hardware::tcp_pose`: origin at the TCP, z along the
+/// base z (up: the tool only yaws), x the base x turned by the TCP yaw about z, y = z x x. So
+/// `vx` moves the way the yaw points, `vz > 0` lifts, and `wz` is the yaw rate; the host maps
+/// the twist through the adjoint of the TCP pose (a yaw about the TCP leaves it in place).
 #[repr(C)]
 #[derive(StableAbi, Clone, Copy, Debug, Default, PartialEq)]
 pub struct Twist4 {
@@ -87,43 +94,40 @@ pub struct ClipEstimate {
 }
 
 /// An RGB8 image from one camera.
-#[repr(C)]
-#[derive(StableAbi, Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Image {
     /// Width (pixels).
     pub width: u32,
     /// Height (pixels).
     pub height: u32,
     /// Row-major RGB bytes.
-    pub data: RVec<u8>,
+    pub data: Vec<u8>,
     /// Camera name (`wrist45`, `wrist225`, `top`, `side`).
-    pub camera: RString,
+    pub camera: String,
     /// Frame counter of this camera.
     pub frame_id: u64,
 }
 
 /// Encoder features of one camera frame, as published on the host's blackboard.
-#[repr(C)]
-#[derive(StableAbi, Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Features {
     /// Camera name.
-    pub camera: RString,
+    pub camera: String,
     /// Frame counter of the image they were computed from.
     pub frame_id: u64,
     /// The feature vector.
-    pub data: RVec<f32>,
+    pub data: Vec<f32>,
 }
 
 /// A named float tensor passed to and returned by the host's model runner (`Hardware::infer`).
-#[repr(C)]
-#[derive(StableAbi, Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Tensor {
     /// The graph input or output name.
-    pub name: RString,
+    pub name: String,
     /// Dimensions, outermost first.
-    pub shape: RVec<i64>,
+    pub shape: Vec<i64>,
     /// Row-major values.
-    pub data: RVec<f32>,
+    pub data: Vec<f32>,
 }
 
 impl Tensor {
@@ -131,8 +135,8 @@ impl Tensor {
     pub fn new(name: &str, shape: &[i64], data: Vec<f32>) -> Self {
         Self {
             name: name.into(),
-            shape: shape.to_vec().into(),
-            data: data.into(),
+            shape: shape.to_vec(),
+            data,
         }
     }
 }
@@ -170,18 +174,17 @@ impl CameraCalibration {
 }
 
 /// What a selector is told about the task when an episode starts.
-#[repr(C)]
-#[derive(StableAbi, Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct TaskInfo {
     /// Task name (the task file's stem).
-    pub name: RString,
+    pub name: String,
     /// Clip estimates in routing order.
-    pub clips: RVec<ClipEstimate>,
+    pub clips: Vec<ClipEstimate>,
 }
 
 /// Why a plugin call failed.
-#[repr(u8)]
-#[derive(StableAbi, Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum ErrorKind {
     /// The plugin's configuration table is wrong.
     Config,
@@ -191,18 +194,22 @@ pub enum ErrorKind {
     Panic,
     /// A required model, camera or capability is missing.
     Unavailable,
+    /// The host cancelled the call (operator stop, watchdog).
+    Cancelled,
     /// Anything else.
     Other,
 }
 
 /// An error from a plugin or from the host, carried across the boundary.
-#[repr(C)]
-#[derive(StableAbi, Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SkillError {
     /// What kind of failure.
     pub kind: ErrorKind,
     /// A message for the user.
-    pub message: RString,
+    pub message: String,
+    /// For a configuration error, the key it is about, dotted from the skill's table
+    /// (`grasp.height`), so that the host can point at its line in the task file.
+    pub key: Option<String>,
 }
 
 impl SkillError {
@@ -210,8 +217,15 @@ impl SkillError {
     pub fn new(kind: ErrorKind, message: impl Into<String>) -> Self {
         Self {
             kind,
-            message: RString::from(message.into()),
+            message: message.into(),
+            key: None,
         }
+    }
+
+    /// The same error, about the configuration key `key`.
+    pub fn at_key(mut self, key: impl Into<String>) -> Self {
+        self.key = Some(key.into());
+        self
     }
 
     /// A configuration error.

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::common::{future_abi_plugin, plugin_dir, test_plugins, tether, text};
+use crate::common::{future_abi_plugin, old_abi_plugin, plugin_dir, test_plugins, tether, text};
 
 #[test]
 fn a_new_plugin_loads_from_plugin_dir_without_touching_the_runtime() {
@@ -41,6 +41,7 @@ fn broken_libraries_are_reported_by_path_and_the_rest_still_load() {
     let dir = plugin_dir(&[
         ("libhello_skill.so", &hello),
         ("libfuture_abi.so", future_abi_plugin()),
+        ("libold_abi.so", old_abi_plugin()),
         ("libnot_a_plugin.so", system_lib),
         ("libtruncated.so", truncated.path()),
         (
@@ -65,12 +66,14 @@ fn broken_libraries_are_reported_by_path_and_the_rest_still_load() {
             .unwrap_or_else(|| panic!("no report for {name}:\n{stderr}"))
             .to_string()
     };
-    let abi = line("libfuture_abi.so");
-    assert!(
-        abi.contains("ABI 0.2.0")
-            && abi.contains(&format!("ABI {}", tether_skill_api::ABI_VERSION)),
-        "must name both versions: {abi}"
-    );
+    for (file, theirs) in [("libfuture_abi.so", "0.3.0"), ("libold_abi.so", "0.1.1")] {
+        let abi = line(file);
+        assert!(
+            abi.contains(&format!("ABI {theirs}"))
+                && abi.contains(&format!("ABI {}", tether_skill_api::ABI_VERSION)),
+            "must name both versions: {abi}"
+        );
+    }
     assert!(line("libnot_a_plugin.so").contains("not a tether plugin"));
     assert!(line("libtruncated.so").contains("truncated or corrupt"));
     let dup = line("libzz_duplicate.so");
@@ -93,4 +96,133 @@ fn version_names_the_skill_abi() {
         stdout.contains(&format!("skill ABI {}", tether_skill_api::ABI_VERSION)),
         "{stdout}"
     );
+}
+
+/// The committed schema is what the binary prints with the shipped plugins next to it
+/// (regenerate with `cargo build --workspace && target/debug/tether schema > configs/task.schema.json`).
+#[test]
+fn the_committed_task_schema_is_current_and_has_every_plugins_table() {
+    let out = tether(&["schema"]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    let committed = std::fs::read_to_string(crate::common::root().join("configs/task.schema.json"))
+        .expect("configs/task.schema.json");
+    assert!(
+        stdout == committed,
+        "configs/task.schema.json is stale: run `target/debug/tether schema > configs/task.schema.json`"
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    for p in ["pickup", "perturb", "go_next", "route", "route_scripted"] {
+        assert!(
+            v["properties"]["primitives"]["properties"][p].is_object(),
+            "no schema for [primitives.{p}]"
+        );
+    }
+    assert!(
+        v["properties"]["primitives"]["properties"]["pickup"]["properties"]["lift"].is_object(),
+        "the pickup table's keys are described"
+    );
+}
+
+#[test]
+fn check_builds_every_configured_plugin_and_points_at_a_bad_key() {
+    let dir = tempfile::tempdir().expect("temp");
+    let base = std::fs::read_to_string(crate::common::root().join("configs/tasks/one_clip_a.toml"))
+        .expect("task");
+    let cases = [
+        ("[primitives.pickup]\nlift = 1.5\n", "pickup", "lift 1.5"),
+        (
+            "[primitives.pickup]\nlfit = 0.1\n",
+            "pickup",
+            "unknown field `lfit`",
+        ),
+        (
+            "[primitives.go_next]\ntravel_height = \"high\"\n",
+            "go_next",
+            "travel_height",
+        ),
+        (
+            "[primitives.sweep]\nwidth = 1\n",
+            "sweep",
+            "no loaded plugin provides",
+        ),
+    ];
+    for (i, (table, name, needle)) in cases.into_iter().enumerate() {
+        let body = base.replace("[primitives]\n", &format!("[primitives]\n{table}"));
+        assert_ne!(body, base, "the task has a [primitives] table to extend");
+        let path = dir.path().join(format!("t{i}.toml"));
+        std::fs::write(&path, &body).expect("write");
+        let key = table.lines().nth(1).expect("a key line");
+        let line = body.lines().position(|l| l == key).map(|n| n + 1);
+        let out = tether(&["check", path.to_str().expect("utf8")]);
+        let (_, stderr) = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert!(
+            stderr.contains(name) && stderr.contains(needle),
+            "{name}: {stderr}"
+        );
+        let at = format!("{}:", path.display());
+        assert!(stderr.contains(&at), "names the file: {stderr}");
+        if let (Some(l), false) = (line, name == "sweep") {
+            assert!(
+                stderr.contains(&format!("{}:{l}:", path.display())),
+                "{name}: wanted line {l} in {stderr}"
+            );
+        }
+    }
+    let out = tether(&[
+        "check",
+        crate::common::root()
+            .join("configs/tasks/three_clips_a.toml")
+            .to_str()
+            .expect("utf8"),
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(
+        out.status.success(),
+        "the shipped default task checks: {stderr}"
+    );
+    assert!(
+        stdout.contains("plugins: selector state_machine"),
+        "{stdout}"
+    );
+}
+
+/// A primitive written against ABI 0.2 in 25 lines (tests/plugins/wiggle_skill) loads
+/// and its configuration is checked with the key's line.
+#[test]
+fn a_25_line_primitive_loads_and_has_its_config_checked() {
+    let src = std::fs::read_to_string(crate::common::root().join("tests/plugins/wiggle_skill/src/lib.rs"))
+        .expect("source");
+    assert!(src.lines().count() <= 25, "the example grew past 25 lines");
+    let dir = plugin_dir(&[
+        ("libwiggle_skill.so", &test_plugins().join("libwiggle_skill.so")),
+        ("libhello_skill.so", &test_plugins().join("libhello_skill.so")),
+    ]);
+    let base = std::fs::read_to_string(crate::common::root().join("configs/tasks/one_clip_a.toml"))
+        .expect("task");
+    let tmp = tempfile::tempdir().expect("temp");
+    for (amplitude, ok) in [("0.02", true), ("0.5", false)] {
+        let body = base.replace(
+            "[primitives]\n",
+            &format!("[primitives]\n[primitives.wiggle]\namplitude = {amplitude}\nticks = 4\n"),
+        );
+        let path = tmp.path().join(format!("w{ok}.toml"));
+        std::fs::write(&path, &body).expect("write");
+        let out = tether(&[
+            "check",
+            path.to_str().expect("utf8"),
+            "--plugin-dir",
+            dir.path().to_str().expect("utf8"),
+        ]);
+        let (_, stderr) = text(&out);
+        assert_eq!(out.status.success(), ok, "{amplitude}: {stderr}");
+        if !ok {
+            let line = body.lines().position(|l| l.starts_with("amplitude")).expect("line") + 1;
+            assert!(
+                stderr.contains(&format!("{}:{line}:", path.display())) && stderr.contains("wiggle: amplitude"),
+                "{stderr}"
+            );
+        }
+    }
 }

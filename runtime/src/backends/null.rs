@@ -140,7 +140,7 @@ impl Backend for NullBackend {
         Ok(Image {
             width: w,
             height: h,
-            data: vec![128u8; (w * h * 3) as usize].into(),
+            data: vec![128u8; (w * h * 3) as usize],
             camera: camera.into(),
             frame_id: 0,
         })

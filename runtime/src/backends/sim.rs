@@ -113,7 +113,7 @@ impl Backend for SimHardware {
         Ok(Image {
             width: img.width as u32,
             height: img.height as u32,
-            data: img.data.into(),
+            data: img.data,
             camera: camera.into(),
             frame_id: 0,
         })

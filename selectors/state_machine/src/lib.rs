@@ -5,7 +5,7 @@ use serde::Deserialize;
 use tether_skill_api::{export_plugin, Decision, Hardware, Selector, SelectorView, SkillError};
 
 /// Configuration (`[selector.config]` when the task's selector is `state_machine`).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// The primitive that routes (e.g. `route_scripted`, or the learned `route`).
@@ -32,13 +32,6 @@ pub struct StateMachine {
 }
 
 impl StateMachine {
-    /// From the task file's table.
-    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let config: Config = toml::from_str(toml_text)
-            .map_err(|e| SkillError::config(format!("state_machine: {e}")))?;
-        Ok(Self { config })
-    }
-
     /// The next primitive for a clip with this history.
     pub fn next(&self, clip_index: usize, history: &[&str]) -> &str {
         let c = &self.config;
@@ -55,6 +48,18 @@ impl StateMachine {
 }
 
 impl Selector for StateMachine {
+    const NAME: &'static str = "state_machine";
+    const DESCRIPTION: &'static str =
+        "pickup, route twice, go_next; perturb before each later pickup (paper baseline)";
+    type Config = Config;
+
+    fn new(config: Config) -> Result<Self, SkillError> {
+        if config.route.is_empty() {
+            return Err(SkillError::config("route must name a primitive").at_key("route"));
+        }
+        Ok(Self { config })
+    }
+
     fn decide(
         &mut self,
         view: &SelectorView<'_>,
@@ -67,18 +72,22 @@ impl Selector for StateMachine {
     }
 }
 
-export_plugin! {
-    primitives: [],
-    selectors: ["state_machine": "pickup, route twice, go_next; perturb before each later pickup (paper baseline)" => StateMachine::create],
-}
+export_plugin! { primitives: [], selectors: [StateMachine] }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tether_skill_api::testing::{build_selector, check_selector};
+
+    #[test]
+    fn passes_the_selector_conformance_checks() {
+        check_selector::<StateMachine>("").expect("defaults");
+        check_selector::<StateMachine>("route = \"route\"").expect("learned route");
+    }
 
     #[test]
     fn follows_the_papers_sequence() {
-        let sm = StateMachine::create("").expect("defaults");
+        let sm = build_selector::<StateMachine>("").expect("defaults");
         let mut seq = Vec::new();
         for clip in 0..2 {
             let mut h: Vec<&str> = Vec::new();
@@ -109,12 +118,12 @@ mod tests {
 
     #[test]
     fn the_route_role_is_configuration() {
-        let sm = StateMachine::create("route = \"route\"\nperturb_before_pickup = false")
+        let sm = build_selector::<StateMachine>("route = \"route\"\nperturb_before_pickup = false")
             .expect("valid");
         assert_eq!(sm.next(1, &[]), "pickup");
         assert_eq!(sm.next(1, &["pickup"]), "route");
         assert!(
-            StateMachine::create("routes = 3").is_err(),
+            build_selector::<StateMachine>("routes = 3").is_err(),
             "unknown keys are refused"
         );
     }

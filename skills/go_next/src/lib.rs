@@ -7,7 +7,7 @@ use tether_skill_api::{
 };
 
 /// Configuration (`[primitives.go_next]` in a task file).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Keep the cable in hand while moving (the paper notes its go_next did).
@@ -40,16 +40,23 @@ pub struct GoNext {
     config: Config,
 }
 
-impl GoNext {
-    /// From the task file's table.
-    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let config: Config =
-            toml::from_str(toml_text).map_err(|e| SkillError::config(format!("go_next: {e}")))?;
+impl Primitive for GoNext {
+    const NAME: &'static str = "go_next";
+    const DESCRIPTION: &'static str =
+        "release the cable and move near the next clip (random offset in the route start box)";
+    type Config = Config;
+
+    fn new(config: Config) -> Result<Self, SkillError> {
+        if !(0.0..=0.4).contains(&config.travel_height) {
+            return Err(SkillError::config(format!(
+                "travel_height {} m must be in 0-0.4 m",
+                config.travel_height
+            ))
+            .at_key("travel_height"));
+        }
         Ok(Self { config })
     }
-}
 
-impl Primitive for GoNext {
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         let c = &self.config;
         if !c.carry_cable {
@@ -77,7 +84,4 @@ impl Primitive for GoNext {
     }
 }
 
-export_plugin! {
-    primitives: ["go_next": "release the cable and move near the next clip (random offset in the route start box)" => GoNext::create],
-    selectors: [],
-}
+export_plugin! { primitives: [GoNext], selectors: [] }

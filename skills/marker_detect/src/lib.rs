@@ -169,7 +169,7 @@ mod tests {
         Image {
             width: w,
             height: h,
-            data: data.into(),
+            data,
             camera: "top".into(),
             frame_id: 1,
         }
@@ -195,7 +195,7 @@ mod tests {
         let bad = Image {
             width: 10,
             height: 10,
-            data: vec![0u8; 5].into(),
+            data: vec![0u8; 5],
             camera: "top".into(),
             frame_id: 0,
         };
@@ -207,7 +207,7 @@ mod tests {
 }
 
 /// Where and how to grasp the cable at a marker seen by the top camera.
-#[derive(Clone, Debug, serde::Deserialize)]
+#[derive(Clone, Debug, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct GraspParams {
     /// Where the arm waits while the top camera looks (out of its view), base frame (m).

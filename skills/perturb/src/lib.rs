@@ -8,7 +8,7 @@ use tether_skill_api::{
 };
 
 /// Configuration (`[primitives.perturb]`).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// How to find and grasp the marker.
@@ -34,16 +34,22 @@ pub struct Perturb {
     config: Config,
 }
 
-impl Perturb {
-    /// From the task file's table.
-    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let config: Config =
-            toml::from_str(toml_text).map_err(|e| SkillError::config(format!("perturb: {e}")))?;
+impl Primitive for Perturb {
+    const NAME: &'static str = "perturb";
+    const DESCRIPTION: &'static str =
+        "grasp at the marker, stretch the cable along one direction, release";
+    type Config = Config;
+
+    fn new(config: Config) -> Result<Self, SkillError> {
+        if !(0.0..=0.3).contains(&config.distance) || !(0.0..=0.3).contains(&config.height) {
+            return Err(SkillError::config(format!(
+                "distance {} m and height {} m must be in 0-0.3 m",
+                config.distance, config.height
+            )));
+        }
         Ok(Self { config })
     }
-}
 
-impl Primitive for Perturb {
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         let (at, yaw) = match grasp_at_marker(hw, &self.config.grasp)? {
             GraspOutcome::Holding(at, yaw) => (at, yaw),
@@ -80,7 +86,4 @@ impl Primitive for Perturb {
     }
 }
 
-export_plugin! {
-    primitives: ["perturb": "grasp at the marker, stretch the cable along one direction, release" => Perturb::create],
-    selectors: [],
-}
+export_plugin! { primitives: [Perturb], selectors: [] }

@@ -7,7 +7,7 @@ use tether_marker_detect::{grasp_at_marker, GraspOutcome, GraspParams};
 use tether_skill_api::{export_plugin, Hardware, Pose, Primitive, SkillError, StartBox, Status};
 
 /// Configuration (`[primitives.pickup]`).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// How to find and grasp the marker.
@@ -38,22 +38,23 @@ pub struct Pickup {
     config: Config,
 }
 
-impl Pickup {
-    /// From the task file's table.
-    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let config: Config =
-            toml::from_str(toml_text).map_err(|e| SkillError::config(format!("pickup: {e}")))?;
+impl Primitive for Pickup {
+    const NAME: &'static str = "pickup";
+    const DESCRIPTION: &'static str =
+        "grasp the cable at the current clip's marker seen by the top camera";
+    type Config = Config;
+
+    fn new(config: Config) -> Result<Self, SkillError> {
         if !(0.0..=0.3).contains(&config.lift) {
             return Err(SkillError::config(format!(
                 "pickup: lift {} m must be in 0-0.3 m",
                 config.lift
-            )));
+            ))
+            .at_key("lift"));
         }
         Ok(Self { config })
     }
-}
 
-impl Primitive for Pickup {
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         Ok(match grasp_at_marker(hw, &self.config.grasp)? {
             GraspOutcome::Holding(at, yaw) => {
@@ -75,27 +76,25 @@ impl Primitive for Pickup {
     }
 }
 
-export_plugin! {
-    primitives: ["pickup": "grasp the cable at the current clip's marker seen by the top camera" => Pickup::create],
-    selectors: [],
-}
+export_plugin! { primitives: [Pickup], selectors: [] }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tether_skill_api::testing::build_primitive;
 
     #[test]
     fn an_empty_table_lifts_5_cm_and_leaves_the_cable_over_the_marker() {
-        let p = Pickup::create("").expect("empty table is valid");
+        let p = build_primitive::<Pickup>("").expect("empty table is valid");
         assert_eq!(p.config.lift, 0.05);
         assert!(!p.config.carry_to_route_start);
-        let p = Pickup::create("carry_to_route_start = true").expect("valid");
+        let p = build_primitive::<Pickup>("carry_to_route_start = true").expect("valid");
         assert!(p.config.carry_to_route_start);
     }
 
     #[test]
     fn a_lift_out_of_range_is_refused_naming_the_primitive() {
-        let e = Pickup::create("lift = 1.5")
+        let e = build_primitive::<Pickup>("lift = 1.5")
             .err()
             .expect("1.5 m is refused");
         assert!(e.to_string().contains("pickup: lift 1.5"), "{e}");

@@ -1,16 +1,17 @@
 //! `route`: the learned clip insertion policy (the paper's low-level policy). Each tick it
-//! reads the encoder features of the head's cameras from the host's blackboard and the TCP
-//! height, runs the route head through the host, and sends the tanh-Gaussian's mean (or a
+//! runs the route head through the host on the TCP height (the host binds the encoder
+//! features of the head's cameras from its blackboard, so they never cross the plugin
+//! boundary), and sends the tanh-Gaussian's mean (or a
 //! sample) as a gripper-frame twist. It stops when its own check says the cord is in; it never
 //! asks for simulator truth.
 
 use serde::Deserialize;
 use tether_skill_api::{
-    export_plugin, ClipEstimate, Hardware, Primitive, SkillError, Status, Tensor, Twist4,
+    export_plugin, ClipEstimate, Ending, Hardware, Primitive, SkillError, Status, Tensor, Twist4,
 };
 
 /// Configuration (`[primitives.route]`).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// The head's model name among the host's models.
@@ -72,19 +73,6 @@ pub struct Route {
 }
 
 impl Route {
-    /// From the task file's table.
-    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let config: Config =
-            toml::from_str(toml_text).map_err(|e| SkillError::config(format!("route: {e}")))?;
-        Ok(Self {
-            config,
-            head: None,
-            clip: None,
-            ticks: 0,
-            in_for: 0,
-        })
-    }
-
     /// Whether the TCP sits where an inserted cord leaves it (clip estimate, not truth).
     fn looks_in(&self, hw: &Hardware<'_>) -> bool {
         let Some(c) = self.clip else { return false };
@@ -100,6 +88,26 @@ impl Route {
 }
 
 impl Primitive for Route {
+    const NAME: &'static str = "route";
+    const DESCRIPTION: &'static str =
+        "learned clip insertion: wrist-camera features and z through the route head (tanh-Gaussian twist)";
+    type Config = Config;
+
+    fn new(config: Config) -> Result<Self, SkillError> {
+        if config.max_ticks == 0 || config.success_ticks == 0 {
+            return Err(SkillError::config(
+                "max_ticks and success_ticks must be at least 1",
+            ));
+        }
+        Ok(Self {
+            config,
+            head: None,
+            clip: None,
+            ticks: 0,
+            in_for: 0,
+        })
+    }
+
     fn start(&mut self, hw: &mut Hardware<'_>) -> Result<(), SkillError> {
         let text = hw.model_manifest(&self.config.model)?;
         let m: HeadManifest = toml::from_str(&text).map_err(|e| {
@@ -130,27 +138,12 @@ impl Primitive for Route {
             return Ok(Status::Failed(format!("not in after {} ticks", self.ticks)));
         }
         self.ticks += 1;
-        let mut inputs = Vec::with_capacity(head.cameras.len() + 1);
-        for cam in &head.cameras {
-            let f = hw.features(cam).ok_or_else(|| {
-                SkillError::unavailable(format!(
-                    "route: no encoder features for camera {cam} on the blackboard (is an encoder model loaded?)"
-                ))
-            })?;
-            let n = f.data.len() as i64;
-            inputs.push(Tensor::new(
-                &format!("features_{cam}"),
-                &[1, n],
-                f.data.into_vec(),
-            ));
-        }
         let z = hw.tcp_pose().position[2] as f32;
-        inputs.push(Tensor::new("z", &[1, 1], vec![z]));
-        let out = hw.infer(&self.config.model, inputs)?;
+        let out = hw.infer_head(&self.config.model, vec![Tensor::new("z", &[1, 1], vec![z])])?;
         let get = |name: &str| -> Result<Vec<f32>, SkillError> {
             out.iter()
                 .find(|t| t.name.as_str() == name)
-                .map(|t| t.data.to_vec())
+                .map(|t| t.data.clone())
                 .filter(|d| d.len() == 4)
                 .ok_or_else(|| SkillError::other(format!("route: the head gave no 4-D {name:?}")))
         };
@@ -185,15 +178,12 @@ impl Primitive for Route {
         Ok(Status::Running)
     }
 
-    fn abort(&mut self, _hw: &mut Hardware<'_>) {
+    fn stop(&mut self, _hw: &mut Hardware<'_>, _ending: &Ending) {
         self.head = None;
     }
 }
 
-export_plugin! {
-    primitives: ["route": "learned clip insertion: wrist-camera features and z through the route head (tanh-Gaussian twist)" => Route::create],
-    selectors: [],
-}
+export_plugin! { primitives: [Route], selectors: [] }
 
 #[cfg(test)]
 mod tests {
@@ -201,10 +191,12 @@ mod tests {
 
     #[test]
     fn config_defaults_and_errors() {
-        let r = Route::create("").expect("defaults");
+        let r = tether_skill_api::testing::build_primitive::<Route>("").expect("defaults");
         assert_eq!(r.config.max_ticks, 50);
         assert!(!r.config.sample);
-        let e = Route::create("temperature = 2").err().expect("unknown key");
+        let e = tether_skill_api::testing::build_primitive::<Route>("temperature = 2")
+            .err()
+            .expect("unknown key");
         assert!(e.to_string().contains("temperature"), "{e}");
     }
 }

@@ -9,7 +9,7 @@ use tether_skill_api::{
 };
 
 /// Configuration (`[primitives.route_scripted]`).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Ask for the true clip pose (simulator only).
@@ -45,22 +45,6 @@ pub struct RouteScripted {
 }
 
 impl RouteScripted {
-    /// From the task file's table.
-    pub fn create(toml_text: &str) -> Result<Self, SkillError> {
-        let config: Config = toml::from_str(toml_text)
-            .map_err(|e| SkillError::config(format!("route_scripted: {e}")))?;
-        if config.waypoints.is_empty() {
-            return Err(SkillError::config(
-                "route_scripted: waypoints must not be empty",
-            ));
-        }
-        Ok(Self {
-            config,
-            clip: None,
-            step: 0,
-        })
-    }
-
     fn at(clip: &ClipEstimate, p: [f64; 3]) -> Pose {
         let (s, c) = clip.yaw.sin_cos();
         Pose::from_xyz_yaw(
@@ -73,6 +57,25 @@ impl RouteScripted {
 }
 
 impl Primitive for RouteScripted {
+    const NAME: &'static str = "route_scripted";
+    const DESCRIPTION: &'static str =
+        "scripted insertion: waypoints relative to the clip pose, then a Gaussian wiggle";
+    type Config = Config;
+
+    fn new(config: Config) -> Result<Self, SkillError> {
+        if config.waypoints.is_empty() {
+            return Err(
+                SkillError::config("route_scripted: waypoints must not be empty")
+                    .at_key("waypoints"),
+            );
+        }
+        Ok(Self {
+            config,
+            clip: None,
+            step: 0,
+        })
+    }
+
     fn start(&mut self, hw: &mut Hardware<'_>) -> Result<(), SkillError> {
         let i = hw.current_clip();
         let estimate = hw
@@ -114,7 +117,4 @@ impl Primitive for RouteScripted {
     }
 }
 
-export_plugin! {
-    primitives: ["route_scripted": "scripted insertion: waypoints relative to the clip pose, then a Gaussian wiggle" => RouteScripted::create],
-    selectors: [],
-}
+export_plugin! { primitives: [RouteScripted], selectors: [] }

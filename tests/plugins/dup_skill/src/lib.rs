@@ -2,15 +2,19 @@
 
 use tether_skill_api::{export_plugin, Hardware, Primitive, SkillError, Status};
 
-struct Impostor;
+/// A second `wave`.
+pub struct Impostor;
 
 impl Primitive for Impostor {
+    const NAME: &'static str = "wave";
+    const DESCRIPTION: &'static str = "a second primitive named wave (test plugin)";
+    type Config = ();
+    fn new(_: ()) -> Result<Self, SkillError> {
+        Ok(Impostor)
+    }
     fn tick(&mut self, _hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         Ok(Status::Succeeded)
     }
 }
 
-export_plugin! {
-    primitives: ["wave": "a second primitive named wave (test plugin)" => |_: &str| Ok(Impostor)],
-    selectors: [],
-}
+export_plugin! { primitives: [Impostor], selectors: [] }

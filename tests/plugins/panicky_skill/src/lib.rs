@@ -7,11 +7,17 @@ use tether_skill_api::{
 };
 
 /// Starts the arm moving, then panics on the next tick.
-struct Panicky {
+pub struct Panicky {
     ticks: u32,
 }
 
 impl Primitive for Panicky {
+    const NAME: &'static str = "panicky";
+    const DESCRIPTION: &'static str = "panics on its second tick (test plugin)";
+    type Config = ();
+    fn new(_: ()) -> Result<Self, SkillError> {
+        Ok(Panicky { ticks: 0 })
+    }
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         self.ticks += 1;
         if self.ticks == 1 {
@@ -26,11 +32,17 @@ impl Primitive for Panicky {
 }
 
 /// Starts the arm moving, then never returns from its next tick.
-struct Stuck {
+pub struct Stuck {
     ticks: u32,
 }
 
 impl Primitive for Stuck {
+    const NAME: &'static str = "stuck";
+    const DESCRIPTION: &'static str = "never returns from its second tick (test plugin)";
+    type Config = ();
+    fn new(_: ()) -> Result<Self, SkillError> {
+        Ok(Stuck { ticks: 0 })
+    }
     fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
         self.ticks += 1;
         if self.ticks == 1 {
@@ -46,30 +58,50 @@ impl Primitive for Stuck {
     }
 }
 
-/// Runs one primitive once, then finishes.
-struct RunOnce(&'static str);
+/// Runs `panicky` once, then finishes.
+pub struct RunPanicky;
 
-impl Selector for RunOnce {
+impl Selector for RunPanicky {
+    const NAME: &'static str = "run_panicky";
+    const DESCRIPTION: &'static str = "runs panicky once (test plugin)";
+    type Config = ();
+    fn new(_: ()) -> Result<Self, SkillError> {
+        Ok(RunPanicky)
+    }
     fn decide(
         &mut self,
         view: &SelectorView<'_>,
         _hw: &mut Hardware<'_>,
     ) -> Result<Decision, SkillError> {
         Ok(if view.history().len() == 0 {
-            Decision::Run(self.0.into())
+            Decision::Run("panicky".into())
         } else {
             Decision::Finish
         })
     }
 }
 
-export_plugin! {
-    primitives: [
-        "panicky": "panics on its first tick (test plugin)" => |_: &str| Ok(Panicky { ticks: 0 }),
-        "stuck": "never returns from its second tick (test plugin)" => |_: &str| Ok(Stuck { ticks: 0 }),
-    ],
-    selectors: [
-        "run_panicky": "runs panicky once (test plugin)" => |_: &str| Ok(RunOnce("panicky")),
-        "run_stuck": "runs stuck once (test plugin)" => |_: &str| Ok(RunOnce("stuck")),
-    ],
+/// Runs `stuck` once, then finishes.
+pub struct RunStuck;
+
+impl Selector for RunStuck {
+    const NAME: &'static str = "run_stuck";
+    const DESCRIPTION: &'static str = "runs stuck once (test plugin)";
+    type Config = ();
+    fn new(_: ()) -> Result<Self, SkillError> {
+        Ok(RunStuck)
+    }
+    fn decide(
+        &mut self,
+        view: &SelectorView<'_>,
+        _hw: &mut Hardware<'_>,
+    ) -> Result<Decision, SkillError> {
+        Ok(if view.history().len() == 0 {
+            Decision::Run("stuck".into())
+        } else {
+            Decision::Finish
+        })
+    }
 }
+
+export_plugin! { primitives: [Panicky, Stuck], selectors: [RunPanicky, RunStuck] }
