@@ -35,6 +35,12 @@ pub enum Problem {
         /// The library skipped.
         second: PathBuf,
     },
+    /// A shared library in a plugin directory whose name plugins do not have.
+    #[error("{}: a shared library not named {}NAME{}; skipped (rename it to load it as a plugin)", path.display(), std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX)]
+    Misnamed {
+        /// The file.
+        path: PathBuf,
+    },
     /// A plugin directory could not be read.
     #[error("cannot read plugin directory {}: {reason}", dir.display())]
     Directory {
@@ -107,10 +113,11 @@ impl Registry {
                 return;
             }
         };
-        let mut files: Vec<PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| is_library_file(p))
-            .collect();
+        let all: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        for p in all.iter().filter(|p| misnamed_library(p)) {
+            self.problems.push(Problem::Misnamed { path: p.clone() });
+        }
+        let mut files: Vec<PathBuf> = all.into_iter().filter(|p| is_library_file(p)).collect();
         files.sort();
         for f in files {
             self.load_file(&f);
@@ -168,7 +175,7 @@ fn insert<E>(
             first: existing.library.clone(),
             second: library.to_path_buf(),
         };
-        tracing::warn!(error = %p, "skill skipped");
+        // Reported once, by whoever lists the problems.
         problems.push(p);
     } else {
         map.insert(
@@ -179,6 +186,17 @@ fn insert<E>(
             },
         );
     }
+}
+
+/// Whether `path` looks like a shared library but is not named as plugins are (`x.so`,
+/// `libx.so.1`), so that it is reported instead of skipped in silence.
+pub fn misnamed_library(path: &Path) -> bool {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return false;
+    };
+    let suffix = std::env::consts::DLL_SUFFIX;
+    let shared = name.ends_with(suffix) || name.contains(&format!("{suffix}."));
+    shared && !is_library_file(path) && path.is_file()
 }
 
 /// Whether `path` is named like a shared library of this platform (`lib*.so` on Linux).

@@ -252,7 +252,14 @@ mod boundary {
     //! plugin author writes against, and no plugin crate depending on abi_stable.
 
     const ABI_TYPES: [&str; 8] = [
-        "RVec", "RString", "RStr", "RSlice", "ROption", "RResult", "RBox", "abi_stable",
+        "RVec",
+        "RString",
+        "RStr",
+        "RSlice",
+        "ROption",
+        "RResult",
+        "RBox",
+        "abi_stable",
     ];
 
     fn offenders(line: &str) -> Vec<&'static str> {

@@ -48,6 +48,7 @@ fn broken_libraries_are_reported_by_path_and_the_rest_still_load() {
             "libzz_duplicate.so",
             &test_plugins().join("libdup_skill.so"),
         ),
+        ("wiggle.so", &test_plugins().join("libwiggle_skill.so")),
     ]);
     let out = tether(&[
         "plugins",
@@ -76,6 +77,12 @@ fn broken_libraries_are_reported_by_path_and_the_rest_still_load() {
     }
     assert!(line("libnot_a_plugin.so").contains("not a tether plugin"));
     assert!(line("libtruncated.so").contains("truncated or corrupt"));
+    assert!(line("wiggle.so").contains("not named libNAME.so"));
+    assert_eq!(
+        stderr.matches("libzz_duplicate.so").count(),
+        1,
+        "a duplicate is reported once: {stderr}"
+    );
     let dup = line("libzz_duplicate.so");
     assert!(
         dup.contains("\"wave\"") && dup.contains("libhello_skill.so"),
@@ -192,12 +199,20 @@ fn check_builds_every_configured_plugin_and_points_at_a_bad_key() {
 /// and its configuration is checked with the key's line.
 #[test]
 fn a_25_line_primitive_loads_and_has_its_config_checked() {
-    let src = std::fs::read_to_string(crate::common::root().join("tests/plugins/wiggle_skill/src/lib.rs"))
-        .expect("source");
+    let src = std::fs::read_to_string(
+        crate::common::root().join("tests/plugins/wiggle_skill/src/lib.rs"),
+    )
+    .expect("source");
     assert!(src.lines().count() <= 25, "the example grew past 25 lines");
     let dir = plugin_dir(&[
-        ("libwiggle_skill.so", &test_plugins().join("libwiggle_skill.so")),
-        ("libhello_skill.so", &test_plugins().join("libhello_skill.so")),
+        (
+            "libwiggle_skill.so",
+            &test_plugins().join("libwiggle_skill.so"),
+        ),
+        (
+            "libhello_skill.so",
+            &test_plugins().join("libhello_skill.so"),
+        ),
     ]);
     let base = std::fs::read_to_string(crate::common::root().join("configs/tasks/one_clip_a.toml"))
         .expect("task");
@@ -218,9 +233,14 @@ fn a_25_line_primitive_loads_and_has_its_config_checked() {
         let (_, stderr) = text(&out);
         assert_eq!(out.status.success(), ok, "{amplitude}: {stderr}");
         if !ok {
-            let line = body.lines().position(|l| l.starts_with("amplitude")).expect("line") + 1;
+            let line = body
+                .lines()
+                .position(|l| l.starts_with("amplitude"))
+                .expect("line")
+                + 1;
             assert!(
-                stderr.contains(&format!("{}:{line}:", path.display())) && stderr.contains("wiggle: amplitude"),
+                stderr.contains(&format!("{}:{line}:", path.display()))
+                    && stderr.contains("wiggle: amplitude"),
                 "{stderr}"
             );
         }
