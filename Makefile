@@ -12,11 +12,12 @@ demo: deps
 	./target/release/tether eval configs/tasks/three_clips_a.toml --selectors state_machine --trials 10 --seed 0 --out out/demo
 
 # Every test: the workspace's (unit, integration, doc; the end-to-end tests run the real
-# `tether` binary, which loads the plugins built next to it, so build them first) and the
-# training package's (tiny data, seconds).
+# `tether` binary, which loads the plugins built next to it, so build them first), the test
+# plugins' own unit tests (skill_api::testing), and the training package's (tiny data, seconds).
 test: deps
 	cargo build --workspace
 	cargo test --workspace
+	cargo test --manifest-path tests/plugins/Cargo.toml --target-dir target/test-plugins
 	cd training && python3 -m pytest -q tests
 
 bench:

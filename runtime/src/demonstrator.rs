@@ -115,10 +115,9 @@ const PRESS_SPEED: f64 = 0.03;
 const TRIES: usize = 3;
 
 /// Where the press lands along the slot, past the clip (m): close enough that the cord runs
-/// steeply down into the slot, clear of the jaws' end (12 mm) with the fingers. Measured with
-/// `examples/demo_probe` (laid cords, 40 starts each, one try with a 3 cm draw and the aim not
-/// moved by the cord): 4.5 cm 27/40 easy, 7/40 hard; 3.1 cm 32/40, 25/40; 2.8 cm 34/40, 32/40;
-/// 2 cm stalls on the jaws. As shipped (3 tries, aiming, 3.5 cm draw): 40/40 and 36/40.
+/// steeply down into the slot, clear of the jaws' end (12 mm) with the fingers. Chosen with
+/// `examples/demo_probe` (docs/experiments.md): closer got the cord in more often on the first
+/// try, down to where the fingers meet the jaws.
 const PRESS_X: f64 = 0.028;
 
 /// How much closer each retry presses (m).

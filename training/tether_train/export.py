@@ -4,33 +4,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import tomli_w
 import torch
 from torch import nn
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as TOML")
-
-
 def write_manifest(path: Path, model: dict, inputs: list, outputs: list, tables: dict) -> None:
     """Writes a manifest: [model], [[inputs]], [[outputs]] and extra tables ([image], [head])."""
-    lines = ["# Written by tether_train; read by the tether host (inference/src/manifest.rs).", "[model]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in model.items()]
-    for section, specs in (("inputs", inputs), ("outputs", outputs)):
-        for name, shape in specs:
-            lines += ["", f"[[{section}]]", f"name = {_toml_value(name)}", f"shape = {_toml_value(shape)}"]
-    for table, kv in tables.items():
-        lines += ["", f"[{table}]"] + [f"{k} = {_toml_value(v)}" for k, v in kv.items()]
+    doc = {
+        "model": model,
+        "inputs": [{"name": n, "shape": list(s)} for n, s in inputs],
+        "outputs": [{"name": n, "shape": list(s)} for n, s in outputs],
+        **tables,
+    }
+    header = "# Written by tether_train; read by the tether host (inference/src/manifest.rs).\n"
     tmp = path.with_suffix(".toml.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
+    tmp.write_text(header + tomli_w.dumps(doc))
     tmp.replace(path)
 
 

@@ -16,10 +16,8 @@ pub struct Config {
     pub lift: f64,
     /// Then carry it to a start drawn from the route start box of the current clip (where the
     /// learned route's demonstrations start), instead of leaving it over the marker. Set it when
-    /// the learned `route` follows: it never saw the cord shapes left over a marker (state
-    /// machine, one_clip_a/b, 10 trials: 10/10 and 8/10 with the carry, 0/10 without). Off by
-    /// default: it costs `route_scripted` (one_clip_c/d: 6/10 and 6/10 with, 10/10 and 8/10
-    /// without).
+    /// the learned `route` follows: it never saw the cord shapes left over a marker. Off by
+    /// default because it costs `route_scripted` (docs/experiments.md has both measurements).
     pub carry_to_route_start: bool,
 }
 

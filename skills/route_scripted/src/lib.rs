@@ -24,10 +24,9 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        // Above the slot 4.5 cm past the clip, down to it, then drawn 3 cm along the slot.
-        // Measured on the shipped layouts (10 trials each): 28/40 one clip, 16/40 two, 9/40
-        // three. Holding 3 cm from the clip routes far more (37, 35, 15 of 40); pressing 6 cm
-        // past it without the draw, far less (14, 4, 0 of 40).
+        // Above the slot 4.5 cm past the clip, down to it, then drawn 3 cm along the slot: the
+        // paper's description of its scripted baseline, not the best scripted strategy
+        // (docs/experiments.md compares three).
         Self {
             use_true_pose: true,
             waypoints: vec![[0.045, 0.0, 0.03], [0.045, 0.0, 0.003], [0.075, 0.0, 0.003]],
