@@ -85,6 +85,8 @@ pub struct Setup<'a> {
     pub perception: Option<&'a Perception>,
     /// The backend by name; each task's `[backend]` when `None`.
     pub backend: Option<&'a str>,
+    /// The task's failure classifier.
+    pub classify: Option<crate::scheduler::Classifier>,
 }
 
 /// Runs one episode of `task` with `selector` from `seed`.
@@ -111,7 +113,10 @@ pub fn run_trial(
         &config,
         seed,
         &mut ctx,
-        &crate::scheduler::Hooks::default(),
+        &crate::scheduler::Hooks {
+            classify: setup.classify,
+            ..Default::default()
+        },
     )?)
 }
 

@@ -1,16 +1,15 @@
 //! # tether-runtime
 //!
 //! The tether host: loads primitives and selectors from plugin libraries, runs episodes on a
-//! hardware backend (the simulator by default), and evaluates selectors.
+//! hardware backend (the simulator by default), and evaluates selectors. Generic: what a task
+//! means (its demonstrators, protocols, failure classes) lives in task crates such as
+//! `tether-cable`, which plug in through `scheduler::Hooks`.
 
 pub mod backend;
 pub mod backends;
-pub mod bench;
 pub mod blackboard;
-pub mod collect;
 pub mod conformance;
 pub mod context;
-pub mod demonstrator;
 pub mod eval;
 pub mod outcome;
 pub mod perception;
@@ -18,8 +17,6 @@ pub mod record;
 pub mod registry;
 pub mod safety;
 pub mod scheduler;
-pub mod single_clip;
 pub mod task;
 pub mod validate;
-pub mod verdict;
 pub mod watchdog;

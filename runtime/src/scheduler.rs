@@ -4,7 +4,8 @@
 //! control period on the backend's clock, and every plugin call runs under the watchdog.
 //!
 //! The scheduler names no primitive: which primitives advance the stage is the task's
-//! `[stages] advance_on`, and what a failure means for the task is `verdict.rs`'s.
+//! `[stages] advance_on`, and what a failure means for the task is its classifier's
+//! (`Hooks::classify`; the cable-routing one is `tether_cable::verdict::classify`).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -22,13 +23,32 @@ use crate::registry::Registry;
 use crate::task::Task;
 use crate::watchdog::{lock, CallError, Shared, Worker};
 
-/// Optional companions of an episode: the recorder's channel and the operator's.
+/// Says what a finished episode with some stage not achieved means for its task: given the
+/// per-stage verdict at the end, the runs, and per stage whether it was achieved when the
+/// episode moved on from it, the class, a detail, and the stage it names.
+pub type Classifier =
+    fn(&[bool], &[PrimitiveRun], &[Option<bool>]) -> (FailureClass, String, usize);
+
+/// The task-agnostic classification: the first stage not achieved.
+pub fn not_achieved(
+    routed: &[bool],
+    _: &[PrimitiveRun],
+    _: &[Option<bool>],
+) -> (FailureClass, String, usize) {
+    let first = routed.iter().position(|r| !r).unwrap_or(0);
+    (FailureClass::NotRouted, format!("routed {routed:?}"), first)
+}
+
+/// Optional companions of an episode: the recorder's channel, the operator's, and the task's
+/// failure classifier.
 #[derive(Default)]
 pub struct Hooks<'a> {
     /// Events go to the recorder here.
     pub record: Option<Sender<Event>>,
     /// Each decision is put to this operator, who may accept, override or stop it.
     pub operator: Option<&'a OperatorLink>,
+    /// What a failed episode means for the task (`not_achieved` when `None`).
+    pub classify: Option<Classifier>,
 }
 
 /// Most primitives remembered per clip (the paper's history length).
@@ -554,7 +574,8 @@ pub fn run_episode(
             None,
         ),
         End::Finished => {
-            let (class, detail, at) = crate::verdict::classify(&routed, &runs, &at_advance);
+            let classify = hooks.classify.unwrap_or(not_achieved);
+            let (class, detail, at) = classify(&routed, &runs, &at_advance);
             (Some(class), Some(detail), None, Some(at))
         }
     };

@@ -1,7 +1,7 @@
 //! What a failed cable-routing episode means: the failure classifier of the paper's work
 //! cell (it names the cell's primitives, which the generic scheduler never does).
 
-use crate::outcome::{FailureClass, PrimitiveRun};
+use tether_runtime::outcome::{FailureClass, PrimitiveRun};
 
 /// The primitive that grasps the cord; a clip on which it never succeeded was lost at pickup.
 pub const PICKUP: &str = "pickup";
@@ -43,7 +43,7 @@ pub fn classify(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::outcome::Outcome;
+    use tether_runtime::outcome::Outcome;
 
     fn run(name: &str, clip: usize, ok: bool) -> PrimitiveRun {
         PrimitiveRun {

@@ -160,7 +160,7 @@ enum CollectWhat {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Share of recovery demonstrations (the paper: about 600 of 1400).
-        #[arg(long, default_value_t = tether_runtime::collect::RECOVERY_FRACTION)]
+        #[arg(long, default_value_t = tether_cable::collect::RECOVERY_FRACTION)]
         recovery_fraction: f64,
         /// Lay the cord exactly as the nominal shape every time instead of anew each
         /// demonstration.
@@ -327,11 +327,11 @@ fn progress(total: u64, what: &str) -> indicatif::ProgressBar {
     bar
 }
 
-fn cord_mode(fixed: bool) -> tether_runtime::single_clip::CordMode {
+fn cord_mode(fixed: bool) -> tether_cable::single_clip::CordMode {
     if fixed {
-        tether_runtime::single_clip::CordMode::Fixed
+        tether_cable::single_clip::CordMode::Fixed
     } else {
-        tether_runtime::single_clip::CordMode::Laid
+        tether_cable::single_clip::CordMode::Laid
     }
 }
 
@@ -340,7 +340,7 @@ fn collect(
     out: &Path,
     seed: u64,
     recovery_fraction: f64,
-    cord: tether_runtime::single_clip::CordMode,
+    cord: tether_cable::single_clip::CordMode,
 ) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -348,20 +348,14 @@ fn collect(
         "--recovery-fraction {recovery_fraction}: must be between 0 and 1"
     );
     let bar = progress(episodes as u64, "demonstrations");
-    let report = tether_runtime::collect::collect_route(
-        out,
-        episodes,
-        seed,
-        recovery_fraction,
-        cord,
-        |r| {
+    let report =
+        tether_cable::collect::collect_route(out, episodes, seed, recovery_fraction, cord, |r| {
             bar.set_position(r.episodes as u64);
             bar.set_message(format!(
                 "kept: insertion {}/{}, recovery {}/{}",
                 r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
             ));
-        },
-    )?;
+        })?;
     bar.finish_and_clear();
     println!(
         "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out)",
@@ -381,10 +375,10 @@ fn single_clip(
     primitives: &[String],
     models: Option<&Path>,
     config: Option<&Path>,
-    (trials, seed, cord): (u32, u64, tether_runtime::single_clip::CordMode),
+    (trials, seed, cord): (u32, u64, tether_cable::single_clip::CordMode),
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
-    use tether_runtime::single_clip::{clip_positions, evaluate, summarise, table};
+    use tether_cable::single_clip::{clip_positions, evaluate, summarise, table};
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
@@ -440,7 +434,7 @@ fn single_clip(
         serde_json::to_string_pretty(&serde_json::json!({
             "seed": seed,
             "trials_per_position_and_shape": trials,
-            "ticks": tether_runtime::single_clip::TICKS,
+            "ticks": tether_cable::single_clip::TICKS,
             "cord": cord,
             "models": dir,
             "positions": positions.iter().map(|c| [c.x, c.y, c.yaw.to_degrees()]).collect::<Vec<_>>(),
@@ -453,7 +447,7 @@ fn single_clip(
 }
 
 fn bench(models: &Path, iters: u32, threads: usize) -> anyhow::Result<ExitCode> {
-    let report = tether_runtime::bench::route_tick(models, iters, threads)?;
+    let report = tether_cable::bench::route_tick(models, iters, threads)?;
     print!("{report}");
     Ok(ExitCode::SUCCESS)
 }
@@ -506,6 +500,7 @@ fn eval(
             tether_runtime::eval::Setup {
                 perception: perception.as_ref(),
                 backend,
+                classify: Some(tether_cable::verdict::classify),
             },
             |r| {
                 bar.set_message(format!("{} {}", r.task, r.selector));
@@ -627,6 +622,7 @@ fn run(
     let hooks = Hooks {
         record: recorder.as_ref().map(|r| r.sender()),
         operator: op.as_ref().map(|(link, _)| link),
+        classify: Some(tether_cable::verdict::classify),
     };
     let result = run_episode(&registry, &task, &name, &config, seed, &mut ctx, &hooks)?;
     drop(hooks);

@@ -9,9 +9,9 @@ use tether_inference::{batch_frames, Frame, InferenceError, NamedTensor};
 use tether_sim::{ClipSpec, CordShape, Scene};
 use tether_skill_api::host::HostHardware;
 
-use crate::perception::{frame_views, Perception};
-use crate::safety::{check_twist, gripper_to_base};
 use crate::single_clip::{start_backend, task_for};
+use tether_runtime::perception::{frame_views, Perception};
+use tether_runtime::safety::{check_twist, gripper_to_base};
 
 fn median_ms(mut f: impl FnMut(), iters: u32) -> f64 {
     for _ in 0..3 {
@@ -62,7 +62,7 @@ pub fn route_tick(
     dir: &Path,
     iters: u32,
     threads: usize,
-) -> Result<String, crate::eval::EvalError> {
+) -> Result<String, tether_runtime::eval::EvalError> {
     let perception = Perception::load(dir, threads)?;
     let store = perception.store().clone();
     let enc = store

@@ -11,13 +11,13 @@ use tether_sim::{ClipSpec, CordLay, CordShape, Pose4, Scene, Sim, Vec3};
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
-use crate::backends::SimHardware;
-use crate::context::HostContext;
-use crate::eval::EvalError;
-use crate::perception::Perception;
-use crate::registry::Registry;
-use crate::scheduler::{deadline_of, run_primitive, Calls};
-use crate::task::{ClipEntry, Colour, Task, TaskFile};
+use tether_runtime::backends::SimHardware;
+use tether_runtime::context::HostContext;
+use tether_runtime::eval::EvalError;
+use tether_runtime::perception::Perception;
+use tether_runtime::registry::Registry;
+use tether_runtime::scheduler::{deadline_of, run_primitive, Calls};
+use tether_runtime::task::{ClipEntry, Colour, Task, TaskFile};
 
 /// Ticks a route primitive gets per trial (the paper's 50 timesteps).
 pub const TICKS: u32 = 50;

@@ -7,8 +7,8 @@ use tether_sim::Vec3;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{Image, Twist4};
 
-use crate::backends::SimHardware;
-use crate::context::HostContext;
+use tether_runtime::backends::SimHardware;
+use tether_runtime::context::HostContext;
 
 /// The simulation behind `ctx`: the demonstrator sees the truth, as the paper's operator sees
 /// the scene.

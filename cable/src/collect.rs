@@ -25,7 +25,7 @@ pub enum CollectError {
     Dataset(#[from] tether_dataset::DatasetError),
     /// A scene could not be set up.
     #[error(transparent)]
-    Setup(#[from] crate::eval::EvalError),
+    Setup(#[from] tether_runtime::eval::EvalError),
     /// The demonstrator keeps failing.
     #[error("only {written} of {wanted} demonstrations succeeded in {attempts} attempts; the demonstrator or the scene is broken")]
     TooManyFailures {
@@ -138,7 +138,7 @@ pub fn collect_route(
             if cord == CordMode::Fixed { " --fixed-cord" } else { "" }
         ),
         "cord": cord,
-        "demonstrator": "runtime/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
+        "demonstrator": "cable/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
     });
     let mut writer = DatasetWriter::create(
         out,

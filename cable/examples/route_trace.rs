@@ -1,16 +1,16 @@
 //! Not a test: one single-clip trial of a route primitive, printing the TCP in the clip frame
 //! and the commanded twist every tick, for debugging a policy.
-//! `cargo run --release -p tether-runtime --example route_trace -- MODELS [route|route_scripted] [easy|hard] [seed]`
+//! `cargo run --release -p tether-cable --example route_trace -- MODELS [route|route_scripted] [easy|hard] [seed]`
 
 use std::path::PathBuf;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use tether_cable::demonstrator::cord_offset_at_clip;
+use tether_cable::single_clip::{clip_positions, eval_start, start_backend, task_for, CordMode};
 use tether_runtime::backends::sim::sim_of;
-use tether_runtime::demonstrator::cord_offset_at_clip;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
-use tether_runtime::single_clip::{clip_positions, eval_start, start_backend, task_for, CordMode};
 use tether_sim::{CordShape, Scene};
 use tether_skill_api::Status;
 

@@ -1,10 +1,10 @@
 //! Not a test: success of the simulated demonstrator by kind and cord shape, for tuning.
-//! `cargo run --release -p tether-runtime --example demo_probe -- 40 [centre]`
+//! `cargo run --release -p tether-cable --example demo_probe -- 40 [centre]`
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tether_runtime::demonstrator::{demonstrate, DemoKind};
-use tether_runtime::single_clip::{start_backend, task_for};
+use tether_cable::demonstrator::{demonstrate, DemoKind};
+use tether_cable::single_clip::{start_backend, task_for};
 use tether_sim::{CordShape, Scene};
 
 fn main() {
@@ -18,7 +18,7 @@ fn main() {
                 let mut rng = ChaCha8Rng::seed_from_u64(1000 + i);
                 let clip = Scene::sample_single_clip_pose(&mut rng);
                 // Laid anew, as `tether collect route` lays it.
-                let lay = tether_runtime::single_clip::CordMode::Laid.lay(&mut rng);
+                let lay = tether_cable::single_clip::CordMode::Laid.lay(&mut rng);
                 let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
                 let mut start = if centre {
                     scene.route_start_centre(0)
@@ -45,7 +45,7 @@ fn main() {
                             .position,
                     );
                     println!("  fail {shape:?} {i}: cord offset {:?} behind {} tcp ({:.3},{:.3},{:.3}) steps {}",
-                        tether_runtime::demonstrator::cord_offset_at_clip(&b), t.behind[0], tcp.x, tcp.y, tcp.z, d.steps.len());
+                        tether_cable::demonstrator::cord_offset_at_clip(&b), t.behind[0], tcp.x, tcp.y, tcp.z, d.steps.len());
                 }
                 ok += d.success as u32;
                 steps += d.steps.len();

@@ -1,0 +1,12 @@
+//! # tether-cable
+//!
+//! The cable-routing work cell of the paper, on top of the generic host: the simulated
+//! teleoperator and `tether collect route`, the single-clip protocol of Table II, the route-tick
+//! benchmark scenes, and the failure classifier that says what a failed routing episode means.
+//! Nothing in `tether-runtime` depends on this crate.
+
+pub mod bench;
+pub mod collect;
+pub mod demonstrator;
+pub mod single_clip;
+pub mod verdict;
