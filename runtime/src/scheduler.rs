@@ -858,10 +858,40 @@ mod tests {
         }
     }
 
+    /// Moves to a target outside the workspace box and passes the refusal on with `?`, as
+    /// the scripted primitives do.
+    struct MovesOutside;
+
+    impl Primitive for MovesOutside {
+        const NAME: &'static str = "outside";
+        const DESCRIPTION: &'static str = "moves to a target outside the box";
+        type Config = ();
+        fn new(_: ()) -> Result<Self, SkillError> {
+            Ok(MovesOutside)
+        }
+        fn tick(&mut self, hw: &mut Hardware<'_>) -> Result<Status, SkillError> {
+            hw.move_to(Pose::from_xyz_yaw(0.0, 0.0, 2.0, 0.0))?;
+            Ok(Status::Succeeded)
+        }
+    }
+
     fn task() -> Task {
         let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../configs/tasks/one_clip_a.toml");
         Task::load(&p).expect("shipped task")
+    }
+
+    #[test]
+    fn a_refused_move_fails_the_primitive_not_the_episode() {
+        let mut ctx = HostContext::new(Box::new(NullBackend::default()), &task(), 0);
+        let mut calls = Calls::start(Duration::from_secs(1)).expect("worker");
+        let prim = Arc::new(Mutex::new(PrimitiveHandle::in_process(MovesOutside)));
+        let (_, outcome) = run_primitive(&prim, "outside", 10, &mut ctx, &mut calls, None);
+        assert!(
+            matches!(&outcome, Outcome::Refused { reason } if reason.contains("outside the workspace")),
+            "{outcome:?}"
+        );
+        assert!(!outcome.ends_episode());
     }
 
     #[test]
