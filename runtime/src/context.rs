@@ -190,8 +190,9 @@ impl HostContext {
         r
     }
 
-    /// The pose after a check of the TCP against the workspace box; outside it, the arm is
-    /// stopped and the event recorded as a refusal.
+    /// Checks that the TCP is inside the workspace box (with a braking tolerance); outside
+    /// it, the arm is stopped and the event recorded as a refusal. The scheduler calls it
+    /// after every tick.
     pub fn check_inside(&mut self) -> Result<(), SkillError> {
         let p = self.backend.tcp_pose().position;
         let ws = &self.workspace;
@@ -260,13 +261,7 @@ impl HostHardware for HostContext {
     }
 
     fn move_to(&mut self, pose: Pose) -> Result<(), SkillError> {
-        if let Err(r) = check_target(pose.position, &self.workspace) {
-            return Err(self.refuse(r.to_string()));
-        }
-        if !pose.yaw().is_finite() {
-            return Err(self.refuse(format!("non-finite orientation {:?}", pose.orientation)));
-        }
-        self.backend.start_move(pose)?;
+        self.start_move(pose)?;
         if self.backend.wait_motion(MOVE_TIMEOUT) {
             Ok(())
         } else {
