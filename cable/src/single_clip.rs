@@ -78,13 +78,11 @@ pub fn start_backend(
     perception: Option<&Perception>,
 ) -> Result<HostContext, EvalError> {
     let sim = Sim::new(scene, seed)?;
-    let markers = task
-        .file
-        .clips
-        .iter()
-        .map(|c| c.marker.rgb().unwrap_or([255; 3]))
-        .collect();
-    let mut backend = HostContext::new(Box::new(SimHardware::new(sim, markers)), task, seed);
+    let mut backend = HostContext::new(
+        Box::new(SimHardware::new(sim, task.marker_colours())),
+        task,
+        seed,
+    );
     if let Some(p) = perception {
         backend = backend.with_perception(p.clone());
     }

@@ -377,6 +377,15 @@ impl Task {
         })
     }
 
+    /// The marker colour of each clip, in routing order (validated, so every name is known).
+    pub fn marker_colours(&self) -> Vec<[u8; 3]> {
+        self.file
+            .clips
+            .iter()
+            .map(|c| c.marker.rgb().unwrap_or([255; 3]))
+            .collect()
+    }
+
     /// `file:line:column: message` for a problem with the value at `keys` (dotted table keys
     /// with `[i]` indices, e.g. `primitives.pickup` then `grasp.height`), or `file: message`
     /// when the value is not written in the file.

@@ -82,15 +82,17 @@ impl Checker {
     }
 
     fn num(&mut self, key: &str, v: f64, range: RangeInclusive<f64>, unit: &str) {
-        self.name(key, |c| {
-            if !v.is_finite() || !range.contains(&v) {
-                c.fail(format!(
-                    "{v} is outside {}..={} {unit}",
-                    range.start(),
-                    range.end()
-                ));
-            }
-        })
+        self.name(key, |c| c.in_range(v, range, unit))
+    }
+
+    fn in_range(&mut self, v: f64, range: RangeInclusive<f64>, unit: &str) {
+        if !v.is_finite() || !range.contains(&v) {
+            self.fail(format!(
+                "{v} is outside {}..={} {unit}",
+                range.start(),
+                range.end()
+            ));
+        }
     }
 
     fn positive(&mut self, key: &str, v: f64, max: f64, unit: &str) {
@@ -122,15 +124,7 @@ impl Checker {
     }
 
     fn num_at(&mut self, i: usize, v: f64, range: RangeInclusive<f64>, unit: &str) {
-        self.at(Key::Index(i), |c| {
-            if !v.is_finite() || !range.contains(&v) {
-                c.fail(format!(
-                    "{v} is outside {}..={} {unit}",
-                    range.start(),
-                    range.end()
-                ));
-            }
-        })
+        self.at(Key::Index(i), |c| c.in_range(v, range, unit))
     }
 }
 

@@ -35,13 +35,7 @@ pub fn open(name: &str, task: &Task, seed: u64) -> Result<Box<dyn Backend>, Back
     match name {
         "sim" => {
             let sim = tether_sim::Sim::new(task.scene(seed)?, seed)?;
-            let markers = task
-                .file
-                .clips
-                .iter()
-                .map(|c| c.marker.rgb().unwrap_or([255; 3]))
-                .collect();
-            Ok(Box::new(SimHardware::new(sim, markers)))
+            Ok(Box::new(SimHardware::new(sim, task.marker_colours())))
         }
         "null" => Ok(Box::new(NullBackend::default())),
         other => Err(BackendError::Unknown {
