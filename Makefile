@@ -22,6 +22,6 @@ test: deps
 
 bench:
 	cargo bench -p tether-sim --bench sim
-	cargo bench -p tether-runtime --bench scheduler
+	cargo bench -p tether-cable --bench scheduler
 	cargo build --release --workspace
 	./target/release/tether bench --models models/route

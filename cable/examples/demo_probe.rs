@@ -21,25 +21,25 @@ fn main() {
                 let lay = tether_cable::single_clip::CordMode::Laid.lay(&mut rng);
                 let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
                 let mut start = if centre {
-                    scene.route_start_centre(0)
+                    tether_cable::single_clip::route_start_centre(&scene, 0)
                 } else {
-                    scene.sample_route_start(0, &mut rng)
+                    tether_cable::single_clip::sample_route_start(&scene, 0, &mut rng)
                 };
                 if !centre {
                     start.yaw += rng.gen_range(-0.2..0.2);
                 }
-                let task = task_for(&clip, toml::Table::new());
+                let task = task_for(&clip, toml::Table::new()).expect("single-clip task");
                 let Ok(mut b) = start_backend(scene, &task, i, start, None) else {
                     continue;
                 };
                 let d = demonstrate(&mut b, kind, &mut rng);
                 if args.iter().any(|a| a == "why") && !d.success {
-                    let t = tether_runtime::backends::sim::sim_of(&b)
+                    let t = tether_cable::sim_backend::sim_of(&b)
                         .expect("simulator")
                         .truth();
                     let c = t.clips[0];
                     let tcp = c.to_local(
-                        &tether_runtime::backends::sim::sim_of(&b)
+                        &tether_cable::sim_backend::sim_of(&b)
                             .expect("simulator")
                             .tcp_pose()
                             .position,

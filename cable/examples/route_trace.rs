@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tether_cable::demonstrator::cord_offset_at_clip;
+use tether_cable::sim_backend::sim_of;
 use tether_cable::single_clip::{clip_positions, eval_start, start_backend, task_for, CordMode};
-use tether_runtime::backends::sim::sim_of;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_sim::{CordShape, Scene};
@@ -34,7 +34,7 @@ fn main() {
     let lay = CordMode::Laid.lay(&mut rng);
     let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
     let start = eval_start(&scene, &mut rng);
-    let task = task_for(&clip, toml::Table::new());
+    let task = task_for(&clip, toml::Table::new()).expect("single-clip task");
     let mut b = start_backend(scene, &task, seed, start, Some(&perception)).expect("start");
     let mut p = registry.primitives[&name].entry.create("").expect("create");
     b.refresh_perception().expect("perception");

@@ -62,7 +62,7 @@ pub fn route_tick(
     dir: &Path,
     iters: u32,
     threads: usize,
-) -> Result<String, tether_runtime::eval::EvalError> {
+) -> Result<String, crate::single_clip::ProtocolError> {
     let perception = Perception::load(dir, threads)?;
     let store = perception.store().clone();
     let enc = store
@@ -88,8 +88,8 @@ pub fn route_tick(
         yaw: 0.3,
     };
     let scene = Scene::single_clip(clip.clone(), CordShape::Easy);
-    let start = scene.route_start_centre(0);
-    let task = task_for(&clip, toml::Table::new());
+    let start = crate::single_clip::route_start_centre(&scene, 0);
+    let task = task_for(&clip, toml::Table::new())?;
     let mut backend = start_backend(scene, &task, 1, start, Some(&perception))?;
     let frames: Vec<_> = cams
         .iter()

@@ -25,7 +25,7 @@ pub enum CollectError {
     Dataset(#[from] tether_dataset::DatasetError),
     /// A scene could not be set up.
     #[error(transparent)]
-    Setup(#[from] tether_runtime::eval::EvalError),
+    Setup(#[from] crate::single_clip::ProtocolError),
     /// The demonstrator keeps failing.
     #[error("only {written} of {wanted} demonstrations succeeded in {attempts} attempts; the demonstrator or the scene is broken")]
     TooManyFailures {
@@ -175,9 +175,10 @@ pub fn collect_route(
         let clip = Scene::sample_single_clip_pose(&mut rng);
         let lay = cord.lay(&mut rng);
         let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
-        let mut start = scene.sample_route_start(0, &mut rng);
+        let mut start = crate::single_clip::sample_route_start(&scene, 0, &mut rng);
         start.yaw += rng.gen_range(-0.2..0.2);
-        let task = task_for(&clip, toml::Table::new());
+        let task =
+            task_for(&clip, toml::Table::new()).map_err(crate::single_clip::ProtocolError::from)?;
         let _span = tracing::info_span!("demonstration", attempt, kind = kind.name()).entered();
         let mut backend = match start_backend(scene, &task, trial_seed, start, None) {
             Ok(b) => b,

@@ -7,7 +7,7 @@ use tether_sim::Vec3;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{Image, Twist4};
 
-use tether_runtime::backends::SimHardware;
+use crate::sim_backend::SimHardware;
 use tether_runtime::context::HostContext;
 
 /// The simulation behind `ctx`: the demonstrator sees the truth, as the paper's operator sees
@@ -378,8 +378,8 @@ mod tests {
             CordShape::Hard
         };
         let scene = Scene::single_clip_laid(clip.clone(), shape, &CordLay::sample(&mut rng));
-        let start = scene.sample_route_start(0, &mut rng);
-        let task = task_for(&clip, toml::Table::new());
+        let start = crate::single_clip::sample_route_start(&scene, 0, &mut rng);
+        let task = task_for(&clip, toml::Table::new()).expect("task");
         let backend = start_backend(scene, &task, seed, start, None).expect("scene");
         (backend, rng)
     }

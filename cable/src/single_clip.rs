@@ -2,22 +2,48 @@
 //! the cord grasped and shaped easy or hard, the gripper placed about 5 cm beyond the clip,
 //! then one route primitive for at most 50 ticks, judged by the simulator.
 
-use std::path::PathBuf;
+use std::path::Path;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tether_sim::{ClipSpec, CordLay, CordShape, Pose4, Scene, Sim, Vec3};
 use tether_skill_api::host::HostHardware;
-use tether_skill_api::Pose;
+use tether_skill_api::{Pose, StartBox};
 
-use tether_runtime::backends::SimHardware;
 use tether_runtime::context::HostContext;
-use tether_runtime::eval::EvalError;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{deadline_of, run_primitive, Calls};
-use tether_runtime::task::{ClipEntry, Colour, Task, TaskFile};
+use tether_runtime::task::{Task, TaskError, TaskFile};
+
+use crate::cell::{CellTables, ClipEntry, Colour, CordEntry};
+use crate::sim_backend::SimHardware;
+
+/// Why a protocol run (single-clip trials, demonstrations, bench scenes) could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum ProtocolError {
+    /// The simulator refused the scene.
+    #[error(transparent)]
+    Sim(#[from] tether_sim::SimError),
+    /// The task around the scene is not valid.
+    #[error(transparent)]
+    Task(#[from] TaskError),
+    /// Models could not be loaded.
+    #[error(transparent)]
+    Models(#[from] tether_inference::InferenceError),
+    /// The gripper could not be brought to the start pose.
+    #[error("could not reach the start pose: {0}")]
+    Start(String),
+    /// A primitive could not be set up.
+    #[error("primitive {name}: {reason}")]
+    Primitive {
+        /// The primitive.
+        name: String,
+        /// Why, and what to do.
+        reason: String,
+    },
+}
 
 /// Ticks a route primitive gets per trial (the paper's 50 timesteps).
 pub const TICKS: u32 = 50;
@@ -43,29 +69,36 @@ impl CordMode {
     }
 }
 
-/// A task file around one clip of a single-clip scene (for limits, workspace, estimation).
-pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Task {
-    let mut file: TaskFile = toml::from_str(
-        "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\n[selector]\nname = \"state_machine\"\n",
-    )
-    .expect("built-in task text parses");
+/// A task file around one clip of a single-clip scene (for limits, workspace, estimation),
+/// with `primitives`' configuration tables.
+pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Result<Task, TaskError> {
+    let mut file = TaskFile::with_selector("state_machine");
     file.description = "single clip (paper Table II protocol)".into();
-    file.clips = vec![ClipEntry {
-        x: clip.x,
-        y: clip.y,
-        yaw_deg: clip.yaw.to_degrees(),
-        marker: Colour::Named("red".into()),
-    }];
+    let cell = CellTables {
+        clips: vec![ClipEntry {
+            x: clip.x,
+            y: clip.y,
+            yaw_deg: clip.yaw.to_degrees(),
+            marker: Colour::Named("red".into()),
+        }],
+        cord: CordEntry::default(),
+        cameras: None,
+    };
+    let path = Path::new("<single-clip protocol>");
+    let invalid = |e: toml::ser::Error| TaskError::Invalid {
+        path: path.to_path_buf(),
+        at: None,
+        message: e.to_string(),
+    };
+    file.cell = toml::Table::try_from(&cell).map_err(invalid)?;
     file.primitives = primitives
         .into_iter()
         .filter_map(|(k, v)| v.as_table().map(|t| (k, t.clone())))
         .collect();
-    Task {
-        name: "single_clip".into(),
-        path: PathBuf::from("<single-clip protocol>"),
-        file,
-        text: String::new(),
-    }
+    let text = toml::to_string(&file).map_err(invalid)?;
+    let mut task = crate::cell::parse(path, &text)?;
+    task.name = "single_clip".into();
+    Ok(task)
 }
 
 /// A host context over a settled simulator of `scene` with the gripper moved to `start`,
@@ -76,7 +109,7 @@ pub fn start_backend(
     seed: u64,
     start: Pose4,
     perception: Option<&Perception>,
-) -> Result<HostContext, EvalError> {
+) -> Result<HostContext, ProtocolError> {
     let sim = Sim::new(scene, seed)?;
     let mut backend = HostContext::new(
         Box::new(SimHardware::new(sim, task.marker_colours())),
@@ -92,22 +125,48 @@ pub fn start_backend(
         start.position.z,
         start.yaw,
     );
-    backend.move_to(pose).map_err(|e| EvalError::Write {
-        path: PathBuf::from("<single-clip start>"),
-        reason: format!("could not reach the start pose: {e}"),
-    })?;
+    backend
+        .move_to(pose)
+        .map_err(|e| ProtocolError::Start(e.to_string()))?;
     Ok(backend)
 }
 
-/// The evaluation start: about 5 cm beyond the clip and 10 cm above it, within +-1 cm.
+/// The pose `offset` (m, table axes) from the centre of clip `i`'s route start box
+/// ([`StartBox`]: 5 cm beyond the clip along its slot, 10 cm above the table), fingers along
+/// the slot.
+pub fn route_start_at(scene: &Scene, i: usize, offset: [f64; 3]) -> Pose4 {
+    let c = &scene.clips[i];
+    let p = StartBox::default().point(c.x, c.y, c.yaw, offset);
+    Pose4 {
+        position: Vec3::new(p[0], p[1], p[2]),
+        yaw: c.yaw,
+    }
+}
+
+/// The centre of clip `i`'s route start box.
+pub fn route_start_centre(scene: &Scene, i: usize) -> Pose4 {
+    route_start_at(scene, i, [0.0; 3])
+}
+
+/// A start drawn uniformly from clip `i`'s route start box (where demonstrations start).
+pub fn sample_route_start(scene: &Scene, i: usize, rng: &mut impl Rng) -> Pose4 {
+    let h = StartBox::default().half_size();
+    let offset = [
+        rng.gen_range(-h[0]..h[0]),
+        rng.gen_range(-h[1]..h[1]),
+        rng.gen_range(-h[2]..h[2]),
+    ];
+    route_start_at(scene, i, offset)
+}
+
+/// The evaluation start: the route start box's centre within +-1 cm (+-5 mm in height).
 pub fn eval_start(scene: &Scene, rng: &mut impl Rng) -> Pose4 {
-    let mut p = scene.route_start_centre(0);
-    p.position += Vec3::new(
+    let offset = [
         rng.gen_range(-0.01..0.01),
         rng.gen_range(-0.01..0.01),
         rng.gen_range(-0.005..0.005),
-    );
-    p
+    ];
+    route_start_at(scene, 0, offset)
 }
 
 /// One trial's outcome.
@@ -165,17 +224,15 @@ pub fn evaluate(
     seed: u64,
     cord: CordMode,
     mut on_trial: impl FnMut(&SingleClipTrial),
-) -> Result<Vec<SingleClipTrial>, EvalError> {
+) -> Result<Vec<SingleClipTrial>, ProtocolError> {
     let mut out = Vec::new();
     for name in primitives {
         let entry = registry
             .primitives
             .get(name)
-            .ok_or_else(|| EvalError::Write {
-                path: PathBuf::from(name),
-                reason: format!(
-                    "no loaded plugin provides the primitive {name:?}; `tether plugins` lists them"
-                ),
+            .ok_or_else(|| ProtocolError::Primitive {
+                name: name.clone(),
+                reason: "no loaded plugin provides it; `tether plugins` lists them".into(),
             })?;
         for (pi, clip) in positions.iter().enumerate() {
             for shape in [CordShape::Easy, CordShape::Hard] {
@@ -187,21 +244,24 @@ pub fn evaluate(
                     let lay = cord.lay(&mut rng);
                     let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
                     let start = eval_start(&scene, &mut rng);
-                    let task = task_for(clip, config.clone());
+                    let task = task_for(clip, config.clone())?;
                     let mut backend = start_backend(scene, &task, trial_seed, start, perception)?;
                     let cfg = config
                         .get(name)
                         .and_then(|v| v.as_table())
                         .map(|t| t.to_string())
                         .unwrap_or_default();
-                    let prim = entry.entry.create(&cfg).map_err(|e| EvalError::Write {
-                        path: PathBuf::from(name),
-                        reason: format!("primitive {name} refused its configuration: {e}"),
-                    })?;
+                    let prim = entry
+                        .entry
+                        .create(&cfg)
+                        .map_err(|e| ProtocolError::Primitive {
+                            name: name.clone(),
+                            reason: format!("refused its configuration: {e}"),
+                        })?;
                     let prim = std::sync::Arc::new(std::sync::Mutex::new(prim));
                     let mut calls =
-                        Calls::start(deadline_of(&task)).map_err(|e| EvalError::Write {
-                            path: PathBuf::from(name),
+                        Calls::start(deadline_of(&task)).map_err(|e| ProtocolError::Primitive {
+                            name: name.clone(),
                             reason: format!("cannot start the plugin thread: {e}"),
                         })?;
                     let _span = tracing::info_span!("single_clip", primitive = %name, position = pi, ?shape, trial = k).entered();

@@ -223,7 +223,10 @@ fn main() -> ExitCode {
         Command::Render { task, seed, out } => render(task, *seed, out),
         Command::Schema => {
             let registry = Registry::discover(&cli.plugin_dir);
-            print!("{}", tether_runtime::task::schema_json_with(&registry));
+            print!(
+                "{}",
+                tether_runtime::task::schema_json(&registry, &tether_cable::cell::CABLE_ROUTING)
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {
@@ -466,7 +469,7 @@ fn eval(
     use tether_runtime::eval::{evaluate, summarise, table, write_records};
     let tasks = paths
         .iter()
-        .map(|p| Task::load(p))
+        .map(|p| tether_cable::cell::load(p))
         .collect::<Result<Vec<_>, _>>()?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
@@ -517,10 +520,10 @@ fn eval(
 }
 
 fn render(path: &std::path::Path, seed: u64, out: &std::path::Path) -> anyhow::Result<ExitCode> {
-    let task = Task::load(path)?;
+    let task = tether_cable::cell::load(path)?;
     let mut ctx = tether_runtime::backends::context(&task, seed, Some("sim"))?;
     let sim = ctx
-        .backend_as_mut::<tether_runtime::backends::SimHardware>()
+        .backend_as_mut::<tether_cable::sim_backend::SimHardware>()
         .ok_or_else(|| anyhow::anyhow!("rendering needs the simulator backend"))?
         .sim_mut();
     std::fs::create_dir_all(out)?;
@@ -539,16 +542,13 @@ fn sample(clips: usize, seed: u64, ood: bool) -> anyhow::Result<ExitCode> {
     );
     // Editors that read taplo's directive validate the file against the committed schema.
     println!("#:schema ../task.schema.json");
-    print!(
-        "{}",
-        toml::to_string(&tether_runtime::task::sample_task(clips, seed, ood))?
-    );
+    print!("{}", tether_cable::cell::sample_task(clips, seed, ood)?);
     Ok(ExitCode::SUCCESS)
 }
 
 fn check(dirs: &[PathBuf], path: &std::path::Path) -> anyhow::Result<ExitCode> {
-    let task = Task::load(path)?;
-    task.scene(0)?;
+    let task = tether_cable::cell::load(path)?;
+    tether_cable::cell::scene(&task, 0)?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
@@ -566,13 +566,14 @@ fn check(dirs: &[PathBuf], path: &std::path::Path) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(2));
     }
     let f = &task.file;
+    let cell = tether_cable::cell::tables(&task)?;
     println!(
         "{}: {} clip(s), selector {}",
         path.display(),
-        f.clips.len(),
+        cell.clips.len(),
         f.selector.name
     );
-    for (i, c) in f.clips.iter().enumerate() {
+    for (i, c) in cell.clips.iter().enumerate() {
         println!(
             "  clip {i}: ({:.3}, {:.3}) m, yaw {:.1} deg, marker {:?}",
             c.x, c.y, c.yaw_deg, c.marker
@@ -599,7 +600,7 @@ fn run(
     models: Option<&Path>,
     backend: Option<&str>,
 ) -> anyhow::Result<ExitCode> {
-    let task = Task::load(path)?;
+    let task = tether_cable::cell::load(path)?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");

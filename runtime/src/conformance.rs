@@ -192,25 +192,12 @@ macro_rules! backend_conformance {
 
 #[cfg(test)]
 mod tests {
-    use std::path::Path;
-
     use crate::backend::Backend;
-    use crate::backends::{open, NullBackend};
-    use crate::task::Task;
-
-    fn task() -> Task {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks/one_clip_a.toml");
-        Task::load(&p).expect("shipped task")
-    }
-
-    fn sim() -> Box<dyn Backend> {
-        open("sim", &task(), 3).expect("sim backend")
-    }
+    use crate::backends::NullBackend;
 
     fn null() -> Box<dyn Backend> {
         Box::new(NullBackend::default())
     }
 
-    crate::backend_conformance!(simulator, sim, task());
-    crate::backend_conformance!(null_backend, null, task());
+    crate::backend_conformance!(null_backend, null, crate::testing::point_task(1, "none"));
 }

@@ -61,13 +61,16 @@ impl HostContext {
         let yaw = Normal::new(0.0, est.yaw_sigma_deg.max(0.0).to_radians())
             .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
         let estimates = task
-            .file
-            .clips
+            .targets
             .iter()
-            .map(|c| ClipEstimate {
-                position: [c.x + pos.sample(&mut rng), c.y + pos.sample(&mut rng), 0.0],
-                yaw: c.yaw_deg.to_radians() + yaw.sample(&mut rng),
-                marker: c.marker.rgb().unwrap_or([255, 255, 255]),
+            .map(|t| ClipEstimate {
+                position: [
+                    t.position[0] + pos.sample(&mut rng),
+                    t.position[1] + pos.sample(&mut rng),
+                    t.position[2],
+                ],
+                yaw: t.yaw + yaw.sample(&mut rng),
+                marker: t.marker,
             })
             .collect();
         Self {

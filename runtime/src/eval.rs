@@ -59,9 +59,6 @@ pub enum EvalError {
     /// A task's scene could not be built.
     #[error(transparent)]
     Task(#[from] crate::task::TaskError),
-    /// The simulator refused the scene.
-    #[error(transparent)]
-    Sim(#[from] tether_sim::SimError),
     /// The backend could not be opened.
     #[error(transparent)]
     Backend(#[from] BackendError),

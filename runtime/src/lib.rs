@@ -1,9 +1,9 @@
 //! # tether-runtime
 //!
 //! The tether host: loads primitives and selectors from plugin libraries, runs episodes on a
-//! hardware backend (the simulator by default), and evaluates selectors. Generic: what a task
-//! means (its demonstrators, protocols, failure classes) lives in task crates such as
-//! `tether-cable`, which plug in through `scheduler::Hooks`.
+//! hardware backend, and evaluates selectors. Generic: what a work cell means (its task-file
+//! tables, its simulator backend, demonstrators, protocols, failure classes) lives in cell
+//! crates such as `tether-cable`, which plug in through `task::WorkCell` and `scheduler::Hooks`.
 
 pub mod backend;
 pub mod backends;
@@ -18,5 +18,6 @@ pub mod registry;
 pub mod safety;
 pub mod scheduler;
 pub mod task;
+pub mod testing;
 pub mod validate;
 pub mod watchdog;

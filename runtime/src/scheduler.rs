@@ -207,7 +207,7 @@ pub fn check_plugins(
             problems.push(e.to_string());
         }
     }
-    for (i, name) in task.file.stages.advance_on.iter().enumerate() {
+    for (i, name) in task.advance_on().iter().enumerate() {
         if !registry.primitives.contains_key(name) {
             problems.push(task.error_at(
                 &[&format!("stages.advance_on[{i}]")],
@@ -326,7 +326,7 @@ pub fn run_episode(
     };
 
     let budgets = task.file.budgets.clone();
-    let advance_on = task.file.stages.advance_on.clone();
+    let advance_on = task.advance_on();
     let start_time = ctx.now();
     let mut runs: Vec<PrimitiveRun> = Vec::new();
     let mut history: Vec<String> = Vec::new();
@@ -876,9 +876,7 @@ mod tests {
     }
 
     fn task() -> Task {
-        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../configs/tasks/one_clip_a.toml");
-        Task::load(&p).expect("shipped task")
+        crate::testing::point_task(1, "none")
     }
 
     #[test]

@@ -1,50 +1,15 @@
-//! Task files: one TOML file per clip layout (`configs/tasks/*.toml`), mapped onto a simulator
-//! scene and the scheduler's limits.
+//! Task files (`configs/tasks/*.toml`): the host's tables (safety limits, budgets, watchdog,
+//! stages, backend, selector, models, primitive tables) and the work cell's, which a
+//! [`WorkCell`] reads (the clips, cord and cameras of cable routing are `tether-cable`'s).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use tether_skill_api::ClipEstimate;
 
-/// A marker colour: a name (`red`, `green`, `blue`, `yellow`) or `[r, g, b]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(untagged)]
-pub enum Colour {
-    /// One of the default marker colours by name.
-    Named(String),
-    /// An RGB triple.
-    Rgb([u8; 3]),
-}
-
-impl Colour {
-    /// The RGB value, or `None` for an unknown name.
-    pub fn rgb(&self) -> Option<[u8; 3]> {
-        match self {
-            Colour::Rgb(c) => Some(*c),
-            Colour::Named(n) => match n.as_str() {
-                "red" => Some(tether_sim::scene::MARKER_COLOURS[0]),
-                "green" => Some(tether_sim::scene::MARKER_COLOURS[1]),
-                "blue" => Some(tether_sim::scene::MARKER_COLOURS[2]),
-                "yellow" => Some(tether_sim::scene::MARKER_COLOURS[3]),
-                _ => None,
-            },
-        }
-    }
-}
-
-/// A clip in a task file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ClipEntry {
-    /// Slot centre x (m).
-    pub x: f64,
-    /// Slot centre y (m).
-    pub y: f64,
-    /// Slot yaw (degrees).
-    pub yaw_deg: f64,
-    /// Marker colour of this clip.
-    pub marker: Colour,
-}
+use crate::backend::Backend;
+use crate::validate::{Key, Problem};
 
 /// The workspace box the TCP must stay in (m, base frame).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -150,35 +115,23 @@ impl Default for Watchdog {
 }
 
 /// How the episode moves through its stages (clips).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Stages {
     /// Primitives whose run advances to the next stage (and clears the history); after the
-    /// last stage the episode ends.
-    pub advance_on: Vec<String>,
-}
-
-impl Default for Stages {
-    fn default() -> Self {
-        // The cable-routing cell's primitive that moves to the next clip.
-        Self {
-            advance_on: vec!["go_next".into()],
-        }
-    }
+    /// last stage the episode ends. Default: the work cell's (`go_next` for cable routing).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub advance_on: Option<Vec<String>>,
 }
 
 /// Which hardware backend runs the task.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BackendEntry {
-    /// Backend name (`sim`, `null`); `--backend` overrides it.
-    pub name: String,
-}
-
-impl Default for BackendEntry {
-    fn default() -> Self {
-        Self { name: "sim".into() }
-    }
+    /// Backend name (`null`, or one of the work cell's: `sim` for cable routing); default the
+    /// cell's first; `--backend` overrides it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
 }
 
 /// Which selector runs, with its configuration.
@@ -193,30 +146,12 @@ pub struct SelectorEntry {
     pub config: toml::Table,
 }
 
-/// The cord, where a task changes the defaults.
-#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct CordEntry {
-    /// Fixed end on the table (m); default 22 cm left of the first clip.
-    pub anchor: Option<[f64; 2]>,
-    /// Physical parameters.
-    pub params: Option<tether_sim::CordParams>,
-}
-
-/// A task file.
+/// A task file: the host's tables, and the work cell's as they are written.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields)]
 pub struct TaskFile {
     /// One line about the layout.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "String::is_empty")]
     pub description: String,
-    /// Clips in routing order.
-    pub clips: Vec<ClipEntry>,
-    /// The cord.
-    #[serde(default)]
-    pub cord: CordEntry,
-    /// Cameras; the default rig when absent.
-    pub cameras: Option<tether_sim::CameraRig>,
     /// The TCP's box.
     #[serde(default)]
     pub workspace: Workspace,
@@ -248,6 +183,33 @@ pub struct TaskFile {
     #[serde(default)]
     #[schemars(with = "BTreeMap<String, BTreeMap<String, serde_json::Value>>")]
     pub primitives: BTreeMap<String, toml::Table>,
+    /// The work cell's own tables (clips, cord, cameras for cable routing), read by the cell.
+    #[serde(flatten)]
+    #[schemars(skip)]
+    pub cell: toml::Table,
+}
+
+impl TaskFile {
+    /// A task file with the host's defaults, running `selector`, and no cell tables yet.
+    pub fn with_selector(selector: &str) -> Self {
+        Self {
+            description: String::new(),
+            workspace: Workspace::default(),
+            limits: Limits::default(),
+            budgets: Budgets::default(),
+            estimation: Estimation::default(),
+            watchdog: Watchdog::default(),
+            stages: Stages::default(),
+            backend: BackendEntry::default(),
+            selector: SelectorEntry {
+                name: selector.into(),
+                config: toml::Table::new(),
+            },
+            models: None,
+            primitives: BTreeMap::new(),
+            cell: toml::Table::new(),
+        }
+    }
 }
 
 /// A task file that failed to load.
@@ -285,6 +247,33 @@ pub enum TaskError {
     },
 }
 
+/// What a work cell (the objects on the table, their simulator) adds to the generic host: its
+/// own task-file tables, the stage targets read from them, defaults, and its backends.
+pub trait WorkCell: Send + Sync + std::fmt::Debug {
+    /// The cell's name, for messages (`cable_routing`).
+    fn name(&self) -> &'static str;
+    /// The top-level keys of a task file the cell reads (`clips`, `cord`, `cameras`).
+    fn tables(&self) -> &'static [&'static str];
+    /// Reads and checks the cell's tables of `task`: the nominal stage targets in order, or
+    /// every problem found (key paths; the host adds file, line and column).
+    fn read(&self, task: &Task) -> Result<Vec<ClipEstimate>, Vec<Problem>>;
+    /// The JSON schema of the cell's tables: an object schema with `properties`, `required`
+    /// and `definitions`.
+    fn schema(&self) -> serde_json::Value;
+    /// Primitives that advance the stage when a task does not say (`[stages] advance_on`).
+    fn advance_on(&self) -> Vec<String>;
+    /// The backends the cell can open, the default first.
+    fn backends(&self) -> &'static [&'static str];
+    /// Opens the cell's backend `name` for an episode of `task` from `seed` (`None` when the
+    /// cell has no such backend).
+    fn open_backend(
+        &self,
+        name: &str,
+        task: &Task,
+        seed: u64,
+    ) -> Option<Result<Box<dyn Backend>, String>>;
+}
+
 /// A task loaded from a file.
 #[derive(Clone, Debug)]
 pub struct Task {
@@ -296,20 +285,26 @@ pub struct Task {
     pub file: TaskFile,
     /// Its text, for pointing at the line of a value (empty for built-in tasks).
     pub text: String,
+    /// The work cell that read its cell tables.
+    pub cell: &'static dyn WorkCell,
+    /// The stage targets (clip poses and markers) as the task file gives them, in order; the
+    /// host context hands primitives estimates of them.
+    pub targets: Vec<ClipEstimate>,
 }
 
 impl Task {
-    /// Reads and checks a task file.
-    pub fn load(path: &Path) -> Result<Self, TaskError> {
+    /// Reads and checks a task file of the work cell `cell`.
+    pub fn load(path: &Path, cell: &'static dyn WorkCell) -> Result<Self, TaskError> {
         let text = std::fs::read_to_string(path).map_err(|source| TaskError::Read {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(path, &text)
+        Self::parse(path, &text, cell)
     }
 
-    /// Parses task text; `path` names it in errors.
-    pub fn parse(path: &Path, text: &str) -> Result<Self, TaskError> {
+    /// Parses task text of the work cell `cell`; `path` names it in errors. Everything is
+    /// checked, host tables and the cell's, before the task is returned.
+    pub fn parse(path: &Path, text: &str, cell: &'static dyn WorkCell) -> Result<Self, TaskError> {
         let file: TaskFile = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
             TaskError::Parse {
@@ -319,36 +314,40 @@ impl Task {
                 message: e.message().trim().to_string(),
             }
         })?;
-        let invalid = |message: String| TaskError::Invalid {
-            path: path.to_path_buf(),
-            at: None,
-            message,
-        };
-        if file.clips.is_empty() {
-            return Err(invalid("no clips: add at least one [[clips]] table".into()));
-        }
-        for (i, c) in file.clips.iter().enumerate() {
-            if c.marker.rgb().is_none() {
-                let at = crate::validate::locate(
-                    text,
-                    &[
-                        crate::validate::Key::Name("clips".into()),
-                        crate::validate::Key::Index(i),
-                        crate::validate::Key::Name("marker".into()),
-                    ],
-                )
-                .map(|o| line_col(text, o));
-                return Err(TaskError::Invalid {
-                    path: path.to_path_buf(),
-                    at,
+        let mut problems = Vec::new();
+        for key in file.cell.keys() {
+            if !cell.tables().contains(&key.as_str()) {
+                problems.push(Problem {
+                    path: vec![Key::Name(key.clone())],
                     message: format!(
-                        "clips[{i}].marker {:?}: use red, green, blue, yellow or [r, g, b]",
-                        c.marker
+                        "unknown table or key: a task file has {}, and the {} cell's {}",
+                        HOST_KEYS.join(", "),
+                        cell.name(),
+                        cell.tables().join(", ")
                     ),
                 });
             }
         }
-        let problems = crate::validate::check(&file);
+        problems.extend(crate::validate::check(&file, cell));
+        let name = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("task")
+            .to_string();
+        let mut task = Self {
+            name,
+            path: path.to_path_buf(),
+            file,
+            text: text.to_string(),
+            cell,
+            targets: Vec::new(),
+        };
+        if problems.is_empty() {
+            match cell.read(&task) {
+                Ok(targets) => task.targets = targets,
+                Err(p) => problems = p,
+            }
+        }
         if let Some(first) = problems.first() {
             let at = crate::validate::locate(text, &first.path).map(|o| line_col(text, o));
             let mut message = format!("{}: {}", first.key(), first.message);
@@ -364,26 +363,31 @@ impl Task {
                 message,
             });
         }
-        let name = path
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("task")
-            .to_string();
-        Ok(Self {
-            name,
-            path: path.to_path_buf(),
-            file,
-            text: text.to_string(),
-        })
+        Ok(task)
     }
 
-    /// The marker colour of each clip, in routing order (validated, so every name is known).
+    /// The marker colour of each stage target, in order.
     pub fn marker_colours(&self) -> Vec<[u8; 3]> {
+        self.targets.iter().map(|t| t.marker).collect()
+    }
+
+    /// The primitives that advance the stage: the task's `[stages] advance_on`, or the cell's.
+    pub fn advance_on(&self) -> Vec<String> {
         self.file
-            .clips
-            .iter()
-            .map(|c| c.marker.rgb().unwrap_or([255; 3]))
-            .collect()
+            .stages
+            .advance_on
+            .clone()
+            .unwrap_or_else(|| self.cell.advance_on())
+    }
+
+    /// The backend to open: the task's `[backend] name`, or the cell's default, or `null`.
+    pub fn backend_name(&self) -> &str {
+        self.file
+            .backend
+            .name
+            .as_deref()
+            .or_else(|| self.cell.backends().first().copied())
+            .unwrap_or(crate::backends::NULL)
     }
 
     /// `file:line:column: message` for a problem with the value at `keys` (dotted table keys
@@ -400,79 +404,54 @@ impl Task {
         }
     }
 
+    /// An invalid-task error at the value `keys` (see [`Task::error_at`]).
+    pub fn invalid_at(&self, keys: &[&str], message: &str) -> TaskError {
+        let path = crate::validate::parse_keys(keys);
+        TaskError::Invalid {
+            path: self.path.clone(),
+            at: crate::validate::locate(&self.text, &path).map(|o| line_col(&self.text, o)),
+            message: message.to_string(),
+        }
+    }
+
     /// The task's models directory, resolved against the task file's directory.
     pub fn models_dir(&self) -> Option<PathBuf> {
         let m = self.file.models.as_ref()?;
         let base = self.path.parent().unwrap_or(Path::new("."));
         Some(base.join(m))
     }
-
-    /// The simulator scene for one episode: the task's clips, the cord laid flat from `seed`.
-    pub fn scene(&self, seed: u64) -> Result<tether_sim::Scene, TaskError> {
-        use rand::SeedableRng;
-        let clips = self
-            .file
-            .clips
-            .iter()
-            .map(|c| tether_sim::ClipSpec {
-                x: c.x,
-                y: c.y,
-                yaw: c.yaw_deg.to_radians(),
-            })
-            .collect();
-        let mut scene = tether_sim::Scene::new(clips, Vec::new());
-        if let Some(p) = &self.file.cord.params {
-            scene.cord.params = p.clone();
-        }
-        if let Some(rig) = &self.file.cameras {
-            scene.cameras = rig.clone();
-        }
-        let anchor = self
-            .file
-            .cord
-            .anchor
-            .unwrap_or_else(|| scene.default_anchor());
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5ce4e);
-        scene
-            .lay_cord_flat(anchor, &mut rng)
-            .map_err(|e| TaskError::Invalid {
-                path: self.path.clone(),
-                at: None,
-                message: e.to_string(),
-            })?;
-        for (m, c) in scene.cord.markers.iter_mut().zip(&self.file.clips) {
-            m.colour = c.marker.rgb().unwrap_or(m.colour);
-        }
-        scene.validate().map_err(|e| TaskError::Invalid {
-            path: self.path.clone(),
-            at: None,
-            message: e.to_string(),
-        })?;
-        Ok(scene)
-    }
 }
 
-/// The JSON schema of task files (editors validate TOML against it, e.g. with taplo).
-pub fn schema_json() -> String {
-    let schema = schemars::schema_for!(TaskFile);
-    serde_json::to_string_pretty(&schema).unwrap_or_default() + "\n"
-}
+/// The host's top-level keys of a task file (the rest belong to the work cell).
+pub const HOST_KEYS: [&str; 11] = [
+    "description",
+    "workspace",
+    "limits",
+    "budgets",
+    "estimation",
+    "watchdog",
+    "stages",
+    "backend",
+    "selector",
+    "models",
+    "primitives",
+];
 
-/// The JSON schema of task files with every loaded plugin's configuration table: each
-/// primitive's under `primitives.NAME`, the selectors' under `selector.config` (any of them).
-pub fn schema_json_with(registry: &crate::registry::Registry) -> String {
+/// The JSON schema of task files of `cell` with every loaded plugin's configuration table:
+/// each primitive's under `primitives.NAME`, the selectors' under `selector.config` (any of
+/// them). Editors validate TOML against it (e.g. with taplo).
+pub fn schema_json(registry: &crate::registry::Registry, cell: &dyn WorkCell) -> String {
     use serde_json::{json, Map, Value};
     let mut root = match serde_json::to_value(schemars::schema_for!(TaskFile)) {
         Ok(v) => v,
-        Err(_) => return schema_json(),
+        Err(_) => return String::new(),
     };
     let mut defs: Map<String, Value> = root
         .get("definitions")
         .and_then(|d| d.as_object().cloned())
         .unwrap_or_default();
-    // A plugin schema's own definitions join the root's; its refs already point there.
-    let mut adopt = |schema: &str| -> Value {
-        let mut v: Value = serde_json::from_str(schema).unwrap_or(json!({}));
+    // A plugin's or the cell's own definitions join the root's; their refs already point there.
+    let mut adopt = |mut v: Value| -> Value {
         if let Some(d) = v.as_object_mut().and_then(|o| o.remove("definitions")) {
             if let Some(d) = d.as_object() {
                 for (k, s) in d {
@@ -485,19 +464,41 @@ pub fn schema_json_with(registry: &crate::registry::Registry) -> String {
         }
         v
     };
+    let parse = |s: &str| serde_json::from_str(s).unwrap_or(json!({}));
     let prims: Map<String, Value> = registry
         .primitives
         .iter()
-        .map(|(name, p)| (name.clone(), adopt(&p.entry.config_schema())))
+        .map(|(name, p)| (name.clone(), adopt(parse(&p.entry.config_schema()))))
         .collect();
     let sels: Vec<Value> = registry
         .selectors
         .values()
-        .map(|s| adopt(&s.entry.config_schema()))
+        .map(|s| adopt(parse(&s.entry.config_schema())))
         .collect();
+    let cell_schema = adopt(cell.schema());
     if let Some(p) = root.pointer_mut("/properties/primitives") {
         p["properties"] = Value::Object(prims);
     }
+    if let (Some(props), Some(cell_props)) = (
+        root.get_mut("properties").and_then(|p| p.as_object_mut()),
+        cell_schema.get("properties").and_then(|p| p.as_object()),
+    ) {
+        for (k, v) in cell_props {
+            props.insert(k.clone(), v.clone());
+        }
+    }
+    let mut required: Vec<Value> = root
+        .get("required")
+        .and_then(|r| r.as_array().cloned())
+        .unwrap_or_default();
+    required.extend(
+        cell_schema
+            .get("required")
+            .and_then(|r| r.as_array().cloned())
+            .unwrap_or_default(),
+    );
+    root["required"] = Value::Array(required);
+    root["additionalProperties"] = Value::Bool(false);
     if !sels.is_empty() {
         if let Some(d) = defs.get_mut("SelectorEntry") {
             d["properties"]["config"] = json!({ "anyOf": sels });
@@ -505,57 +506,6 @@ pub fn schema_json_with(registry: &crate::registry::Registry) -> String {
     }
     root["definitions"] = Value::Object(defs);
     serde_json::to_string_pretty(&root).unwrap_or_default() + "\n"
-}
-
-/// Samples a task file: `n` clips from the paper's distribution (regions 12.5 x 15 cm, 7.5 cm
-/// apart, yaw 0-45 degrees), or out of distribution (yaw 55-85 degrees) when `ood` is set.
-pub fn sample_task(n: usize, seed: u64, ood: bool) -> TaskFile {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let scene = tether_sim::Scene::sample_layout(n, &mut rng);
-    let names = ["red", "green", "blue", "yellow"];
-    let clips = scene
-        .clips
-        .iter()
-        .enumerate()
-        .map(|(i, c)| ClipEntry {
-            x: (c.x * 1e3).round() / 1e3,
-            y: (c.y * 1e3).round() / 1e3,
-            yaw_deg: if ood {
-                rng.gen_range(55.0f64..85.0).round()
-            } else {
-                c.yaw.to_degrees().round()
-            },
-            marker: Colour::Named(names[i % names.len()].to_string()),
-        })
-        .collect();
-    TaskFile {
-        description: format!(
-            "{n} clip(s), {} layout sampled with `tether sample-task --clips {n} --seed {seed}{}`",
-            if ood {
-                "out-of-distribution"
-            } else {
-                "in-distribution"
-            },
-            if ood { " --ood" } else { "" }
-        ),
-        clips,
-        cord: CordEntry::default(),
-        cameras: None,
-        workspace: Workspace::default(),
-        limits: Limits::default(),
-        budgets: Budgets::default(),
-        estimation: Estimation::default(),
-        watchdog: Watchdog::default(),
-        stages: Stages::default(),
-        backend: BackendEntry::default(),
-        selector: SelectorEntry {
-            name: "state_machine".into(),
-            config: toml::Table::new(),
-        },
-        models: None,
-        primitives: BTreeMap::new(),
-    }
 }
 
 /// 1-based line and column of byte `offset` in `text`.
@@ -569,64 +519,55 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::PointCell;
 
     const GOOD: &str = r#"
-description = "one clip"
+description = "one target"
 [[clips]]
 x = 0.0
 y = 0.0
 yaw_deg = 10.0
-marker = "red"
 [selector]
 name = "state_machine"
 "#;
 
     fn check(text: &str) -> Result<Task, TaskError> {
-        Task::parse(Path::new("configs/tasks/t.toml"), text)
+        Task::parse(Path::new("configs/tasks/t.toml"), text, &PointCell)
     }
 
     #[test]
-    fn shipped_tasks_load() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");
-        let mut n = 0;
-        for e in std::fs::read_dir(&dir).expect("configs/tasks") {
-            let p = e.expect("entry").path();
-            let t = Task::load(&p).unwrap_or_else(|e| panic!("{e}"));
-            t.scene(0).unwrap_or_else(|e| panic!("{e}"));
-            n += 1;
-        }
-        assert_eq!(
-            n, 16,
-            "4 x 1, 2, 3 clips, 3 out of distribution, one with 4 clips"
-        );
-    }
-
-    #[test]
-    fn good_task_parses_with_defaults() {
+    fn good_task_parses_with_defaults_from_host_and_cell() {
         let t = check(GOOD).expect("valid");
         assert_eq!(t.name, "t");
         assert_eq!(t.file.budgets, Budgets::default());
-        let scene = t.scene(1).expect("scene");
-        assert_eq!(scene.clips.len(), 1);
-        assert_eq!(
-            scene.cord.markers[0].colour,
-            tether_sim::scene::MARKER_COLOURS[0]
-        );
+        assert_eq!(t.targets.len(), 1);
+        assert_eq!(t.advance_on(), PointCell.advance_on());
+        assert_eq!(t.backend_name(), "null");
     }
 
     #[test]
     fn errors_name_file_line_column_and_key() {
         let cases = [
             (
-                GOOD.replace("yaw_deg = 10.0", "yaw_deg = 10.0\nyaw = 3"),
-                "unknown field `yaw`",
-                7,
+                GOOD.replace("[selector]", "[limits]\nmax_sped = 0.1\n[selector]"),
+                "unknown field `max_sped`",
+                8,
             ),
-            (GOOD.replace("x = 0.0", "x = \"left\""), "invalid type", 4),
+            (GOOD.replace("name = ", "name = 3 #"), "invalid type", 8),
             (
                 GOOD.replace("[selector]", "[selector"),
                 "invalid table header",
-                8,
+                7,
+            ),
+            (
+                GOOD.replace("[selector]", "[limts]\n[selector]"),
+                "limts: unknown table or key",
+                7,
+            ),
+            (
+                GOOD.replace("x = 0.0", "x = \"left\""),
+                "clips[0].x: invalid type",
+                4,
             ),
         ];
         for (text, needle, line) in cases {
@@ -637,9 +578,5 @@ name = "state_machine"
             );
             assert!(e.contains(needle), "{e}");
         }
-        let e = check(&GOOD.replace("\"red\"", "\"mauve\""))
-            .expect_err("bad colour")
-            .to_string();
-        assert!(e.contains("clips[0].marker") && e.contains("mauve"), "{e}");
     }
 }

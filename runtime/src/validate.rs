@@ -4,7 +4,9 @@
 
 use std::ops::RangeInclusive;
 
-use crate::task::TaskFile;
+use serde::de::DeserializeOwned;
+
+use crate::task::{TaskFile, WorkCell};
 
 /// The host's hard limits: no task may go past them.
 pub mod hard {
@@ -57,35 +59,47 @@ impl Problem {
     }
 }
 
-struct Checker {
+/// Collects problems while walking a parsed file (host tables here, a cell's in its crate).
+#[derive(Debug, Default)]
+pub struct Checker {
     path: Vec<Key>,
     problems: Vec<Problem>,
 }
 
 impl Checker {
-    fn at<R>(&mut self, key: Key, f: impl FnOnce(&mut Self) -> R) -> R {
+    /// The problems found, in the order they were found.
+    pub fn into_problems(self) -> Vec<Problem> {
+        self.problems
+    }
+
+    /// Runs `f` one key deeper.
+    pub fn at<R>(&mut self, key: Key, f: impl FnOnce(&mut Self) -> R) -> R {
         self.path.push(key);
         let r = f(self);
         self.path.pop();
         r
     }
 
-    fn name<R>(&mut self, key: &str, f: impl FnOnce(&mut Self) -> R) -> R {
+    /// Runs `f` under the table key `key`.
+    pub fn name<R>(&mut self, key: &str, f: impl FnOnce(&mut Self) -> R) -> R {
         self.at(Key::Name(key.to_string()), f)
     }
 
-    fn fail(&mut self, message: String) {
+    /// A problem with the value at the current path.
+    pub fn fail(&mut self, message: String) {
         self.problems.push(Problem {
             path: self.path.clone(),
             message,
         });
     }
 
-    fn num(&mut self, key: &str, v: f64, range: RangeInclusive<f64>, unit: &str) {
+    /// `key` must be finite and in `range` (`unit` names its unit in the message).
+    pub fn num(&mut self, key: &str, v: f64, range: RangeInclusive<f64>, unit: &str) {
         self.name(key, |c| c.in_range(v, range, unit))
     }
 
-    fn in_range(&mut self, v: f64, range: RangeInclusive<f64>, unit: &str) {
+    /// The value at the current path must be finite and in `range`.
+    pub fn in_range(&mut self, v: f64, range: RangeInclusive<f64>, unit: &str) {
         if !v.is_finite() || !range.contains(&v) {
             self.fail(format!(
                 "{v} is outside {}..={} {unit}",
@@ -95,7 +109,8 @@ impl Checker {
         }
     }
 
-    fn positive(&mut self, key: &str, v: f64, max: f64, unit: &str) {
+    /// `key` must be finite, above 0 and at most `max`.
+    pub fn positive(&mut self, key: &str, v: f64, max: f64, unit: &str) {
         self.name(key, |c| {
             if !(v.is_finite() && v > 0.0 && v <= max) {
                 c.fail(format!("{v} must be above 0 and at most {max} {unit}"));
@@ -103,7 +118,8 @@ impl Checker {
         })
     }
 
-    fn int(&mut self, key: &str, v: u64, range: RangeInclusive<u64>) {
+    /// The integer `key` must be in `range`.
+    pub fn int(&mut self, key: &str, v: u64, range: RangeInclusive<u64>) {
         self.name(key, |c| {
             if !range.contains(&v) {
                 c.fail(format!(
@@ -115,7 +131,8 @@ impl Checker {
         })
     }
 
-    fn vec3(&mut self, key: &str, v: [f64; 3], lo: [f64; 3], hi: [f64; 3], unit: &str) {
+    /// Each coordinate of `key` must be finite and between `lo` and `hi`.
+    pub fn vec3(&mut self, key: &str, v: [f64; 3], lo: [f64; 3], hi: [f64; 3], unit: &str) {
         self.name(key, |c| {
             for k in 0..3 {
                 c.num_at(k, v[k], lo[k]..=hi[k], unit);
@@ -123,75 +140,16 @@ impl Checker {
         })
     }
 
-    fn num_at(&mut self, i: usize, v: f64, range: RangeInclusive<f64>, unit: &str) {
+    /// Element `i` of the current array must be finite and in `range`.
+    pub fn num_at(&mut self, i: usize, v: f64, range: RangeInclusive<f64>, unit: &str) {
         self.at(Key::Index(i), |c| c.in_range(v, range, unit))
     }
 }
 
-/// Most clips a task may have.
-pub const MAX_CLIPS: usize = 8;
-/// Largest camera image side (pixels).
-pub const MAX_IMAGE_SIDE: usize = 2048;
-
-/// Every problem of `file`, in file order.
-pub fn check(file: &TaskFile) -> Vec<Problem> {
-    let mut c = Checker {
-        path: Vec::new(),
-        problems: Vec::new(),
-    };
-    if file.clips.len() > MAX_CLIPS {
-        c.name("clips", |c| {
-            c.fail(format!("{} clips; at most {MAX_CLIPS}", file.clips.len()))
-        });
-    }
-    c.name("clips", |c| {
-        for (i, clip) in file.clips.iter().enumerate() {
-            c.at(Key::Index(i), |c| {
-                c.num("x", clip.x, -1.0..=1.0, "m");
-                c.num("y", clip.y, -1.0..=1.0, "m");
-                c.num("yaw_deg", clip.yaw_deg, -360.0..=360.0, "degrees");
-            })
-        }
-    });
-    c.name("cord", |c| {
-        if let Some([x, y]) = file.cord.anchor {
-            c.name("anchor", |c| {
-                c.num_at(0, x, -1.0..=1.0, "m");
-                c.num_at(1, y, -1.0..=1.0, "m");
-            })
-        }
-        if let Some(p) = &file.cord.params {
-            c.name("params", |c| {
-                c.num("length", p.length, 0.2..=3.0, "m");
-                c.num("diameter", p.diameter, 0.001..=0.02, "m");
-                c.int("segments", p.segments as u64, 4..=400);
-                c.positive("linear_density", p.linear_density, 1.0, "kg/m");
-                c.num("bending_stiffness", p.bending_stiffness, 0.0..=1.0, "N m^2");
-                c.num("damping", p.damping, 0.0..=100.0, "1/s");
-                c.num("friction_static", p.friction_static, 0.0..=2.0, "");
-                c.num("friction_kinetic", p.friction_kinetic, 0.0..=2.0, "");
-                c.num("marker_length", p.marker_length, 0.0..=0.2, "m");
-            })
-        }
-    });
-    if let Some(rig) = &file.cameras {
-        c.name("cameras", |c| {
-            for (name, cam) in [
-                ("wrist45", &rig.wrist45),
-                ("wrist225", &rig.wrist225),
-                ("top", &rig.top),
-                ("side", &rig.side),
-            ] {
-                c.name(name, |c| {
-                    c.vec3("eye", cam.eye, [-3.0; 3], [3.0; 3], "m");
-                    c.vec3("target", cam.target, [-3.0; 3], [3.0; 3], "m");
-                    c.num("fov_deg", cam.fov_deg, 1.0..=170.0, "degrees");
-                    c.int("width", cam.width as u64, 8..=MAX_IMAGE_SIDE as u64);
-                    c.int("height", cam.height as u64, 8..=MAX_IMAGE_SIDE as u64);
-                })
-            }
-        })
-    }
+/// Every problem of the host's tables of `file`, in file order; `cell` names the backends
+/// its tasks may ask for.
+pub fn check(file: &TaskFile, cell: &dyn WorkCell) -> Vec<Problem> {
+    let mut c = Checker::default();
     c.name("workspace", |c| {
         let w = &file.workspace;
         c.vec3(
@@ -278,17 +236,41 @@ pub fn check(file: &TaskFile) -> Vec<Problem> {
         c.num("deadline", file.watchdog.deadline, 0.01..=60.0, "s");
     });
     c.name("backend", |c| {
-        c.name("name", |c| {
-            if !crate::backends::NAMES.contains(&file.backend.name.as_str()) {
+        c.name("name", |c| match &file.backend.name {
+            Some(name) if !crate::backends::names(cell).contains(&name.as_str()) => {
                 c.fail(format!(
-                    "{:?} is not a backend of this host ({})",
-                    file.backend.name,
-                    crate::backends::NAMES.join(", ")
+                    "{name:?} is not a backend of this host ({})",
+                    crate::backends::names(cell).join(", ")
                 ))
             }
+            _ => {}
         })
     });
     c.problems
+}
+
+/// Deserialises the value under the top-level key `key` of a task file (a cell's table) as a
+/// `T`, or `None` when absent; a mismatch is a problem at the key path of the bad value.
+pub fn table<T: DeserializeOwned>(cell: &toml::Table, key: &str) -> Result<Option<T>, Problem> {
+    let Some(v) = cell.get(key) else {
+        return Ok(None);
+    };
+    serde_path_to_error::deserialize(v.clone())
+        .map(Some)
+        .map_err(|e| {
+            let mut path = vec![Key::Name(key.to_string())];
+            let inner = e.path().to_string();
+            if inner != "." {
+                path.extend(parse_keys(&[&inner]));
+            }
+            // The first line: toml repeats the key path on the next ("in `y`").
+            let message = e.into_inner().to_string();
+            let message = message.lines().next().unwrap_or_default().to_string();
+            Problem {
+                path,
+                message: message.trim().to_string(),
+            }
+        })
 }
 
 /// A key path from dotted parts with `[i]` indices (`primitives.pickup`, `grasp.offsets[1]`).
@@ -298,7 +280,9 @@ pub fn parse_keys(parts: &[&str]) -> Vec<Key> {
         for seg in part.split('.').filter(|s| !s.is_empty()) {
             let mut rest = seg;
             if let Some(i) = rest.find('[') {
-                out.push(Key::Name(rest[..i].to_string()));
+                if i > 0 {
+                    out.push(Key::Name(rest[..i].to_string()));
+                }
                 rest = &rest[i..];
                 while let (Some(a), Some(b)) = (rest.find('['), rest.find(']')) {
                     if let Ok(n) = rest[a + 1..b].parse() {
@@ -350,41 +334,20 @@ fn item_span(item: &toml_edit::Item) -> Option<usize> {
 mod tests {
     use std::path::Path;
 
-    use rand::{Rng, SeedableRng};
-
     use crate::task::{Task, TaskError};
-
-    fn shipped() -> Vec<(String, String)> {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");
-        let mut v: Vec<(String, String)> = std::fs::read_dir(&dir)
-            .expect("configs/tasks")
-            .map(|e| {
-                let p = e.expect("entry").path();
-                let text = std::fs::read_to_string(&p).expect("read");
-                (p.display().to_string(), text)
-            })
-            .collect();
-        v.sort();
-        v
-    }
+    use crate::testing::PointCell;
 
     fn invalid(text: &str) -> String {
-        match Task::parse(Path::new("t.toml"), text) {
+        match Task::parse(Path::new("t.toml"), text, &PointCell) {
             Err(e @ TaskError::Invalid { .. }) => e.to_string(),
             other => panic!("expected an invalid task, got {:?}", other.map(|t| t.name)),
         }
     }
 
-    const ONE: &str =
-        "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\n[selector]\nname = \"s\"\n";
+    const ONE: &str = "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\n\n[selector]\nname = \"s\"\n";
 
     #[test]
     fn values_out_of_range_are_refused_with_their_line_and_column() {
-        let e = invalid(&ONE.replace("x = 0.0", "x = 1e16"));
-        assert!(
-            e.starts_with("t.toml:2:5: clips[0].x: 10000000000000000 is outside"),
-            "{e}"
-        );
         let e = invalid(&format!("{ONE}[limits]\nmax_speed = inf\n"));
         assert!(e.starts_with("t.toml:9:13: limits.max_speed"), "{e}");
         let e = invalid(&format!("{ONE}[limits]\nreject_factor = nan\n"));
@@ -404,133 +367,32 @@ mod tests {
             "a task may not loosen the host's limits: {e}"
         );
         let e = invalid(&format!("{ONE}[backend]\nname = \"franka9\"\n"));
-        assert!(e.contains("backend.name") && e.contains("sim, null"), "{e}");
+        assert!(e.contains("backend.name") && e.contains("null"), "{e}");
     }
 
     #[test]
-    fn a_camera_too_large_to_allocate_is_refused() {
-        let (_, text) = shipped()
-            .into_iter()
-            .find(|(p, _)| p.ends_with("one_clip_a.toml"))
-            .expect("one_clip_a");
-        let task = Task::parse(Path::new("t.toml"), &text).expect("valid");
-        let mut file = task.file.clone();
-        let mut rig = tether_sim::CameraRig::default();
-        rig.top.width = 4_294_967_296;
-        file.cameras = Some(rig);
-        let problems = super::check(&file);
+    fn a_cell_table_that_does_not_match_names_the_bad_value() {
+        let e = invalid(&ONE.replace("y = 0.0", "y = [1]"));
+        assert!(e.starts_with("t.toml:3:5: clips[0].y: invalid type"), "{e}");
+        let e = invalid(&ONE.replace("y = 0.0", "y = 0.0\nz = 1.0"));
         assert!(
-            problems.iter().any(|p| p.key() == "cameras.top.width"),
-            "{problems:?}"
+            e.starts_with("t.toml:4:5: clips[0].z: unknown field"),
+            "{e}"
+        );
+        let e = invalid(&ONE.replace("x = 0.0", "x = 1e16"));
+        assert!(
+            e.starts_with("t.toml:2:5: clips[0].x: 10000000000000000 is outside"),
+            "{e}"
         );
     }
 
-    /// Mutated shipped task files never panic, hang or allocate without bound in parsing,
-    /// validation and scene building: they load or are refused with an error.
     #[test]
-    fn mutated_task_files_never_crash_the_host() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let files = shipped();
-        let evil = [
-            "1e16",
-            "-1e16",
-            "nan",
-            "inf",
-            "-inf",
-            "4294967296",
-            "18446744073709551615",
-            "-1",
-            "0",
-            "1e-300",
-            "\"x\"",
-            "[]",
-            "{}",
-            "true",
-            "9999999",
-            "-0.0",
-        ];
-        let started = std::time::Instant::now();
-        let (mut loaded, mut refused) = (0, 0);
-        for case in 0..400 {
-            let (_, text) = &files[case % files.len()];
-            let mut t = text.clone();
-            for _ in 0..rng.gen_range(1..4) {
-                match rng.gen_range(0..4) {
-                    // Replace a number with an extreme value.
-                    0 | 1 => {
-                        let spans: Vec<(usize, usize)> = number_spans(&t);
-                        if let Some(&(a, b)) = spans.get(rng.gen_range(0..spans.len().max(1))) {
-                            let v = evil[rng.gen_range(0..evil.len())];
-                            t.replace_range(a..b, v);
-                        }
-                    }
-                    // Drop or duplicate a line.
-                    2 => {
-                        let mut lines: Vec<&str> = t.lines().collect();
-                        if !lines.is_empty() {
-                            let i = rng.gen_range(0..lines.len());
-                            if rng.gen_bool(0.5) {
-                                lines.remove(i);
-                            } else {
-                                lines.insert(i, lines[i]);
-                            }
-                        }
-                        t = lines.join("\n");
-                    }
-                    // Truncate.
-                    _ => {
-                        let n = rng.gen_range(0..=t.len());
-                        let n = (0..=n).rev().find(|&k| t.is_char_boundary(k)).unwrap_or(0);
-                        t.truncate(n);
-                    }
-                }
-            }
-            let one = std::time::Instant::now();
-            match Task::parse(Path::new("fuzz.toml"), &t)
-                .and_then(|task| task.scene(0).map(|s| (task, s)))
-            {
-                Ok((_, scene)) => {
-                    tether_sim::Sim::new(scene, 0).map(|_| ()).unwrap_or(());
-                    loaded += 1;
-                }
-                Err(e) => {
-                    assert!(e.to_string().starts_with("fuzz.toml"), "{e}");
-                    refused += 1;
-                }
-            }
-            assert!(
-                one.elapsed().as_secs() < 5,
-                "case {case} took {:?}:\n{t}",
-                one.elapsed()
-            );
-        }
-        assert!(
-            loaded > 20 && refused > 100,
-            "loaded {loaded}, refused {refused}"
-        );
-        assert!(started.elapsed().as_secs() < 120);
-    }
-
-    /// Byte ranges of the numbers after `=` or inside arrays in a TOML text.
-    fn number_spans(t: &str) -> Vec<(usize, usize)> {
-        let b = t.as_bytes();
-        let mut out = Vec::new();
-        let mut i = 0;
-        while i < b.len() {
-            let c = b[i];
-            let starts = (c.is_ascii_digit() || c == b'-')
-                && i > 0
-                && matches!(b[i - 1], b' ' | b'[' | b',');
-            if starts {
-                let j = (i..b.len())
-                    .find(|&k| !(b[k].is_ascii_alphanumeric() || b"-+._".contains(&b[k])))
-                    .unwrap_or(b.len());
-                out.push((i, j));
-                i = j;
-            } else {
-                i += 1;
-            }
-        }
-        out
+    fn key_paths_parse_back() {
+        let p = super::parse_keys(&["primitives.pickup", "grasp.offsets[1]"]);
+        let problem = super::Problem {
+            path: p,
+            message: String::new(),
+        };
+        assert_eq!(problem.key(), "primitives.pickup.grasp.offsets[1]");
     }
 }

@@ -412,30 +412,6 @@ impl Scene {
         scene.cord.markers = scene.default_markers();
         scene
     }
-
-    /// The centre of the route start distribution for clip `i`: 10 cm above the table and 5 cm
-    /// beyond the clip along its slot axis, fingers along the slot. The paper samples starts
-    /// uniformly in a 10 x 10 x 2 cm box around it.
-    pub fn route_start_centre(&self, i: usize) -> Pose4 {
-        let c = &self.clips[i];
-        let p = Pose4::new(c.x, c.y, 0.0, c.yaw).to_world(&Vec3::new(0.05, 0.0, 0.10));
-        Pose4 {
-            position: p,
-            yaw: c.yaw,
-        }
-    }
-
-    /// A start pose drawn from the route start distribution of clip `i`.
-    pub fn sample_route_start(&self, i: usize, rng: &mut impl Rng) -> Pose4 {
-        let mut p = self.route_start_centre(i);
-        p.position += Vec3::new(
-            rng.gen_range(-0.05..0.05),
-            rng.gen_range(-0.05..0.05),
-            rng.gen_range(-0.01..0.01),
-        );
-        p
-    }
-
     /// The same scene starting with the cord grasped at arc length `s` (m): the TCP sits on the
     /// cord's initial centre line there, fingers along the cord.
     pub fn with_grasp_at(mut self, s: f64) -> Self {

@@ -17,7 +17,21 @@ fn scripted_insertion(sim: &mut Sim, rng: &mut impl Rng) -> bool {
         position: clip.to_world(&Vec3::new(x, y, z)),
         yaw: clip.yaw,
     };
-    let start = sim.scene().sample_route_start(0, rng);
+    // The route start box of the runtime's primitives (dev-dependency only: `sim` itself knows
+    // nothing of plugins).
+    let b = tether_skill_api::StartBox::default();
+    let h = b.half_size();
+    let offset = [
+        rng.gen_range(-h[0]..h[0]),
+        rng.gen_range(-h[1]..h[1]),
+        rng.gen_range(-h[2]..h[2]),
+    ];
+    let c = &sim.scene().clips[0];
+    let p = b.point(c.x, c.y, c.yaw, offset);
+    let start = Pose4 {
+        position: Vec3::new(p[0], p[1], p[2]),
+        yaw: c.yaw,
+    };
     sim.move_to(start);
     sim.settle_motion(4.0);
     // Above the slot, then down beyond it: the cord is pulled taut across the slot.

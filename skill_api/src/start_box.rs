@@ -1,18 +1,20 @@
-//! The route start distribution around a clip, shared by the primitives that put the gripper
-//! where the route policy was trained to start.
+//! The route start distribution around a clip: where the route policy's demonstrations start
+//! (the collector draws from it) and where the primitives that hand over to `route` put the
+//! gripper (pickup, go_next). One definition for both, so training and deployment agree.
 
 use crate::{ClipEstimate, Hardware, Pose};
 
-/// A box of start positions in a clip's frame: centred `ahead` beyond the clip along its slot
-/// and `height` above the table, `size` wide (x along the slot, y across, z), fingers along
-/// the slot.
+/// A box of start positions around a clip: centred `ahead` beyond the clip along its slot and
+/// `height` above the table, `size` long along the table's x, y and z axes (the paper's "10cm
+/// by 10cm by 2cm in the x, y, and z direction, centered 10cm above and 5cm in front of the
+/// clip"), fingers along the slot.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StartBox {
     /// Centre's distance beyond the clip along its slot (m).
     pub ahead: f64,
     /// Centre's height above the table (m).
     pub height: f64,
-    /// Edge lengths (m): along the slot, across it, up.
+    /// Edge lengths along the table's x, y and z axes (m).
     pub size: [f64; 3],
 }
 
@@ -28,17 +30,51 @@ impl Default for StartBox {
 }
 
 impl StartBox {
+    /// The point `offset` (m, table axes) from the box's centre, for a clip at `(x, y)` with
+    /// slot yaw `yaw` (rad).
+    pub fn point(&self, x: f64, y: f64, yaw: f64, offset: [f64; 3]) -> [f64; 3] {
+        let (s, c) = yaw.sin_cos();
+        [
+            x + c * self.ahead + offset[0],
+            y + s * self.ahead + offset[1],
+            self.height + offset[2],
+        ]
+    }
+
+    /// Half the edge lengths: offsets from the centre lie within plus or minus these (m).
+    pub fn half_size(&self) -> [f64; 3] {
+        self.size.map(|s| s / 2.0)
+    }
+
+    /// The box's centre around `clip`, fingers along its slot.
+    pub fn centre(&self, clip: &ClipEstimate) -> Pose {
+        let p = self.point(clip.position[0], clip.position[1], clip.yaw, [0.0; 3]);
+        Pose::from_xyz_yaw(p[0], p[1], p[2], clip.yaw)
+    }
+
     /// A pose drawn uniformly from the box around `clip`, from the host's seeded generator.
     pub fn sample(&self, clip: &ClipEstimate, hw: &mut Hardware<'_>) -> Pose {
-        let dx = self.ahead + (hw.random_unit() - 0.5) * self.size[0];
-        let dy = (hw.random_unit() - 0.5) * self.size[1];
-        let dz = (hw.random_unit() - 0.5) * self.size[2];
-        let (s, c) = clip.yaw.sin_cos();
-        Pose::from_xyz_yaw(
-            clip.position[0] + c * dx - s * dy,
-            clip.position[1] + s * dx + c * dy,
-            self.height + dz,
-            clip.yaw,
-        )
+        let offset = self.size.map(|s| (hw.random_unit() - 0.5) * s);
+        let p = self.point(clip.position[0], clip.position[1], clip.yaw, offset);
+        Pose::from_xyz_yaw(p[0], p[1], p[2], clip.yaw)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_box_is_beyond_the_clip_along_its_slot_and_axis_aligned_on_the_table() {
+        let b = StartBox::default();
+        let yaw = 30f64.to_radians();
+        let c = b.point(0.1, 0.2, yaw, [0.0; 3]);
+        assert!((c[0] - (0.1 + 0.05 * yaw.cos())).abs() < 1e-12);
+        assert!((c[1] - (0.2 + 0.05 * yaw.sin())).abs() < 1e-12);
+        assert!((c[2] - 0.10).abs() < 1e-12);
+        // An offset along the table's x moves along x whatever the clip's yaw.
+        let p = b.point(0.1, 0.2, yaw, [0.05, 0.0, 0.0]);
+        assert!((p[0] - c[0] - 0.05).abs() < 1e-12 && (p[1] - c[1]).abs() < 1e-12);
+        assert_eq!(b.half_size(), [0.05, 0.05, 0.01]);
     }
 }

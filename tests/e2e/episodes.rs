@@ -149,7 +149,7 @@ fn a_plugin_stuck_in_tick_is_timed_out_with_the_arm_stopped_and_the_run_ends() {
 fn malformed_task_files_are_reported_with_file_line_and_column() {
     let dir = tempfile::tempdir().expect("temp");
     let cases = [
-        ("unknown_key.toml", "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\nspeed = 3\n[selector]\nname = \"s\"\n", ":6:1:", "unknown field `speed`"),
+        ("unknown_key.toml", "[[clips]]\nx = 0.0\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\nspeed = 3\n[selector]\nname = \"s\"\n", ":6:9:", "clips[0].speed: unknown field `speed`"),
         ("bad_syntax.toml", "[[clips]\nx = 0.0\n", ":1:", "invalid table header"),
         ("wrong_type.toml", "[[clips]]\nx = \"far\"\ny = 0.0\nyaw_deg = 0.0\nmarker = \"red\"\n[selector]\nname = \"s\"\n", ":2:5:", "invalid type"),
     ];

@@ -16,7 +16,7 @@ pub struct Config {
     pub ahead: f64,
     /// Centre of the start box: this high above the table (m).
     pub height: f64,
-    /// Size of the start box (m): x, y (in the clip frame) and z.
+    /// Size of the start box (m) along the table's x, y and z axes.
     pub box_size: [f64; 3],
     /// Height to lift to before travelling (m).
     pub travel_height: f64,

@@ -4,7 +4,7 @@
 use tether_sim::{CameraId, Pose4, Sim, Twist4 as SimTwist};
 use tether_skill_api::{CameraCalibration, ClipEstimate, GripperCommand, Image, Pose, SkillError};
 
-use crate::backend::{Backend, Simulated};
+use tether_runtime::backend::{Backend, Simulated};
 
 /// Time the laid cord is given to come to rest before an episode starts (s): a freshly laid
 /// curve springs open by several centimetres in the first half second.
@@ -205,6 +205,6 @@ impl Simulated for SimHardware {
 }
 
 /// The simulation behind a host context, when its backend is the simulator.
-pub fn sim_of(ctx: &crate::context::HostContext) -> Option<&Sim> {
+pub fn sim_of(ctx: &tether_runtime::context::HostContext) -> Option<&Sim> {
     ctx.backend_as::<SimHardware>().map(SimHardware::sim)
 }

@@ -1,6 +1,7 @@
 //! The scheduler's own overhead per control tick: a primitive ticked through the plugin ABI
 //! (trait objects, panic guard, lent hardware, safety layer) against the same primitive logic
-//! and safety layer called directly. `cargo bench -p tether-runtime --bench scheduler`.
+//! and safety layer called directly. `cargo bench -p tether-cable --bench scheduler` (here because
+//! the simulator backend is the cable cell's)..
 //!
 //! Two backends: a null one (no physics: the pure overhead), and the simulator (what a real
 //! control tick costs, where the ratio matters).
@@ -49,7 +50,7 @@ impl Primitive for Wave {
 fn task() -> Task {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../configs/tasks/three_clips_a.toml");
-    Task::load(&path).expect("shipped task")
+    tether_cable::cell::load(&path).expect("shipped task")
 }
 
 /// The host context over the null backend: everything the host does for a twist, no physics.
