@@ -77,6 +77,23 @@ def test_train_exports_models_that_onnxruntime_runs(tiny_dataset, tmp_path):
     assert json.loads((out / "training_report.json").read_text())["command"] == "test"
 
 
+def test_the_same_command_and_data_give_the_same_weights(tiny_dataset, tmp_path):
+    """Seeded batches and augmentation, deterministic kernels, a fixed thread count: two runs of
+    one command are bit-identical (what the shipped model's manifest promises)."""
+    cfg = TINY.with_overrides(steps=6, augment=True)
+    weights = []
+    for run in range(2):
+        train_route(tiny_dataset, tmp_path / f"run{run}", cfg, seed=3, threads=1, command="test")
+        weights.append(torch.load(tmp_path / f"run{run}" / "route_policy.pt")["state_dict"])
+    assert weights[0].keys() == weights[1].keys()
+    for k in weights[0]:
+        assert torch.equal(weights[0][k], weights[1][k]), k
+    # And a different seed gives a different model, so the comparison can fail.
+    train_route(tiny_dataset, tmp_path / "other", cfg, seed=4, threads=1, command="test")
+    other = torch.load(tmp_path / "other" / "route_policy.pt")["state_dict"]
+    assert any(not torch.equal(weights[0][k], other[k]) for k in other)
+
+
 def test_ablation_side_camera_uses_only_the_side_camera(tiny_dataset, tmp_path):
     out = tmp_path / "side"
     train_route(tiny_dataset, out, TINY.with_overrides(steps=2, cameras=("side",), augment=False), seed=0, threads=1)
