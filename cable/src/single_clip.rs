@@ -49,11 +49,12 @@ pub enum ProtocolError {
 pub const TICKS: u32 = 50;
 
 /// How the cord is laid at the start of each trial (and each demonstration).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CordMode {
     /// Laid anew each time within `CordLay`'s bounds, as a person puts it down by hand: the
     /// paper's trials of one position and shape differ (7 of 25 for its scripted baseline).
+    #[default]
     Laid,
     /// Exactly the nominal shape every time.
     Fixed,
@@ -211,6 +212,15 @@ pub fn clip_positions(seed: u64, n: usize) -> Vec<ClipSpec> {
         .collect()
 }
 
+/// What every trial of a single-clip evaluation shares besides the seeds.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Conditions {
+    /// How the cord is laid.
+    pub cord: CordMode,
+    /// The simulator's substep (s), when not the default: for convergence checks.
+    pub substep: Option<f64>,
+}
+
 /// Runs every primitive on `positions` x {easy, hard} x `trials`; the same seeds (cords,
 /// starts, noise) for every primitive.
 #[allow(clippy::too_many_arguments)]
@@ -222,7 +232,7 @@ pub fn evaluate(
     positions: &[ClipSpec],
     trials: u32,
     seed: u64,
-    cord: CordMode,
+    conditions: Conditions,
     mut on_trial: impl FnMut(&SingleClipTrial),
 ) -> Result<Vec<SingleClipTrial>, ProtocolError> {
     let mut out = Vec::new();
@@ -241,8 +251,11 @@ pub fn evaluate(
                         .wrapping_mul(1_000_003)
                         .wrapping_add((pi as u64) * 1000 + (shape as u64) * 100 + k as u64);
                     let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
-                    let lay = cord.lay(&mut rng);
-                    let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
+                    let lay = conditions.cord.lay(&mut rng);
+                    let mut scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
+                    if let Some(h) = conditions.substep {
+                        scene.solver.substep = h;
+                    }
                     let start = eval_start(&scene, &mut rng);
                     let task = task_for(clip, config.clone())?;
                     let mut backend = start_backend(scene, &task, trial_seed, start, perception)?;

@@ -89,6 +89,10 @@ enum Command {
         /// instead of anew each trial.
         #[arg(long, requires = "single_clip")]
         fixed_cord: bool,
+        /// With --single-clip: the simulator's substep in milliseconds instead of the default
+        /// (to check that outcomes do not depend on it).
+        #[arg(long, requires = "single_clip")]
+        substep_ms: Option<f64>,
         /// Selectors to compare, comma-separated (default: each task's own).
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
@@ -238,13 +242,18 @@ fn main() -> ExitCode {
             seed,
             out,
             fixed_cord,
+            substep_ms,
             ..
         } => single_clip(
             &cli.plugin_dir,
             primitives,
             models.as_deref(),
             config.as_deref(),
-            (*trials, *seed, cord_mode(*fixed_cord)),
+            (*trials, *seed),
+            tether_cable::single_clip::Conditions {
+                cord: cord_mode(*fixed_cord),
+                substep: substep_ms.map(|ms| ms * 1e-3),
+            },
             out,
         ),
         Command::Eval {
@@ -378,10 +387,18 @@ fn single_clip(
     primitives: &[String],
     models: Option<&Path>,
     config: Option<&Path>,
-    (trials, seed, cord): (u32, u64, tether_cable::single_clip::CordMode),
+    (trials, seed): (u32, u64),
+    conditions: tether_cable::single_clip::Conditions,
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
     use tether_cable::single_clip::{clip_positions, evaluate, summarise, table};
+    if let Some(h) = conditions.substep {
+        anyhow::ensure!(
+            h.is_finite() && (1e-6..=1e-3).contains(&h),
+            "--substep-ms {}: use 0.001 to 1 ms",
+            h * 1e3
+        );
+    }
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
@@ -409,7 +426,7 @@ fn single_clip(
         &positions,
         trials,
         seed,
-        cord,
+        conditions,
         |t| {
             bar.set_message(format!(
                 "{} {} position {}",
@@ -438,7 +455,8 @@ fn single_clip(
             "seed": seed,
             "trials_per_position_and_shape": trials,
             "ticks": tether_cable::single_clip::TICKS,
-            "cord": cord,
+            "cord": conditions.cord,
+            "substep": conditions.substep.unwrap_or(tether_sim::SolverParams::default().substep),
             "models": dir,
             "positions": positions.iter().map(|c| [c.x, c.y, c.yaw.to_degrees()]).collect::<Vec<_>>(),
             "summary": rows,

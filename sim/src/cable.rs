@@ -31,6 +31,11 @@ pub struct Cable {
     /// Whether the particle touched a rigid body (clip, finger) this substep.
     touched: Vec<bool>,
     w_saved: Vec<f64>,
+    // Scratch for the direct bending solve (LDL^T of the pentadiagonal system).
+    bd: Vec<f64>,
+    bl1: Vec<f64>,
+    bl2: Vec<f64>,
+    by: Vec<Vec3>,
 }
 
 impl Cable {
@@ -58,6 +63,10 @@ impl Cable {
             contact: vec![Vec3::zeros(); np],
             touched: vec![false; np],
             w_saved: Vec::with_capacity(np),
+            bd: vec![0.0; np],
+            bl1: vec![0.0; np],
+            bl2: vec![0.0; np],
+            by: vec![Vec3::zeros(); np],
         }
     }
 
@@ -244,32 +253,64 @@ impl Cable {
         }
     }
 
-    /// One Gauss-Seidel pass over the bending constraints C = x[i-1] - 2 x[i] + x[i+1]
-    /// (a straight rest shape), whose energy is EI |C|^2 / (2 l^3).
+    /// Solves every bending constraint of the chain at once: the constraint
+    /// `x[i-1] - 2 x[i] + x[i+1] = 0` is linear, so one XPBD step with the full system
+    /// `(J W J^T + alpha) dl = -C` (pentadiagonal, the same for x, y and z) is the exact
+    /// implicit step of the bending energy, whatever the substep: no Gauss-Seidel sweep whose
+    /// effective stiffness depends on how many substeps it gets.
     pub fn solve_bending(&mut self, alpha_tilde: f64) {
-        // Three colours: constraints three apart share no particle, so each colour's updates
-        // are independent (no dependency chain along the cord, unlike a plain sweep).
-        let last = self.x.len().saturating_sub(1);
-        for colour in 1..4 {
-            for i in (colour..last).step_by(3) {
-                self.bend_one(i, alpha_tilde);
-            }
+        let np = self.x.len();
+        if np < 3 || !alpha_tilde.is_finite() {
+            return; // no bending constraint, or no bending stiffness
         }
-    }
-
-    #[inline]
-    fn bend_one(&mut self, i: usize, alpha_tilde: f64) {
-        {
-            let (wa, wb, wc) = (self.w[i - 1], self.w[i], self.w[i + 1]);
-            let wsum = wa + 4.0 * wb + wc;
-            if wsum == 0.0 {
-                return;
+        let m = np - 2; // constraint j couples particles j, j + 1, j + 2
+        let w = &self.w;
+        let (d, l1, l2, y) = (&mut self.bd, &mut self.bl1, &mut self.bl2, &mut self.by);
+        for j in 0..m {
+            let (wa, wb, wc) = (w[j], w[j + 1], w[j + 2]);
+            let a_jj = wa + 4.0 * wb + wc + alpha_tilde;
+            // Row j's entries left of the diagonal: (j, j-1) shares particles j and j + 1,
+            // (j, j-2) shares particle j.
+            let a_j1 = if j >= 1 { -2.0 * (wa + wb) } else { 0.0 };
+            let a_j2 = if j >= 2 { wa } else { 0.0 };
+            let c = self.x[j] - self.x[j + 1] * 2.0 + self.x[j + 2];
+            let (mut dj, mut yj) = (a_jj, -c);
+            l2[j] = 0.0;
+            l1[j] = 0.0;
+            if j >= 2 {
+                l2[j] = a_j2 / d[j - 2];
+                dj -= l2[j] * l2[j] * d[j - 2];
+                yj -= y[j - 2] * l2[j];
             }
-            let c = self.x[i - 1] - self.x[i] * 2.0 + self.x[i + 1];
-            let dl = c * (-1.0 / (wsum + alpha_tilde));
-            self.x[i - 1] += dl * wa;
-            self.x[i] -= dl * (2.0 * wb);
-            self.x[i + 1] += dl * wc;
+            if j >= 1 {
+                let l2_prev = if j >= 2 {
+                    l2[j] * d[j - 2] * l1[j - 1]
+                } else {
+                    0.0
+                };
+                l1[j] = (a_j1 - l2_prev) / d[j - 1];
+                dj -= l1[j] * l1[j] * d[j - 1];
+                yj -= y[j - 1] * l1[j];
+            }
+            d[j] = dj;
+            y[j] = yj;
+        }
+        // Back substitution in place: y becomes the multipliers.
+        for j in (0..m).rev() {
+            let mut z = y[j] / d[j];
+            if j + 1 < m {
+                z -= y[j + 1] * l1[j + 1];
+            }
+            if j + 2 < m {
+                z -= y[j + 2] * l2[j + 2];
+            }
+            y[j] = z;
+        }
+        for j in 0..m {
+            let dl = y[j];
+            self.x[j] += dl * w[j];
+            self.x[j + 1] -= dl * (2.0 * w[j + 1]);
+            self.x[j + 2] += dl * w[j + 2];
         }
     }
 
@@ -565,6 +606,33 @@ mod tests {
         }
         let after = (c.x[4] - c.x[5] * 2.0 + c.x[6]).norm();
         assert!(after < 0.2 * before, "{before} -> {after}");
+    }
+
+    fn curvature(c: &Cable, j: usize) -> Vec3 {
+        c.x[j] - c.x[j + 1] * 2.0 + c.x[j + 2]
+    }
+
+    /// The direct bending solve is the exact XPBD step of the linear constraints: afterwards
+    /// every constraint equals `-alpha * lambda` (and 0 for a rigid cord), checked against the
+    /// multipliers it solved for, on a cord with a fixed end and a heavier middle.
+    #[test]
+    fn direct_bending_solve_satisfies_the_xpbd_equations() {
+        for alpha in [0.0, 0.3, 40.0] {
+            let mut c = straight(12, 0.0125);
+            for (i, p) in c.x.iter_mut().enumerate() {
+                p.y = 0.004 * ((i * 7 % 5) as f64 - 2.0);
+                p.z = 0.002 * ((i * 3 % 4) as f64);
+            }
+            c.w[6] *= 0.25;
+            c.solve_bending(alpha);
+            for j in 0..c.len() - 2 {
+                let r = curvature(&c, j) + c.by[j] * alpha;
+                assert!(
+                    r.norm() < 1e-12,
+                    "alpha {alpha}, constraint {j}: residual {r:?}"
+                );
+            }
+        }
     }
 
     #[test]

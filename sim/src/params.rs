@@ -175,7 +175,8 @@ impl Default for GripperParams {
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverParams {
-    /// Substep (s): 0.5 ms keeps the cord's travel per substep far below its radius.
+    /// Substep (s): 0.25 ms, where the scripted insertion's outcome rates agree with those at
+    /// half the step (`tests/convergence.rs`; 0.5 ms did not, docs/experiments.md).
     pub substep: f64,
     /// Gravity (m/s^2), along -z.
     pub gravity: f64,
@@ -188,7 +189,7 @@ pub struct SolverParams {
 impl Default for SolverParams {
     fn default() -> Self {
         Self {
-            substep: 0.0005,
+            substep: 0.00025,
             gravity: 9.81,
             distance_compliance: 1e-8,
             initial_noise: 1e-4,

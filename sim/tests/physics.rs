@@ -61,7 +61,7 @@ fn cord_dragged_across_a_jaw_at_top_speed_does_not_tunnel() {
     let mut sim = Sim::new(scene, 5).expect("scene");
     let top = sim.scene().arm.max_speed;
     let mut deepest: f64 = 0.0;
-    for _ in 0..(0.6 / 0.0005) as usize {
+    for _ in 0..(0.6 / sim.substep()).round() as usize {
         sim.command_twist(Twist4::new(0.0, top, 0.004, 0.0));
         sim.step();
         deepest = deepest.max(sim.clips()[0].max_jaw_penetration(sim.cable()));
