@@ -396,17 +396,16 @@ impl Cable {
         self.touched[k + 1] |= gb > 0.0;
     }
 
-    /// Derives velocities from the position change and applies Coulomb friction along each
-    /// particle's contact normal (friction at velocity level: position-level friction undoes the
-    /// length corrections).
-    pub fn update_velocities(&mut self, h: f64, mu_s: f64, mu_k: f64) {
-        let inv_h = 1.0 / h;
+    /// Coulomb friction at position level: a particle that touched something this substep
+    /// keeps none of its tangential displacement when that is within `mu_s` times the
+    /// contact's normal correction (it sticks: a cord held by static friction does not creep),
+    /// and loses `mu_k` times the correction of it otherwise (it slides). Done on positions,
+    /// not velocities, so that what sticks does not move.
+    pub fn apply_friction(&mut self, mu_s: f64, mu_k: f64) {
         for i in 0..self.x.len() {
             if self.w[i] == 0.0 {
-                self.v[i] = Vec3::zeros();
                 continue;
             }
-            let mut v = (self.x[i] - self.prev[i]) * inv_h;
             let c = self.contact[i];
             // Most contacts are the table alone: its normal is +z, no square root needed.
             let (n, cn) = if c.x == 0.0 && c.y == 0.0 {
@@ -415,19 +414,30 @@ impl Cable {
                 let cn = c.norm();
                 (c / cn.max(1e-300), cn)
             };
-            if cn > 1e-15 {
-                let vn = v.dot(&n);
-                let vt = v - n * vn;
-                let dvn = cn * inv_h;
-                let vt2 = vt.norm_squared();
-                let stick = mu_s * dvn;
-                if vt2 <= stick * stick {
-                    v = n * vn;
-                } else {
-                    v -= vt * (mu_k * dvn / vt2.sqrt());
-                }
+            if cn <= 1e-15 {
+                continue;
             }
-            self.v[i] = v;
+            let d = self.x[i] - self.prev[i];
+            let dt = d - n * d.dot(&n);
+            let t2 = dt.norm_squared();
+            let stick = mu_s * cn;
+            if t2 <= stick * stick {
+                self.x[i] -= dt;
+            } else {
+                self.x[i] -= dt * (mu_k * cn / t2.sqrt()).min(1.0);
+            }
+        }
+    }
+
+    /// Velocities from this substep's displacements (fixed particles stay at rest).
+    pub fn update_velocities(&mut self, h: f64) {
+        let inv_h = 1.0 / h;
+        for i in 0..self.x.len() {
+            self.v[i] = if self.w[i] == 0.0 {
+                Vec3::zeros()
+            } else {
+                (self.x[i] - self.prev[i]) * inv_h
+            };
         }
     }
 
@@ -642,9 +652,15 @@ mod tests {
             p.z = 0.003;
         }
         c.v[1] = Vec3::new(0.001, 0.0, 0.0);
+        let x0 = c.x[1];
         c.predict(5e-4, 9.81, 0.0);
         c.project_table();
-        c.update_velocities(5e-4, 0.6, 0.5);
+        c.apply_friction(0.6, 0.5);
+        c.update_velocities(5e-4);
+        assert_eq!(
+            c.x[1].x, x0.x,
+            "a sticking particle does not move along the table"
+        );
         assert_eq!(
             c.v[1].x, 0.0,
             "mu_s g h = 2.9 mm/s exceeds 1 mm/s: must stick"

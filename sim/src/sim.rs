@@ -368,7 +368,13 @@ impl Sim {
             // lengths.
             self.cable.resolve_distances();
         }
-        self.cable.update_velocities(h, mu_s, mu_k);
+        // Friction last, on positions: what sticks does not creep (at velocity level a laid
+        // cord crept 20-30 mm in a minute with zero reported velocity). Applied before the
+        // last length solve instead, the solve broke the sticking by an amount that depends on
+        // the substep (the hard insertion went 14, 25, 37 % at 0.5, 0.25, 0.125 ms); the price
+        // of last is a cord stretched by up to 0.6 % while dragged at top speed.
+        self.cable.apply_friction(mu_s, mu_k);
+        self.cable.update_velocities(h);
         self.time += h;
         self.steps += 1;
     }

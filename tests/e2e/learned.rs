@@ -175,7 +175,7 @@ fn the_shipped_route_model_routes_more_often_than_the_papers_scripted_strategy()
     // seeded trials: what a user gets from `models/route` without training anything. Issue #4's
     // target (learned at least twice the scripted successes) held on the simulator the model
     // was trained on; session 7's converged bending makes the scripted
-    // strategy route the easy cord every time (20/20 vs 13/20), and #6's retraining on the new
+    // strategy route the easy cord far more often, and #6's retraining on the new
     // simulator is to restore the 2x (its acceptance). Until then: clearly better, not 2x.
     let tmp = tempfile::tempdir().expect("temp");
     let out = tether(&[
