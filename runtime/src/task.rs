@@ -321,7 +321,7 @@ impl Task {
                     path: vec![Key::Name(key.clone())],
                     message: format!(
                         "unknown table or key: a task file has {}, and the {} cell's {}",
-                        HOST_KEYS.join(", "),
+                        host_keys().join(", "),
                         cell.name(),
                         cell.tables().join(", ")
                     ),
@@ -422,20 +422,15 @@ impl Task {
     }
 }
 
-/// The host's top-level keys of a task file (the rest belong to the work cell).
-pub const HOST_KEYS: [&str; 11] = [
-    "description",
-    "workspace",
-    "limits",
-    "budgets",
-    "estimation",
-    "watchdog",
-    "stages",
-    "backend",
-    "selector",
-    "models",
-    "primitives",
-];
+/// The host's top-level keys of a task file (the rest belong to the work cell), read off
+/// `TaskFile`'s schema so that the list cannot drift from the struct.
+pub fn host_keys() -> Vec<String> {
+    schemars::schema_for!(TaskFile)
+        .schema
+        .object
+        .map(|o| o.properties.keys().cloned().collect())
+        .unwrap_or_default()
+}
 
 /// The JSON schema of task files of `cell` with every loaded plugin's configuration table:
 /// each primitive's under `primitives.NAME`, the selectors' under `selector.config` (any of
