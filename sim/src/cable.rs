@@ -354,28 +354,50 @@ impl Cable {
     }
 
     /// Like [`Cable::collide_segment`] with a compliance that depends on the side touched:
-    /// `alpha_below` when the box pushes the segment down (the segment is under it),
-    /// `alpha_other` otherwise.
+    /// `alpha_below` when the box pushes the segment down (the segment is under it; `None`:
+    /// such contacts are left to another constraint), `alpha_other` otherwise.
     #[inline]
     pub fn collide_segment_sided(
         &mut self,
         k: usize,
         obb: &Obb,
         alpha_other: f64,
-        alpha_below: f64,
+        alpha_below: Option<f64>,
     ) -> bool {
         match obb.capsule_contact(&self.x[k], &self.x[k + 1], self.radius) {
             Some(hit) => {
                 let alpha = if hit.normal.z < -0.3 {
                     alpha_below
                 } else {
-                    alpha_other
+                    Some(alpha_other)
                 };
-                self.push_segment(k, &hit, alpha);
+                if let Some(alpha) = alpha {
+                    self.push_segment(k, &hit, alpha);
+                }
                 true
             }
             None => false,
         }
+    }
+
+    /// Pushes segment `k` out along `hit` with a multiplier of at most `max_lambda` (a contact
+    /// that yields above a force); returns the multiplier used.
+    pub fn push_segment_capped(
+        &mut self,
+        k: usize,
+        hit: &CapsuleHit,
+        alpha_tilde: f64,
+        max_lambda: f64,
+    ) -> f64 {
+        let (wa, wb) = (self.w[k], self.w[k + 1]);
+        let (ga, gb) = (1.0 - hit.t, hit.t);
+        let weff = ga * ga * wa + gb * gb * wb;
+        if weff == 0.0 || max_lambda <= 0.0 {
+            return 0.0;
+        }
+        let dl = (hit.depth / (weff + alpha_tilde)).min(max_lambda);
+        self.push_by(k, hit, ga, gb, dl);
+        dl
     }
 
     fn push_segment(&mut self, k: usize, hit: &CapsuleHit, alpha_tilde: f64) {
@@ -386,6 +408,11 @@ impl Cable {
             return;
         }
         let dl = hit.depth / (weff + alpha_tilde);
+        self.push_by(k, hit, ga, gb, dl);
+    }
+
+    fn push_by(&mut self, k: usize, hit: &CapsuleHit, ga: f64, gb: f64, dl: f64) {
+        let (wa, wb) = (self.w[k], self.w[k + 1]);
         let da = hit.normal * (ga * wa * dl);
         let db = hit.normal * (gb * wb * dl);
         self.x[k] += da;

@@ -26,6 +26,8 @@ pub struct Clip {
     pub bounds: Vec<(Vec3, Vec3)>,
     /// Bounds of the whole clip.
     pub aabb: (Vec3, Vec3),
+    /// Index in `boxes` of the first lip (the broad phase's entry for the shoulder).
+    pub first_lip: u8,
 }
 
 impl Clip {
@@ -52,6 +54,10 @@ impl Clip {
             boxes.push((Obb::new(pose.to_world(&lip_c), lip_h, yaw), ClipPart::Lip));
         }
         let bounds: Vec<_> = boxes.iter().map(|(b, _)| b.aabb()).collect();
+        let first_lip = boxes
+            .iter()
+            .position(|(_, p)| *p == ClipPart::Lip)
+            .unwrap_or(0) as u8;
         let aabb = bounds.iter().fold(
             (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
             |acc, b| (acc.0.inf(&b.0), acc.1.sup(&b.1)),
@@ -62,24 +68,65 @@ impl Clip {
             boxes,
             bounds,
             aabb,
+            first_lip,
         }
     }
 
     /// Whether a section of the cord lies inside the slot below the lip: the cord crosses the
     /// slot's mid-plane between the jaws with its axis under the lip's lower face.
     pub fn routed(&self, cable: &Cable) -> bool {
-        let half_open = 0.5 * self.geometry.opening;
         let lip = self.geometry.lip_bottom;
         cable.x.windows(2).any(|seg| {
-            let a = self.pose.to_local(&seg[0]);
-            let b = self.pose.to_local(&seg[1]);
-            if (a.x > 0.0) == (b.x > 0.0) {
-                return false;
-            }
-            let t = a.x / (a.x - b.x);
-            let p = a + (b - a) * t;
-            p.y.abs() < half_open && p.z < lip
+            self.slot_crossing(&seg[0], &seg[1])
+                .is_some_and(|z| z < lip)
         })
+    }
+
+    /// Height of the cord axis where segment `a`-`b` crosses the slot's mid-plane between the
+    /// jaws, if it does.
+    pub fn slot_crossing(&self, a: &Vec3, b: &Vec3) -> Option<f64> {
+        let a = self.pose.to_local(a);
+        let b = self.pose.to_local(b);
+        if (a.x > 0.0) == (b.x > 0.0) {
+            return None;
+        }
+        let t = a.x / (a.x - b.x);
+        let p = a + (b - a) * t;
+        (p.y.abs() < 0.5 * self.geometry.opening).then_some(p.z)
+    }
+
+    /// The square shoulder under the lips against a clipped cord: the parameter along segment
+    /// `a`-`b` of its highest point within the slot and how far (m) the cord's top there rises
+    /// above the lips' lower face, when it does.
+    pub fn shoulder_contact(&self, a: &Vec3, b: &Vec3, radius: f64) -> Option<(f64, f64)> {
+        let g = &self.geometry;
+        let (la, lb) = (self.pose.to_local(a), self.pose.to_local(b));
+        let half = 0.5 * g.length;
+        // The part of the segment between the slot's two ends.
+        let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+        let dx = lb.x - la.x;
+        if dx.abs() < 1e-12 {
+            if la.x.abs() > half {
+                return None;
+            }
+        } else {
+            let (ta, tb) = ((-half - la.x) / dx, (half - la.x) / dx);
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+            if t0 > t1 {
+                return None;
+            }
+        }
+        let t = if la.z + (lb.z - la.z) * t1 > la.z + (lb.z - la.z) * t0 {
+            t1
+        } else {
+            t0
+        };
+        let p = la + (lb - la) * t;
+        let depth = p.z + radius - g.lip_bottom;
+        // Only where a lip overhangs the cord is there a shoulder above it.
+        let under_lip = p.y.abs() + radius > 0.5 * g.lip_gap;
+        (p.y.abs() < 0.5 * g.opening && under_lip && depth > 0.0).then_some((t, depth))
     }
 
     /// Whether any part of the cord touches the clip (within 1 mm of contact).

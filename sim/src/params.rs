@@ -80,6 +80,14 @@ pub struct ClipGeometry {
     /// Stiffness of the lip against a cord pushing up from under it (N/m): a square shoulder,
     /// so a clipped cord stays clipped.
     pub lip_retention_stiffness: f64,
+    /// Upward force (N) at which a clipped cord pushes the lips aside and leaves: the square
+    /// shoulder under the lips holds it up to this, then yields. 6 N: above the 4 N the grasp
+    /// can pull along the cord before it slides through the fingers (so working on the next
+    /// clip cannot pull a routed cord out), below the 15 N that tears the cord out of them, and
+    /// within what a printed snap-fit of this size gives (docs/experiments.md).
+    pub pull_out_force: f64,
+    /// Stiffness of the shoulder against a clipped cord pushing up (N/m), below that force.
+    pub shoulder_stiffness: f64,
 }
 
 impl Default for ClipGeometry {
@@ -94,6 +102,8 @@ impl Default for ClipGeometry {
             lip_gap: 0.0058,
             lip_stiffness: 500.0,
             lip_retention_stiffness: 2000.0,
+            pull_out_force: 6.0,
+            shoulder_stiffness: 2.0e4,
         }
     }
 }

@@ -275,6 +275,14 @@ impl Scene {
                 "non-finite coordinate in the cord shape or a clip".into(),
             ));
         }
+        let g = &self.clip_geometry;
+        if !(g.pull_out_force >= 0.0 && g.pull_out_force.is_finite() && g.shoulder_stiffness > 0.0)
+        {
+            return Err(SimError::InvalidScene(format!(
+                "clip pull_out_force {} N must be finite and >= 0, shoulder_stiffness {} N/m > 0",
+                g.pull_out_force, g.shoulder_stiffness
+            )));
+        }
         if let Some(s) = self.grasp_at {
             if !(0.02..=p.length - 0.02).contains(&s) {
                 return Err(SimError::InvalidScene(format!(

@@ -9,7 +9,7 @@ use crate::cable::Cable;
 use crate::camera::{CameraId, CameraModel};
 use crate::clip::{Clip, ClipPart};
 use crate::error::SimError;
-use crate::geom::{aabb_overlap, footprints_overlap, rotate_z, Obb, Pose4, Vec3};
+use crate::geom::{aabb_overlap, footprints_overlap, rotate_z, CapsuleHit, Obb, Pose4, Vec3};
 use crate::render::{push_box, push_rod, shade, Image, Rasterizer, Tri};
 use crate::scene::{resample, Scene};
 
@@ -76,7 +76,16 @@ pub struct Sim {
     alpha_bending: f64,
     alpha_lip: f64,
     alpha_lip_retention: f64,
+    alpha_shoulder: f64,
     alpha_grasp: f64,
+    /// Per clip: the cord has passed under the lips and the shoulder holds it (until it is
+    /// pulled back up past them).
+    latched: Vec<bool>,
+    /// Per clip: the shoulder's upward impulse still available this substep (N s^2: force x
+    /// substep squared, the XPBD multiplier's unit).
+    shoulder_budget: Vec<f64>,
+    /// A force gauge on the cord: arc length (m) and force (N), held until changed.
+    pull: Option<(f64, Vec3)>,
     segment_albedo: Vec<[f32; 3]>,
     static_tris: Vec<Tri>,
     dynamic_tris: Vec<Tri>,
@@ -155,7 +164,11 @@ impl Sim {
             alpha_bending: rest.powi(3) / p.bending_stiffness / h2,
             alpha_lip: 1.0 / scene.clip_geometry.lip_stiffness / h2,
             alpha_lip_retention: 1.0 / scene.clip_geometry.lip_retention_stiffness / h2,
+            alpha_shoulder: 1.0 / scene.clip_geometry.shoulder_stiffness / h2,
             alpha_grasp: 1.0 / scene.gripper.grasp_stiffness / h2,
+            latched: vec![false; clips.len()],
+            shoulder_budget: vec![0.0; clips.len()],
+            pull: None,
             arm: Arm::new(scene.tcp_start, scene.arm.clone()),
             gripper: Gripper::new(scene.gripper.clone()),
             cable,
@@ -283,6 +296,17 @@ impl Sim {
         }
     }
 
+    /// Pulls the material point at arc length `s` (m) with `force` (N) from now on, `None` to
+    /// stop: a force gauge for laboratory tests such as a clip's pull-out force.
+    pub fn set_pull(&mut self, pull: Option<(f64, Vec3)>) {
+        self.pull = pull;
+    }
+
+    /// Per clip: whether the cord is clipped in under the lips, held by the shoulder.
+    pub fn latched(&self) -> &[bool] {
+        &self.latched
+    }
+
     /// The cord's solver state (positions, velocities, rest length): truth, like `truth()`.
     pub fn cable(&self) -> &Cable {
         &self.cable
@@ -345,6 +369,12 @@ impl Sim {
         let p = &self.scene.cord.params;
         let (mu_s, mu_k, damping) = (p.friction_static, p.friction_kinetic, p.damping);
         self.cable.predict(h, self.scene.solver.gravity, damping);
+        if let Some((s, force)) = self.pull {
+            // An applied force moves the point by F w h^2 on top of its free flight.
+            self.cable.apply_point_correction(s, &(force * (h * h)));
+        }
+        let budget = self.scene.clip_geometry.pull_out_force * h * h;
+        self.shoulder_budget.iter_mut().for_each(|b| *b = budget);
         if self.candidates_ttl == 0 {
             self.refresh_candidates();
         }
@@ -375,6 +405,7 @@ impl Sim {
         // of last is a cord stretched by up to 0.6 % while dragged at top speed.
         self.cable.apply_friction(mu_s, mu_k);
         self.cable.update_velocities(h);
+        self.update_latches();
         self.time += h;
         self.steps += 1;
     }
@@ -515,13 +546,34 @@ impl Sim {
             let k = k as usize;
             any |= match body {
                 Body::Clip { clip, part } => {
-                    let (b, kind) = &self.clips[clip as usize].boxes[part as usize];
+                    let ci = clip as usize;
+                    let c = &self.clips[ci];
+                    if self.latched[ci] && part == c.first_lip {
+                        let (a, b) = (self.cable.x[k], self.cable.x[k + 1]);
+                        if let Some((t, depth)) = c.shoulder_contact(&a, &b, self.cable.radius) {
+                            let hit = CapsuleHit {
+                                t,
+                                normal: -Vec3::z(),
+                                depth,
+                            };
+                            let budget = &mut self.shoulder_budget[ci];
+                            *budget -= self.cable.push_segment_capped(
+                                k,
+                                &hit,
+                                self.alpha_shoulder,
+                                *budget,
+                            );
+                            any = true;
+                        }
+                    }
+                    let (b, kind) = &c.boxes[part as usize];
                     match kind {
+                        // Under a latched clip's lips the shoulder holds the cord.
                         ClipPart::Lip => self.cable.collide_segment_sided(
                             k,
                             b,
                             self.alpha_lip,
-                            self.alpha_lip_retention,
+                            (!self.latched[ci]).then_some(self.alpha_lip_retention),
                         ),
                         ClipPart::Jaw => self.cable.collide_segment(k, b, 0.0),
                     }
@@ -533,6 +585,30 @@ impl Sim {
             };
         }
         any
+    }
+
+    /// A clip latches once the cord's top is below its lips where it crosses the slot (the
+    /// lips have snapped back over it) and lets go once the cord's axis is back above their
+    /// lower face (pulled out).
+    fn update_latches(&mut self) {
+        let r = self.cable.radius;
+        for (ci, clip) in self.clips.iter().enumerate() {
+            let lip = clip.geometry.lip_bottom;
+            let limit = if self.latched[ci] { lip } else { lip - r };
+            let mut lowest = f64::INFINITY;
+            for &(k, body) in &self.candidates {
+                if let Body::Clip { clip: c, part } = body {
+                    if c as usize == ci && part == clip.first_lip {
+                        let k = k as usize;
+                        if let Some(z) = clip.slot_crossing(&self.cable.x[k], &self.cable.x[k + 1])
+                        {
+                            lowest = lowest.min(z);
+                        }
+                    }
+                }
+            }
+            self.latched[ci] = lowest < limit;
+        }
     }
 
     /// Broad phase: the (segment, body) pairs whose bounds, grown by a margin, overlap. Kept

@@ -80,10 +80,11 @@ fn pressing_at_60_degrees_off_the_slot_does_not_route() {
 }
 
 #[test]
-fn routed_cord_survives_a_moderate_pull_and_yields_to_a_strong_one() {
+fn routed_cord_survives_a_pull_along_the_slot_and_a_lift_by_the_gripper() {
     let mut sim = taut_over_clip(0.0, 0.002, 2);
     press(&mut sim);
     assert!(sim.truth().routed[0]);
+    let before = sim.truth().grasp.expect("held").s;
     // Moderate pull along the slot: 3 cm further along +x, low.
     sim.move_to(Pose4::new(0.12, 0.0, 0.006, 0.0));
     sim.settle_motion(3.0);
@@ -92,13 +93,16 @@ fn routed_cord_survives_a_moderate_pull_and_yields_to_a_strong_one() {
         sim.truth().routed[0],
         "a moderate pull along the slot must not unroute"
     );
-    // Strong upward pull: lift 15 cm at top speed.
+    // Lift 15 cm at top speed: the grasp cannot pull harder than its slip force along the
+    // cord, which is below the clip's pull-out force (tests/retention.rs pulls harder).
     sim.move_to(Pose4::new(0.12, 0.0, 0.16, 0.0));
     sim.settle_motion(3.0);
     sim.step_for(0.3);
+    let slid = sim.truth().grasp.is_none_or(|g| g.s > before + 0.01);
+    assert!(slid, "the lift pulled the cord through the fingers");
     assert!(
-        !sim.truth().routed[0],
-        "a strong upward pull must pull the cord out"
+        sim.truth().routed[0],
+        "the cord slides through the fingers before it leaves the clip"
     );
 }
 
