@@ -82,6 +82,30 @@ pub struct CellTables {
     /// Cameras; the default rig when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cameras: Option<CameraRig>,
+    /// How episodes look.
+    #[serde(default, skip_serializing_if = "AppearanceEntry::is_default")]
+    pub appearance: AppearanceEntry,
+}
+
+/// How a task's episodes look.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AppearanceEntry {
+    /// Draw the light, colours, sensor noise and camera mounts anew for every episode from
+    /// its seed (default true); false renders every episode with the nominal look.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub randomise: Option<bool>,
+}
+
+impl AppearanceEntry {
+    fn is_default(&self) -> bool {
+        self == &Self::default()
+    }
+
+    /// Whether episodes get a randomised look.
+    pub fn randomised(&self) -> bool {
+        self.randomise.unwrap_or(true)
+    }
 }
 
 /// The cable-routing work cell of the paper.
@@ -120,6 +144,9 @@ fn read_tables(cell: &toml::Table) -> Result<CellTables, Vec<Problem>> {
             .map_err(one)?
             .unwrap_or_default(),
         cameras: validate::table(cell, "cameras").map_err(one)?,
+        appearance: validate::table(cell, "appearance")
+            .map_err(one)?
+            .unwrap_or_default(),
         clips,
     };
     let problems = check(&t);
@@ -190,6 +217,7 @@ fn check(t: &CellTables) -> Vec<Problem> {
                     c.num("fov_deg", cam.fov_deg, 1.0..=170.0, "degrees");
                     c.int("width", cam.width as u64, 8..=MAX_IMAGE_SIDE as u64);
                     c.int("height", cam.height as u64, 8..=MAX_IMAGE_SIDE as u64);
+                    c.int("supersample", cam.supersample as u64, 1..=4);
                 })
             }
         })
@@ -203,7 +231,7 @@ impl WorkCell for CableRouting {
     }
 
     fn tables(&self) -> &'static [&'static str] {
-        &["clips", "cord", "cameras"]
+        &["clips", "cord", "cameras", "appearance"]
     }
 
     fn read(&self, task: &Task) -> Result<Vec<ClipEstimate>, Vec<Problem>> {
@@ -277,6 +305,9 @@ pub fn scene(task: &Task, seed: u64) -> Result<Scene, TaskError> {
     for (m, c) in scene.cord.markers.iter_mut().zip(&t.clips) {
         m.colour = c.marker.rgb().unwrap_or(m.colour);
     }
+    if t.appearance.randomised() {
+        scene.randomise_look(seed ^ crate::single_clip::LOOK_SALT);
+    }
     scene.validate().map_err(|e| invalid(e.to_string()))?;
     Ok(scene)
 }
@@ -317,6 +348,7 @@ pub fn sample_task(n: usize, seed: u64, ood: bool) -> Result<String, toml::ser::
         clips,
         cord: CordEntry::default(),
         cameras: None,
+        appearance: AppearanceEntry::default(),
     };
     // Description and clips first, as in the shipped files; then the host's defaults.
     let head = toml::to_string(&toml::Table::from_iter([(

@@ -12,7 +12,7 @@ use tether_dataset::{DatasetWriter, EpisodeSummary, Feature, FeatureKind, Value}
 use tether_sim::{CordShape, Scene};
 
 use crate::demonstrator::{demonstrate, Demo, DemoKind, ACTION_SCALE, CAMERAS};
-use crate::single_clip::{start_backend, task_for, CordMode};
+use crate::single_clip::{start_backend, task_for, CordMode, Look};
 
 /// The paper's mix: about 800 insertion and 600 recovery demonstrations.
 pub const RECOVERY_FRACTION: f64 = 600.0 / 1400.0;
@@ -114,6 +114,7 @@ pub fn collect_route(
     seed: u64,
     recovery_fraction: f64,
     cord: CordMode,
+    look: Look,
     mut on_attempt: impl FnMut(&CollectReport),
 ) -> Result<CollectReport, CollectError> {
     let probe = Scene::single_clip(
@@ -134,10 +135,17 @@ pub fn collect_route(
         "cameras": CAMERAS,
         "seed": seed,
         "command": format!(
-            "tether collect route --episodes {episodes} --seed {seed}{}",
-            if cord == CordMode::Fixed { " --fixed-cord" } else { "" }
+            "tether collect route --episodes {episodes} --seed {seed}{}{}{}",
+            if recovery_fraction == RECOVERY_FRACTION {
+                String::new()
+            } else {
+                format!(" --recovery-fraction {recovery_fraction}")
+            },
+            if cord == CordMode::Fixed { " --fixed-cord" } else { "" },
+            if look == Look::Nominal { " --nominal-look" } else { "" }
         ),
         "cord": cord,
+        "look": look,
         "demonstrator": "cable/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
     });
     let mut writer = DatasetWriter::create(
@@ -174,7 +182,8 @@ pub fn collect_route(
         };
         let clip = Scene::sample_single_clip_pose(&mut rng);
         let lay = cord.lay(&mut rng);
-        let scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
+        let mut scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
+        look.apply(&mut scene, trial_seed);
         let mut start = crate::single_clip::sample_route_start(&scene, 0, &mut rng);
         start.yaw += rng.gen_range(-0.2..0.2);
         let task =

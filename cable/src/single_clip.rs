@@ -70,6 +70,31 @@ impl CordMode {
     }
 }
 
+/// How the scene looks in each trial (and each demonstration).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Look {
+    /// Drawn anew from the trial's seed: light, colours, sensor noise, camera mounts
+    /// (`Scene::randomise_look`), as a policy must expect from real cameras.
+    #[default]
+    Randomised,
+    /// The simulator's nominal look every time.
+    Nominal,
+}
+
+/// Added to a trial's seed for its look, so that drawing the look leaves every other draw
+/// of the trial as it was.
+pub const LOOK_SALT: u64 = 0x100c_0000_5eed;
+
+impl Look {
+    /// Gives `scene` the look of the trial with seed `seed`.
+    pub fn apply(self, scene: &mut Scene, seed: u64) {
+        if self == Look::Randomised {
+            scene.randomise_look(seed ^ LOOK_SALT);
+        }
+    }
+}
+
 /// A task file around one clip of a single-clip scene (for limits, workspace, estimation),
 /// with `primitives`' configuration tables.
 pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Result<Task, TaskError> {
@@ -84,6 +109,8 @@ pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Result<Task, TaskEr
         }],
         cord: CordEntry::default(),
         cameras: None,
+        // The protocol builds its scenes itself and gives them their look (`Look`).
+        appearance: Default::default(),
     };
     let path = Path::new("<single-clip protocol>");
     let invalid = |e: toml::ser::Error| TaskError::Invalid {
@@ -219,6 +246,8 @@ pub struct Conditions {
     pub cord: CordMode,
     /// The simulator's substep (s), when not the default: for convergence checks.
     pub substep: Option<f64>,
+    /// How the scenes look.
+    pub look: Look,
 }
 
 /// Runs every primitive on `positions` x {easy, hard} x `trials`; the same seeds (cords,
@@ -256,6 +285,7 @@ pub fn evaluate(
                     if let Some(h) = conditions.substep {
                         scene.solver.substep = h;
                     }
+                    conditions.look.apply(&mut scene, trial_seed);
                     let start = eval_start(&scene, &mut rng);
                     let task = task_for(clip, config.clone())?;
                     let mut backend = start_backend(scene, &task, trial_seed, start, perception)?;

@@ -93,6 +93,10 @@ enum Command {
         /// (to check that outcomes do not depend on it).
         #[arg(long, requires = "single_clip")]
         substep_ms: Option<f64>,
+        /// With --single-clip: render every trial with the simulator's nominal look instead of
+        /// a randomised one (light, colours, sensor noise, camera mounts).
+        #[arg(long, requires = "single_clip")]
+        nominal_look: bool,
         /// Selectors to compare, comma-separated (default: each task's own).
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
@@ -170,6 +174,10 @@ enum CollectWhat {
         /// demonstration.
         #[arg(long)]
         fixed_cord: bool,
+        /// Render every demonstration with the simulator's nominal look instead of a
+        /// randomised one (light, colours, sensor noise, camera mounts).
+        #[arg(long)]
+        nominal_look: bool,
     },
 }
 
@@ -243,6 +251,7 @@ fn main() -> ExitCode {
             out,
             fixed_cord,
             substep_ms,
+            nominal_look,
             ..
         } => single_clip(
             &cli.plugin_dir,
@@ -253,6 +262,7 @@ fn main() -> ExitCode {
             tether_cable::single_clip::Conditions {
                 cord: cord_mode(*fixed_cord),
                 substep: substep_ms.map(|ms| ms * 1e-3),
+                look: look(*nominal_look),
             },
             out,
         ),
@@ -283,13 +293,14 @@ fn main() -> ExitCode {
                     seed,
                     recovery_fraction,
                     fixed_cord,
+                    nominal_look,
                 },
         } => collect(
             *episodes,
             out,
             *seed,
             *recovery_fraction,
-            cord_mode(*fixed_cord),
+            (cord_mode(*fixed_cord), look(*nominal_look)),
         ),
         Command::Bench {
             models,
@@ -347,12 +358,23 @@ fn cord_mode(fixed: bool) -> tether_cable::single_clip::CordMode {
     }
 }
 
+fn look(nominal: bool) -> tether_cable::single_clip::Look {
+    if nominal {
+        tether_cable::single_clip::Look::Nominal
+    } else {
+        tether_cable::single_clip::Look::Randomised
+    }
+}
+
 fn collect(
     episodes: usize,
     out: &Path,
     seed: u64,
     recovery_fraction: f64,
-    cord: tether_cable::single_clip::CordMode,
+    (cord, look): (
+        tether_cable::single_clip::CordMode,
+        tether_cable::single_clip::Look,
+    ),
 ) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -360,14 +382,21 @@ fn collect(
         "--recovery-fraction {recovery_fraction}: must be between 0 and 1"
     );
     let bar = progress(episodes as u64, "demonstrations");
-    let report =
-        tether_cable::collect::collect_route(out, episodes, seed, recovery_fraction, cord, |r| {
+    let report = tether_cable::collect::collect_route(
+        out,
+        episodes,
+        seed,
+        recovery_fraction,
+        cord,
+        look,
+        |r| {
             bar.set_position(r.episodes as u64);
             bar.set_message(format!(
                 "kept: insertion {}/{}, recovery {}/{}",
                 r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
             ));
-        })?;
+        },
+    )?;
     bar.finish_and_clear();
     println!(
         "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out)",

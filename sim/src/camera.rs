@@ -73,6 +73,38 @@ pub struct CameraSpec {
     pub width: usize,
     /// Image height (pixels).
     pub height: usize,
+    /// Anti-aliasing: samples per pixel along each axis, 1-4 (2: four samples averaged).
+    #[serde(default = "default_supersample")]
+    pub supersample: usize,
+}
+
+fn default_supersample() -> usize {
+    2
+}
+
+impl CameraSpec {
+    /// The same camera moved by up to `shift` metres along each axis and turned by up to
+    /// `turn_deg` degrees of pan and tilt about its optical centre: mounted again, slightly
+    /// differently.
+    pub fn jittered(&self, shift: f64, turn_deg: f64, rng: &mut impl rand::Rng) -> Self {
+        let mut u = |a: f64| if a > 0.0 { rng.gen_range(-a..a) } else { 0.0 };
+        let eye = Vec3::from(self.eye) + Vec3::new(u(shift), u(shift), u(shift));
+        let look = Vec3::from(self.target) - Vec3::from(self.eye);
+        let (pan, tilt) = (u(turn_deg).to_radians(), u(turn_deg).to_radians());
+        let side = look
+            .cross(&Vec3::z())
+            .try_normalize(1e-9)
+            .unwrap_or_else(Vec3::x);
+        let turned = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(side), tilt)
+            * Rotation3::from_axis_angle(&Vec3::z_axis(), pan)
+            * look;
+        let target = eye + turned;
+        Self {
+            eye: [eye.x, eye.y, eye.z],
+            target: [target.x, target.y, target.z],
+            ..self.clone()
+        }
+    }
 }
 
 /// Intrinsic parameters of a pinhole camera (pixels).
@@ -198,6 +230,7 @@ mod tests {
             fov_deg: 60.0,
             width: 128,
             height: 128,
+            supersample: 1,
         };
         let cam = CameraModel::from_spec(&spec, &Pose4::new(0.0, 0.0, 0.0, 0.0));
         let p = Vec3::new(0.12, -0.07, 0.003);

@@ -40,6 +40,7 @@
 //! # Ok::<(), tether_sim::SimError>(())
 //! ```
 
+pub mod appearance;
 pub mod arm;
 pub mod cable;
 pub mod camera;
@@ -51,6 +52,7 @@ pub mod render;
 pub mod scene;
 pub mod sim;
 
+pub use appearance::Appearance;
 pub use arm::Twist4;
 pub use camera::{CameraId, CameraModel, CameraSpec, Intrinsics, Mount};
 pub use error::SimError;

@@ -3,6 +3,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::appearance::Appearance;
 use crate::camera::{CameraSpec, Mount};
 use crate::error::SimError;
 use crate::geom::{rotate_z, Pose4, Vec3};
@@ -81,6 +82,7 @@ impl CameraRig {
                 fov_deg: 70.0,
                 width,
                 height,
+                supersample: 2,
             }
         };
         Self {
@@ -93,6 +95,7 @@ impl CameraRig {
                 fov_deg: 55.0,
                 width: 2 * width,
                 height: 2 * height,
+                supersample: 2,
             },
             side: CameraSpec {
                 mount: Mount::World,
@@ -101,7 +104,21 @@ impl CameraRig {
                 fov_deg: 60.0,
                 width,
                 height,
+                supersample: 2,
             },
+        }
+    }
+
+    /// Every camera jittered as [`CameraSpec::jittered`] by the visual randomisation's
+    /// ranges: the rig put up again for an episode.
+    pub fn jittered(&self, rng: &mut impl Rng) -> Self {
+        use crate::appearance::ranges::{CAMERA_SHIFT, CAMERA_TURN_DEG};
+        let mut j = |c: &CameraSpec| c.jittered(CAMERA_SHIFT, CAMERA_TURN_DEG, rng);
+        Self {
+            wrist45: j(&self.wrist45),
+            wrist225: j(&self.wrist225),
+            top: j(&self.top),
+            side: j(&self.side),
         }
     }
 
@@ -147,6 +164,9 @@ pub struct Scene {
     pub grasp_at: Option<f64>,
     /// Half-size of the table top (m), centred on the origin.
     pub table_half: [f64; 2],
+    /// Light, colours and sensor noise (rendering only).
+    #[serde(default)]
+    pub appearance: Appearance,
 }
 
 /// The paper's two cord shapes for single-clip trials.
@@ -238,7 +258,18 @@ impl Scene {
             tcp_start: PARK_POSE,
             grasp_at: None,
             table_half: [0.6, 0.4],
+            appearance: Appearance::default(),
         }
+    }
+
+    /// Replaces the look with one drawn from `seed`, the visual randomisation of an episode:
+    /// light, colours and sensor noise ([`Appearance::randomised`]) and the camera rig mounted
+    /// again a few millimetres and degrees off ([`CameraRig::jittered`]). Physics unchanged.
+    pub fn randomise_look(&mut self, seed: u64) {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        self.appearance = Appearance::randomised(&mut rng);
+        self.cameras = self.cameras.jittered(&mut rng);
     }
 
     /// Checks that the scene is one the simulator can represent.
@@ -274,6 +305,16 @@ impl Scene {
             return Err(SimError::InvalidScene(
                 "non-finite coordinate in the cord shape or a clip".into(),
             ));
+        }
+        for id in crate::CameraId::ALL {
+            let c = self.cameras.get(id);
+            if !(1..=4).contains(&c.supersample) {
+                return Err(SimError::InvalidScene(format!(
+                    "camera {}: supersample {} must be 1-4",
+                    id.name(),
+                    c.supersample
+                )));
+            }
         }
         let g = &self.clip_geometry;
         if !(g.pull_out_force >= 0.0 && g.pull_out_force.is_finite() && g.shoulder_stiffness > 0.0)

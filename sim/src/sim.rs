@@ -10,7 +10,9 @@ use crate::camera::{CameraId, CameraModel};
 use crate::clip::{Clip, ClipPart};
 use crate::error::SimError;
 use crate::geom::{aabb_overlap, footprints_overlap, rotate_z, CapsuleHit, Obb, Pose4, Vec3};
-use crate::render::{push_box, push_rod, shade, Image, Rasterizer, Tri};
+use crate::render::{
+    push_box, push_box_shadow, push_rod, push_rod_shadow, FrameStyle, Image, Light, Rasterizer, Tri,
+};
 use crate::scene::{resample, Scene};
 
 /// Half the length of cord the finger pads hold (m): the grasp fixes the cord's direction
@@ -89,6 +91,8 @@ pub struct Sim {
     segment_albedo: Vec<[f32; 3]>,
     static_tris: Vec<Tri>,
     dynamic_tris: Vec<Tri>,
+    shadow_tris: Vec<Tri>,
+    light: Light,
     raster: Rasterizer,
     segment_bounds: Vec<(Vec3, Vec3)>,
     candidates: Vec<(u32, Body)>,
@@ -114,9 +118,6 @@ const CONTACT_PASSES: usize = 2;
 /// How much heavier touching particles count in the substep's last length solve.
 const CONTACT_MASS_SCALE: f64 = 20.0;
 const BROAD_MAX_AGE: u32 = 8;
-
-const CORD_ALBEDO: [f32; 3] = [0.93, 0.93, 0.90];
-const BACKGROUND: [u8; 3] = [38, 40, 46];
 
 impl Sim {
     /// Builds the scene. `seed` drives the only randomness inside the simulator (the 0.1 mm
@@ -156,7 +157,7 @@ impl Sim {
                     .iter()
                     .find(|m| (s - m.s).abs() <= 0.5 * p.marker_length)
                     .map(|m| m.colour.map(|c| c as f32 / 255.0))
-                    .unwrap_or(CORD_ALBEDO)
+                    .unwrap_or(scene.appearance.cord)
             })
             .collect();
         let mut sim = Self {
@@ -179,6 +180,8 @@ impl Sim {
             segment_albedo,
             static_tris: Vec::new(),
             dynamic_tris: Vec::new(),
+            shadow_tris: Vec::new(),
+            light: Light::of(&scene.appearance),
             raster: Rasterizer::default(),
             segment_bounds: Vec::new(),
             candidates: Vec::new(),
@@ -679,13 +682,7 @@ impl Sim {
     /// Renders `camera`'s view into `img`, reusing its buffer.
     pub fn render_into(&mut self, camera: CameraId, img: &mut Image) {
         self.build_dynamic_mesh();
-        let cam = self.camera_model(camera);
-        self.raster.draw(
-            &cam,
-            &[&self.static_tris, &self.dynamic_tris],
-            BACKGROUND,
-            img,
-        );
+        self.draw(camera, img);
     }
 
     /// Renders all four cameras, in `CameraId::ALL` order.
@@ -694,18 +691,38 @@ impl Sim {
         CameraId::ALL.map(|id| {
             let spec = self.scene.cameras.get(id);
             let mut img = Image::new(spec.width, spec.height);
-            let cam = self.camera_model(id);
-            self.raster.draw(
-                &cam,
-                &[&self.static_tris, &self.dynamic_tris],
-                BACKGROUND,
-                &mut img,
-            );
+            self.draw(id, &mut img);
             img
         })
     }
 
+    /// Draws the current meshes as `camera` sees them. A frame's noise depends on the
+    /// appearance's seed, the camera and the substep count only: rendering twice gives the
+    /// same image, and rendering more or fewer frames changes no other frame.
+    fn draw(&mut self, camera: CameraId, img: &mut Image) {
+        let cam = self.camera_model(camera);
+        let a = &self.scene.appearance;
+        let style = FrameStyle {
+            background: a.background,
+            supersample: self.scene.cameras.get(camera).supersample,
+            shadow_keep: self.light.shadow_keep(),
+            noise: a.noise,
+            noise_key: a.noise_seed
+                ^ (camera as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03)
+                ^ self.steps.wrapping_mul(0x8CB9_2BA7_2F3D_8DD7),
+        };
+        self.raster.draw(
+            &cam,
+            &[&self.static_tris, &self.dynamic_tris],
+            &self.shadow_tris,
+            &style,
+            img,
+        );
+    }
+
     fn build_static_mesh(&mut self) {
+        let light = self.light;
+        let look = &self.scene.appearance;
         let tris = &mut self.static_tris;
         tris.clear();
         let [hx, hy] = self.scene.table_half;
@@ -718,35 +735,25 @@ impl Sim {
             for j in 0..ny {
                 let (x0, y0) = (-hx + i as f64 * tile, -hy + j as f64 * tile);
                 let (x1, y1) = ((x0 + tile).min(hx), (y0 + tile).min(hy));
-                let albedo = if (i + j) % 2 == 0 {
-                    [0.74, 0.73, 0.70]
-                } else {
-                    [0.66, 0.65, 0.62]
-                };
-                let rgb = shade(albedo, &Vec3::z());
+                let albedo = look.table[((i + j) % 2) as usize];
+                let rgb = light.shade(albedo, &Vec3::z());
                 let v = [
                     Vec3::new(x0, y0, 0.0),
                     Vec3::new(x1, y0, 0.0),
                     Vec3::new(x1, y1, 0.0),
                     Vec3::new(x0, y1, 0.0),
                 ];
-                tris.push(Tri {
-                    v: [v[0], v[1], v[2]],
-                    rgb,
-                });
-                tris.push(Tri {
-                    v: [v[0], v[2], v[3]],
-                    rgb,
-                });
+                tris.push(Tri::flat([v[0], v[1], v[2]], rgb));
+                tris.push(Tri::flat([v[0], v[2], v[3]], rgb));
             }
         }
         for clip in &self.clips {
             for (b, part) in &clip.boxes {
                 let albedo = match part {
-                    ClipPart::Jaw => [0.16, 0.17, 0.20],
-                    ClipPart::Lip => [0.24, 0.25, 0.29],
+                    ClipPart::Jaw => look.jaw,
+                    ClipPart::Lip => look.lip,
                 };
-                push_box(tris, b, albedo);
+                push_box(tris, b, albedo, &light);
             }
         }
         let a = self.cable.x[0];
@@ -758,38 +765,46 @@ impl Sim {
                 0.0,
             ),
             [0.35, 0.22, 0.15],
+            &light,
         );
     }
 
     fn build_dynamic_mesh(&mut self) {
-        let tris = &mut self.dynamic_tris;
+        let light = self.light;
+        let shadows = self.scene.appearance.shadows;
+        let (tris, shadow) = (&mut self.dynamic_tris, &mut self.shadow_tris);
         tris.clear();
+        shadow.clear();
         let r = self.cable.radius;
         for k in 0..self.cable.len() - 1 {
-            push_rod(
-                tris,
-                &self.cable.x[k],
-                &self.cable.x[k + 1],
-                r,
-                self.segment_albedo[k],
-            );
+            let (a, b) = (&self.cable.x[k], &self.cable.x[k + 1]);
+            push_rod(tris, a, b, r, self.segment_albedo[k], &light);
+            if shadows {
+                push_rod_shadow(shadow, a, b, r, &light);
+            }
         }
         let tcp = self.arm.pose();
-        for f in self.gripper.fingers(&tcp) {
-            push_box(tris, &f, [0.30, 0.30, 0.32]);
-        }
         let fl = self.gripper.params.finger_length;
         let hand = Obb::new(
             tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.025)),
             Vec3::new(0.02, 0.045, 0.025),
             tcp.yaw,
         );
-        push_box(tris, &hand, [0.85, 0.85, 0.87]);
         let link = Obb::new(
             tcp.to_world(&Vec3::new(0.0, 0.0, fl + 0.05 + 0.25)),
             Vec3::new(0.045, 0.045, 0.25),
             tcp.yaw,
         );
-        push_box(tris, &link, [0.90, 0.90, 0.92]);
+        let fingers = self.gripper.fingers(&tcp);
+        let parts = fingers
+            .iter()
+            .map(|f| (f, [0.30, 0.30, 0.32]))
+            .chain([(&hand, [0.85, 0.85, 0.87]), (&link, [0.90, 0.90, 0.92])]);
+        for (b, albedo) in parts {
+            push_box(tris, b, albedo, &light);
+            if shadows {
+                push_box_shadow(shadow, b, &light);
+            }
+        }
     }
 }

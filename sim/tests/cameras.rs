@@ -142,3 +142,127 @@ fn rendering_is_deterministic_and_resolution_configurable() {
     let side = a.render(CameraId::Side);
     assert_eq!((side.width, side.height), (64, 48));
 }
+
+/// Along a straight, slanted cord lying on the table (under a pixel wide in the side camera),
+/// the weakest column's coverage over the strongest's: unlit, a white cord on a black table,
+/// per image column the brightest pixel is the share of it the cord covers. A cord drawn as
+/// dashes has columns it does not touch.
+fn side_view_steadiness(supersample: usize) -> f64 {
+    let y = |x: f64| 0.12 + 0.08 * x;
+    let view = || {
+        let shape = vec![[-0.35, y(-0.35), R], [0.65, y(0.65), R]];
+        let mut scene = Scene::new(Vec::new(), shape);
+        scene.cameras.side.supersample = supersample;
+        let look = &mut scene.appearance;
+        look.shadows = false;
+        (look.light, look.ambient) = ([0.0; 3], [1.0; 3]);
+        (look.table, look.cord) = ([[0.0; 3]; 2], [1.0; 3]);
+        let mut sim = Sim::new(scene, 3).expect("scene");
+        let img = sim.render(CameraId::Side);
+        let cam = sim.camera_model(CameraId::Side);
+        let cols = [-0.2, 0.3].map(|x| cam.project(&Vec3::new(x, y(x), R)).expect("in view").0);
+        (img, cols)
+    };
+    let (img, cols) = view();
+    let contrast: Vec<u8> = (cols[0].ceil() as usize..cols[1].floor() as usize)
+        .map(|x| {
+            (0..img.height)
+                .map(|y| img.pixel(x, y)[0])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let lo = contrast.iter().copied().min().unwrap_or(0) as f64;
+    let hi = contrast.iter().copied().max().unwrap_or(1).max(1) as f64;
+    lo / hi
+}
+
+#[test]
+fn supersampling_draws_the_thin_cord_in_the_side_camera_as_a_steady_line() {
+    let (ss2, ss1) = (side_view_steadiness(2), side_view_steadiness(1));
+    assert!(
+        ss2 >= 0.4,
+        "with four samples per pixel the cord shows in every column ({ss2:.2}; a 0.8 px cord covers one or two of a column's two sample rows)"
+    );
+    assert!(
+        ss1 < 0.2,
+        "one sample per pixel breaks the sub-pixel cord into dashes, what this test guards ({ss1:.2})"
+    );
+}
+
+#[test]
+fn a_lifted_cord_casts_a_shadow_where_the_light_puts_it() {
+    let top = |shadows: bool| {
+        let mut scene = Scene::new(Vec::new(), vec![[-0.35, 0.0, R], [0.65, 0.0, R]]);
+        scene.appearance.shadows = shadows;
+        let scene = scene.with_grasp_at(0.45);
+        let mut sim = Sim::new(scene, 3).expect("scene");
+        let held = sim.cable().point_at(0.45);
+        sim.move_to(Pose4::new(held.x, held.y, 0.12, 0.0));
+        sim.settle_motion(3.0);
+        sim.step_for(0.3);
+        let img = sim.render(CameraId::Top);
+        (sim, img)
+    };
+    let ((sim, lit), (_, plain)) = (top(true), top(false));
+    // A point of the lifted cord 3 cm from the fingers and where the light throws it.
+    let s = sim.truth().grasp.expect("held").s - 0.03;
+    let p = sim.cable().point_at(s);
+    assert!(p.z > 0.05, "the cord is lifted ({} m)", p.z);
+    let d = Vec3::from(sim.scene().appearance.light_dir).normalize();
+    let shadow = Vec3::new(p.x - d.x * p.z / d.z, p.y - d.y * p.z / d.z, 0.0);
+    let cam = sim.camera_model(CameraId::Top);
+    let (u, v, _) = cam.project(&shadow).expect("in view");
+    let grey = |img: &Image| {
+        let q = img.pixel(u as usize, v as usize);
+        q.iter().map(|&c| c as f64).sum::<f64>()
+    };
+    assert!(
+        grey(&lit) < 0.8 * grey(&plain),
+        "the table where the shadow falls is darker with shadows ({} vs {})",
+        grey(&lit),
+        grey(&plain)
+    );
+}
+
+#[test]
+fn randomised_looks_are_seeded_and_the_noise_depends_on_time_not_on_render_count() {
+    use rand::SeedableRng;
+    let sim_with = |look_seed: u64| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(look_seed);
+        let mut scene = Scene::sample_layout(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        scene.appearance = tether_sim::Appearance::randomised(&mut rng);
+        scene.cameras = scene.cameras.jittered(&mut rng);
+        Sim::new(scene, 1).expect("scene")
+    };
+    let (mut a, mut b, mut c) = (sim_with(5), sim_with(5), sim_with(6));
+    let first = a.render(CameraId::Side);
+    assert_eq!(
+        first,
+        a.render(CameraId::Side),
+        "rendering again changes nothing"
+    );
+    assert_eq!(
+        first,
+        b.render(CameraId::Side),
+        "the same seed gives the same look"
+    );
+    assert_ne!(
+        first,
+        c.render(CameraId::Side),
+        "another seed gives another look"
+    );
+    a.step();
+    b.step();
+    let _ = b.render(CameraId::Wrist45);
+    let later = a.render(CameraId::Side);
+    assert_ne!(
+        first, later,
+        "the sensor noise changes from one instant to the next"
+    );
+    assert_eq!(
+        later,
+        b.render(CameraId::Side),
+        "whatever else was rendered in between"
+    );
+}
