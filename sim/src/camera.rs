@@ -165,10 +165,12 @@ impl CameraModel {
     }
 
     /// A camera at `eye` looking at `target`, image "up" as close to table +z (or +y when
-    /// looking straight down) as possible.
+    /// looking within 25 degrees of straight down or up) as possible. The margin keeps a camera
+    /// that looks nearly straight down, such as a jittered top camera, from turning its image
+    /// with the direction of its tilt.
     pub fn look_at(intrinsics: Intrinsics, eye: Vec3, target: Vec3) -> Self {
         let z = (target - eye).try_normalize(1e-12).unwrap_or(-Vec3::z());
-        let up = if z.cross(&Vec3::z()).norm() < 1e-3 {
+        let up = if z.z.abs() > 0.9 {
             Vec3::y()
         } else {
             Vec3::z()
@@ -237,6 +239,36 @@ mod tests {
         let (u, v, _) = cam.project(&p).expect("visible");
         let q = cam.pixel_to_plane(u, v, 0.003).expect("hits the table");
         assert!((p - q).norm() < 1e-9, "{p} vs {q}");
+    }
+
+    #[test]
+    fn a_slightly_tilted_top_camera_keeps_its_image_orientation() {
+        let k = Intrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 64.0,
+            cy: 64.0,
+            width: 128,
+            height: 128,
+        };
+        let eye = Vec3::new(0.0, 0.0, 1.0);
+        let image_x = |target: Vec3| {
+            let cam = CameraModel::look_at(k, eye, target);
+            let (u0, v0, _) = cam.project(&Vec3::zeros()).expect("visible");
+            let (u1, v1, _) = cam.project(&Vec3::new(0.1, 0.0, 0.0)).expect("visible");
+            (v1 - v0).atan2(u1 - u0)
+        };
+        let straight = image_x(Vec3::zeros());
+        for i in 0..8 {
+            // Tilted by 2 degrees towards eight directions.
+            let a = i as f64 * std::f64::consts::FRAC_PI_4;
+            let off = 2f64.to_radians().tan();
+            let turn = image_x(Vec3::new(off * a.cos(), off * a.sin(), 0.0)) - straight;
+            assert!(
+                turn.abs() < 0.05,
+                "tilt towards {a:.2} rad turned the image by {turn:.2} rad"
+            );
+        }
     }
 
     #[test]

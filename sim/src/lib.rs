@@ -9,12 +9,19 @@
 //! right, y forward (away from the robot), z up; the table top is z = 0.
 //!
 //! ## Physics
-//! The cord is an XPBD rod with "small steps" substepping (0.5 ms by default): every substep
-//! integrates gravity and damping, solves bending (Gauss-Seidel), the grasp, then *all* distance
-//! constraints at once with a direct tridiagonal solve (so the cord is inextensible), then
-//! capsule contacts against the table, clip jaws, compliant lips and fingers, a second
-//! distance-and-contact pass when anything touches, and finally Coulomb friction at velocity
-//! level. See `ARCHITECTURE.md` for why each choice was made.
+//! The cord is an XPBD rod with "small steps" substepping (0.25 ms by default): every substep
+//! integrates gravity and damping, solves bending (a direct pentadiagonal solve), the grasp,
+//! then *all* distance constraints at once (a direct tridiagonal solve), capsule contacts
+//! against the table, clip jaws,
+//! compliant lips, the shoulder under the lips of a clip the cord is clipped into (it yields
+//! above the clip's pull-out force) and the fingers, more distance-and-contact passes when
+//! anything touches, and finally Coulomb friction on positions. See `ARCHITECTURE.md` for why
+//! each choice was made.
+//!
+//! ## Images
+//! A small rasteriser renders the four cameras: supersampled, Gouraud-shaded, with the
+//! shadows of the cord and arm on the table and sensor noise; [`Scene::randomise_look`] draws
+//! an episode's light, colours, noise and camera mounts from a seed.
 //!
 //! ## What a real robot offers too
 //! | call | real robot | notes |

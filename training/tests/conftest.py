@@ -43,10 +43,12 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
             "tether": {"action_scale": [0.08, 0.08, 0.08, 0.5]}}
     (root / "meta" / "info.json").write_text(json.dumps(info))
+    all_actions = []
     for e in range(episodes):
         cols = {f"observation.images.{c}": [{"bytes": _png(rng, size), "path": None} for _ in range(steps)] for c in CAMERAS}
         cols["observation.z"] = rng.uniform(0.0, 0.1, steps).astype(np.float32)
         cols["action"] = [list(rng.uniform(-0.05, 0.05, 4).astype(np.float32)) for _ in range(steps)]
+        all_actions.extend(cols["action"])
         rec = e % 2 == 1
         cols["train"] = [not (rec and t < 2) for t in range(steps)]
         cols["recovery"] = [rec] * steps
@@ -54,6 +56,10 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
         if drop:
             cols.pop(drop)
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")
+    a = np.asarray(all_actions, dtype=np.float64)
+    stats = {"action": {"mean": a.mean(0).tolist(), "std": a.std(0).tolist(), "min": a.min(0).tolist(),
+                        "max": a.max(0).tolist(), "count": [len(a)]}}
+    (root / "meta" / "stats.json").write_text(json.dumps(stats))
     pq.write_table(pa.table({"episode_index": list(range(episodes)), "data/chunk_index": [0] * episodes,
                              "data/file_index": list(range(episodes))}),
                    root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")

@@ -12,7 +12,7 @@ import torch
 
 from conftest import write_dataset
 from tether_train.config import TINY
-from tether_train.data import DatasetError, load_route
+from tether_train.data import DatasetError, action_scale_from_stats, load_route
 from tether_train.models import RoutePolicy, tanh_gaussian_log_prob
 from tether_train.train_route import train_route
 
@@ -67,7 +67,9 @@ def test_train_exports_models_that_onnxruntime_runs(tiny_dataset, tmp_path):
     assert report["history"]["train_nll"], "loss recorded"
     head = tomllib.loads((out / "route_head.toml").read_text())
     assert head["head"]["cameras"] == ["wrist45", "wrist225"]
-    assert head["head"]["action_scale"] == [0.08, 0.08, 0.08, 0.5]
+    # Per-dimension scales from stats.json by default, and the host reads them from here.
+    assert head["head"]["action_scale"] == pytest.approx(report["action_scale"])
+    assert head["head"]["action_scale"] == pytest.approx(list(action_scale_from_stats(tiny_dataset)))
     enc = tomllib.loads((out / "encoder.toml").read_text())
     assert enc["image"]["height"] == 32 and enc["model"]["config"] == "tiny"
     # The exported encoder takes a batch of any size.
@@ -75,6 +77,28 @@ def test_train_exports_models_that_onnxruntime_runs(tiny_dataset, tmp_path):
     feats = s.run(None, {"image": np.random.rand(3, 3, 32, 32).astype(np.float32)})[0]
     assert feats.shape == (3, enc["outputs"][0]["shape"][1])
     assert json.loads((out / "training_report.json").read_text())["command"] == "test"
+
+
+def test_per_dimension_action_scales_follow_each_dimensions_labels(tmp_path):
+    root = write_dataset(tmp_path / "d")
+    stats = json.loads((root / "meta" / "stats.json").read_text())
+    stats["action"] = {"mean": [0.02, 0.0, -0.01, 0.0], "std": [0.01, 0.004, 0.02, 0.05],
+                       "min": [-0.05, -0.03, -0.06, -0.1], "max": [0.06, 0.03, 0.05, 0.4], "count": [10]}
+    (root / "meta" / "stats.json").write_text(json.dumps(stats))
+    scale = action_scale_from_stats(root)
+    # 3 root-mean-squares, capped at the largest label: vx and vz 3 x 0.0224 = 0.067, capped
+    # at 0.06; vy 3 x 0.004; the yaw rate 3 x 0.05, under its largest label 0.4.
+    assert scale == pytest.approx([0.06, 0.012, 0.06, 0.15])
+    # The lateral labels now fill the range as the forward ones do.
+    fixed = train_route(root, tmp_path / "fixed", TINY.with_overrides(steps=1, action_norm="fixed"), seed=0, threads=1)
+    assert fixed["action_scale"] == [0.08, 0.08, 0.08, 0.5]
+
+
+def test_missing_statistics_name_the_file(tmp_path):
+    root = write_dataset(tmp_path / "d")
+    (root / "meta" / "stats.json").unlink()
+    with pytest.raises(DatasetError, match="stats.json"):
+        train_route(root, tmp_path / "out", TINY.with_overrides(steps=1), seed=0, threads=1)
 
 
 def test_the_same_command_and_data_give_the_same_weights(tiny_dataset, tmp_path):

@@ -27,6 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--no-augment", action="store_true", help="ablation: no RandAugment")
     r.add_argument("--side-camera", action="store_true", help="ablation: the side camera instead of the wrist cameras")
     r.add_argument("--no-recovery", action="store_true", help="ablation: drop the recovery demonstrations")
+    r.add_argument("--action-norm", choices=["stats", "fixed"],
+                   help="per-dimension action scales from the dataset's stats.json (default) or its one fixed scale")
     f = sub.add_parser("parity-fixture", help="export a random model plus inputs and PyTorch outputs (for the host's parity test)")
     f.add_argument("--out", required=True, type=Path)
     f.add_argument("--config", default="tiny", choices=sorted(CONFIGS))
@@ -48,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "route":
             from .train_route import train_route
 
-            cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial)
+            cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial,
+                                                      action_norm=args.action_norm)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             if args.side_camera:

@@ -33,6 +33,10 @@ class RouteConfig:
     randaugment_magnitude: int = 9
     cameras: tuple[str, ...] = ("wrist45", "wrist225")
     recovery: bool = True
+    # How actions are normalised to the policy's (-1, 1): "stats", per dimension from the
+    # dataset's statistics (data.action_scale_from_stats), or "fixed", the one constant scale
+    # the dataset records (0.08 m/s for every speed; before issue #6).
+    action_norm: str = "stats"
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

@@ -52,6 +52,35 @@ def read_info(root: Path) -> dict:
     return info
 
 
+# Per-dimension action scale from the dataset's statistics: this many root-mean-squares of the
+# labels map to the edge of the policy's range (tanh's +-1), capped at the largest label.
+STATS_SCALE_RMS = 3.0
+
+
+def action_scale_from_stats(root: str | Path) -> tuple[float, ...]:
+    """One scale per action dimension from `meta/stats.json`: `STATS_SCALE_RMS` times the
+    labels' root mean square (about zero, because the policy's range is centred on zero), at
+    most the largest label. A constant scale for all three speeds leaves a dimension whose
+    labels are small (lateral speed, yaw rate) a sliver of the range, and little weight in the
+    likelihood; per dimension, each fills it alike."""
+    path = Path(root) / "meta" / "stats.json"
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing; per-dimension action scales come from it (or train with --action-norm fixed)")
+    try:
+        a = json.loads(path.read_text())["action"]
+        mean, std = np.asarray(a["mean"], dtype=np.float64), np.asarray(a["std"], dtype=np.float64)
+        top = np.maximum(np.abs(np.asarray(a["min"], dtype=np.float64)), np.abs(np.asarray(a["max"], dtype=np.float64)))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise DatasetError(f"{path}: no usable action statistics (mean, std, min, max): {e}") from e
+    if mean.shape != (4,) or std.shape != (4,) or top.shape != (4,):
+        raise DatasetError(f"{path}: action statistics must have 4 entries each")
+    rms = np.sqrt(mean ** 2 + std ** 2)
+    scale = np.minimum(STATS_SCALE_RMS * rms, top)
+    if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        raise DatasetError(f"{path}: action statistics give unusable scales {scale.tolist()}")
+    return tuple(float(v) for v in scale)
+
+
 def episode_files(root: Path, info: dict) -> list[tuple[int, Path]]:
     """(episode index, data file) of every complete episode, from `meta/episodes`."""
     ep_dir = root / "meta" / "episodes"

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from .config import RouteConfig
-from .data import RouteData, load_route
+from .data import RouteData, action_scale_from_stats, load_route
 from .export import export_route
 from .models import RoutePolicy, tanh_gaussian_log_prob
 
@@ -35,9 +35,10 @@ def seed_everything(seed: int) -> None:
 class Batcher:
     """Draws training batches (with RandAugment when on) from the in-memory dataset."""
 
-    def __init__(self, data: RouteData, idx: np.ndarray, cfg: RouteConfig, rng: np.random.Generator):
+    def __init__(self, data: RouteData, idx: np.ndarray, cfg: RouteConfig, rng: np.random.Generator,
+                 scale: tuple[float, ...]):
         self.data, self.idx, self.cfg, self.rng = data, idx, cfg, rng
-        self.scale = np.asarray(data.action_scale, dtype=np.float32)
+        self.scale = np.asarray(scale, dtype=np.float32)
         self.augment = None
         if cfg.augment:
             from torchvision.transforms import v2
@@ -127,9 +128,18 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     t0 = time.time()
     data = load_route(data_dir, cfg.cameras, recovery=cfg.recovery, max_episodes=max_episodes)
     log.info("loaded %d steps from %d episodes in %.1f s", len(data), data.episodes, time.time() - t0)
+    if cfg.action_norm == "stats":
+        scale = action_scale_from_stats(data_dir)
+    elif cfg.action_norm == "fixed":
+        scale = tuple(data.action_scale)
+    else:
+        raise ValueError(f"action_norm {cfg.action_norm!r}: use 'stats' or 'fixed'")
+    clipped = (np.abs(data.action) >= np.asarray(scale, dtype=np.float32)).mean(axis=0)
+    log.info("action scale %s (%s); labels at or past it: %s", [round(v, 4) for v in scale], cfg.action_norm,
+             [f"{v:.1%}" for v in clipped])
     train_rows, val_rows = split(data, seed)
     rng = np.random.default_rng(seed)
-    batcher = Batcher(data, train_rows, cfg, rng)
+    batcher = Batcher(data, train_rows, cfg, rng, scale)
     h, w = next(iter(data.images.values())).shape[1:3]
     policy = RoutePolicy(cfg, (h, w))
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
@@ -165,7 +175,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
                      f"val nll {history['val_nll'][-1]:.3f}" if history["val_nll"] else "", time.time() - t_train)
     train_seconds = time.time() - t_train
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    files = export_route(policy, cfg, out, (h, w), data.action_scale, str(data_dir), command)
+    files = export_route(policy, cfg, out, (h, w), scale, str(data_dir), command)
     torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")
     report = {
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
@@ -175,6 +185,9 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
         "train_steps_rows": int(len(train_rows)),
         "val_rows": int(len(val_rows)),
         "recovery_rows": int(data.recovery.sum()),
+        "action_scale": [float(v) for v in scale],
+        "action_norm": cfg.action_norm,
+        "labels_clipped_per_dim": [float(v) for v in clipped],
         "train_seconds": round(train_seconds, 1),
         "torch_threads": torch.get_num_threads(),
         "command": command,
