@@ -171,11 +171,15 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
                 history["val_action_mae_per_dim"].append(v["val_action_mae_per_dim"])
                 history["val_action_mae_low"].append(v["val_action_mae_low"])
                 history["val_action_r2_per_dim"].append(v["val_action_r2_per_dim"])
-            log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1],
-                     f"val nll {history['val_nll'][-1]:.3f}" if history["val_nll"] else "", time.time() - t_train)
+            val = ""
+            if history["val_nll"]:
+                r2 = " ".join(f"{v:.2f}" for v in history["val_action_r2_per_dim"][-1])
+                val = f"val nll {history['val_nll'][-1]:.3f}, R^2 per dim (vx vy vz wz) {r2}"
+            log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1], val,
+                     time.time() - t_train)
     train_seconds = time.time() - t_train
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    files = export_route(policy, cfg, out, (h, w), scale, str(data_dir), command)
+    files = export_route(policy, cfg, out, (h, w), scale, describe_dataset(data_dir, data), command)
     torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")
     report = {
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
@@ -198,6 +202,17 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     (out / "training_report.json").write_text(json.dumps(report, indent=2) + "\n")
     plot_report(history, out / "training_report.png", cfg)
     return report
+
+
+def describe_dataset(data_dir: Path, data: RouteData) -> str:
+    """The dataset as the manifests name it: where it was read, the command that recorded it
+    (from its `meta/info.json`) and what training used of it."""
+    from .data import read_info
+
+    info = read_info(Path(data_dir))
+    command = info.get("tether", {}).get("command")
+    used = f"{data.episodes} episodes, {len(data)} training steps{'' if data.recovery.any() else ', recovery dropped'}"
+    return f"{data_dir}: {command} ({used})" if command else f"{data_dir} ({used})"
 
 
 def plot_report(history: dict, path: Path, cfg: RouteConfig) -> None:
