@@ -241,16 +241,21 @@ mod tests {
         assert!((p - q).norm() < 1e-9, "{p} vs {q}");
     }
 
-    #[test]
-    fn a_slightly_tilted_top_camera_keeps_its_image_orientation() {
-        let k = Intrinsics {
+    /// A 128 x 128 camera with a 100 px focal length.
+    fn intrinsics_128() -> Intrinsics {
+        Intrinsics {
             fx: 100.0,
             fy: 100.0,
             cx: 64.0,
             cy: 64.0,
             width: 128,
             height: 128,
-        };
+        }
+    }
+
+    #[test]
+    fn a_slightly_tilted_top_camera_keeps_its_image_orientation() {
+        let k = intrinsics_128();
         let eye = Vec3::new(0.0, 0.0, 1.0);
         let image_x = |target: Vec3| {
             let cam = CameraModel::look_at(k, eye, target);
@@ -273,14 +278,7 @@ mod tests {
 
     #[test]
     fn image_axes_follow_opencv() {
-        let k = Intrinsics {
-            fx: 100.0,
-            fy: 100.0,
-            cx: 64.0,
-            cy: 64.0,
-            width: 128,
-            height: 128,
-        };
+        let k = intrinsics_128();
         // Looking along +y from the front, table +z must appear up (smaller v), +x right.
         let cam = CameraModel::look_at(k, Vec3::new(0.0, -1.0, 0.0), Vec3::zeros());
         let (u_right, _, _) = cam.project(&Vec3::new(0.1, 0.0, 0.0)).expect("visible");
