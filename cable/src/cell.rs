@@ -306,7 +306,7 @@ pub fn scene(task: &Task, seed: u64) -> Result<Scene, TaskError> {
         m.colour = c.marker.rgb().unwrap_or(m.colour);
     }
     if t.appearance.randomised() {
-        scene.randomise_look(seed ^ crate::single_clip::LOOK_SALT);
+        crate::single_clip::Look::Randomised.apply(&mut scene, seed);
     }
     scene.validate().map_err(|e| invalid(e.to_string()))?;
     Ok(scene)

@@ -44,24 +44,23 @@ fn worst_errors(randomise: bool, episodes: u64) -> Option<(f64, f64)> {
     Some((across, along))
 }
 
-#[test]
-fn every_marker_is_found_on_the_cord_under_randomised_looks() {
-    let (across, along) = worst_errors(true, 24).expect("every marker found");
+/// Every marker of `episodes` episodes found under 6 mm off the cord and 3 cm along it.
+fn assert_found_on_the_cord(randomise: bool, episodes: u64) {
+    let (across, along) = worst_errors(randomise, episodes).expect("every marker found");
     assert!(
         across < 0.006 && along < 0.03,
-        "worst: {:.1} mm off the cord, {:.1} mm along it from the marker's centre",
+        "randomised look: {randomise}; worst: {:.1} mm off the cord, {:.1} mm along it from the marker's centre",
         across * 1e3,
         along * 1e3
     );
 }
 
 #[test]
+fn every_marker_is_found_on_the_cord_under_randomised_looks() {
+    assert_found_on_the_cord(true, 24);
+}
+
+#[test]
 fn and_with_the_nominal_look() {
-    let (across, along) = worst_errors(false, 6).expect("every marker found");
-    assert!(
-        across < 0.006 && along < 0.03,
-        "worst: {:.1} mm off the cord, {:.1} mm along it",
-        across * 1e3,
-        along * 1e3
-    );
+    assert_found_on_the_cord(false, 6);
 }

@@ -389,30 +389,34 @@ impl Cable {
         alpha_tilde: f64,
         max_lambda: f64,
     ) -> f64 {
-        let (wa, wb) = (self.w[k], self.w[k + 1]);
-        let (ga, gb) = (1.0 - hit.t, hit.t);
-        let weff = ga * ga * wa + gb * gb * wb;
-        if weff == 0.0 || max_lambda <= 0.0 {
+        if max_lambda <= 0.0 {
             return 0.0;
         }
-        let dl = (hit.depth / (weff + alpha_tilde)).min(max_lambda);
-        self.push_by(k, hit, ga, gb, dl);
+        let Some(dl) = self.contact_multiplier(k, hit, alpha_tilde) else {
+            return 0.0;
+        };
+        let dl = dl.min(max_lambda);
+        self.push_by(k, hit, dl);
         dl
     }
 
     fn push_segment(&mut self, k: usize, hit: &CapsuleHit, alpha_tilde: f64) {
-        let (wa, wb) = (self.w[k], self.w[k + 1]);
-        let (ga, gb) = (1.0 - hit.t, hit.t);
-        let weff = ga * ga * wa + gb * gb * wb;
-        if weff == 0.0 {
-            return;
+        if let Some(dl) = self.contact_multiplier(k, hit, alpha_tilde) {
+            self.push_by(k, hit, dl);
         }
-        let dl = hit.depth / (weff + alpha_tilde);
-        self.push_by(k, hit, ga, gb, dl);
     }
 
-    fn push_by(&mut self, k: usize, hit: &CapsuleHit, ga: f64, gb: f64, dl: f64) {
+    /// The XPBD multiplier that would push segment `k` out of `hit`; `None` if both its
+    /// particles are fixed.
+    fn contact_multiplier(&self, k: usize, hit: &CapsuleHit, alpha_tilde: f64) -> Option<f64> {
+        let (ga, gb) = (1.0 - hit.t, hit.t);
+        let weff = ga * ga * self.w[k] + gb * gb * self.w[k + 1];
+        (weff != 0.0).then(|| hit.depth / (weff + alpha_tilde))
+    }
+
+    fn push_by(&mut self, k: usize, hit: &CapsuleHit, dl: f64) {
         let (wa, wb) = (self.w[k], self.w[k + 1]);
+        let (ga, gb) = (1.0 - hit.t, hit.t);
         let da = hit.normal * (ga * wa * dl);
         let db = hit.normal * (gb * wb * dl);
         self.x[k] += da;

@@ -594,23 +594,23 @@ impl Sim {
     /// lips have snapped back over it) and lets go once the cord's axis is back above their
     /// lower face (pulled out).
     fn update_latches(&mut self) {
-        let r = self.cable.radius;
-        for (ci, clip) in self.clips.iter().enumerate() {
-            let lip = clip.geometry.lip_bottom;
-            let limit = if self.latched[ci] { lip } else { lip - r };
-            let mut lowest = f64::INFINITY;
-            for &(k, body) in &self.candidates {
-                if let Body::Clip { clip: c, part } = body {
-                    if c as usize == ci && part == clip.first_lip {
-                        let k = k as usize;
-                        if let Some(z) = clip.slot_crossing(&self.cable.x[k], &self.cable.x[k + 1])
-                        {
-                            lowest = lowest.min(z);
-                        }
+        // The lowest crossing of each clip's slot, in one pass over the broad phase's pairs.
+        let mut lowest = vec![f64::INFINITY; self.clips.len()];
+        for &(k, body) in &self.candidates {
+            if let Body::Clip { clip: ci, part } = body {
+                let (ci, k) = (ci as usize, k as usize);
+                let clip = &self.clips[ci];
+                if part == clip.first_lip {
+                    if let Some(z) = clip.slot_crossing(&self.cable.x[k], &self.cable.x[k + 1]) {
+                        lowest[ci] = lowest[ci].min(z);
                     }
                 }
             }
-            self.latched[ci] = lowest < limit;
+        }
+        let r = self.cable.radius;
+        for ((latched, clip), z) in self.latched.iter_mut().zip(&self.clips).zip(lowest) {
+            let lip = clip.geometry.lip_bottom;
+            *latched = z < if *latched { lip } else { lip - r };
         }
     }
 
