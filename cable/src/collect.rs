@@ -142,7 +142,7 @@ pub fn collect_route(
                 format!(" --recovery-fraction {recovery_fraction}")
             },
             if cord == CordMode::Fixed { " --fixed-cord" } else { "" },
-            if look == Look::Nominal { " --nominal-look" } else { "" }
+            if look == Look::Randomised { String::new() } else { format!(" --look {}", look.name()) }
         ),
         "cord": cord,
         "look": look,

@@ -80,6 +80,9 @@ pub enum Look {
     Randomised,
     /// The simulator's nominal look every time.
     Nominal,
+    /// Light, colours and sensor noise drawn as `Randomised` draws them, every camera where
+    /// the rig mounts it: for a cell whose cameras are calibrated to the simulator's.
+    FixedMounts,
 }
 
 /// Added to a trial's seed for its look, so that drawing the look leaves every other draw
@@ -89,8 +92,19 @@ pub const LOOK_SALT: u64 = 0x100c_0000_5eed;
 impl Look {
     /// Gives `scene` the look of the trial with seed `seed`.
     pub fn apply(self, scene: &mut Scene, seed: u64) {
-        if self == Look::Randomised {
-            scene.randomise_look(seed ^ LOOK_SALT);
+        match self {
+            Look::Randomised => scene.randomise_look(seed ^ LOOK_SALT),
+            Look::FixedMounts => scene.randomise_appearance(seed ^ LOOK_SALT),
+            Look::Nominal => {}
+        }
+    }
+
+    /// Its name on the command line (`--look`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Look::Randomised => "randomised",
+            Look::Nominal => "nominal",
+            Look::FixedMounts => "fixed-mounts",
         }
     }
 }

@@ -93,10 +93,11 @@ enum Command {
         /// (to check that outcomes do not depend on it).
         #[arg(long, requires = "single_clip")]
         substep_ms: Option<f64>,
-        /// With --single-clip: render every trial with the simulator's nominal look instead of
-        /// a randomised one (light, colours, sensor noise, camera mounts).
-        #[arg(long, requires = "single_clip")]
-        nominal_look: bool,
+        /// With --single-clip: how the trials look: drawn anew per trial (light, colours,
+        /// sensor noise, camera mounts), the simulator's nominal look, or drawn with the
+        /// cameras at their nominal mounts.
+        #[arg(long, value_enum, default_value_t = LookArg::Randomised, requires = "single_clip")]
+        look: LookArg,
         /// Selectors to compare, comma-separated (default: each task's own).
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
@@ -174,10 +175,11 @@ enum CollectWhat {
         /// demonstration.
         #[arg(long)]
         fixed_cord: bool,
-        /// Render every demonstration with the simulator's nominal look instead of a
-        /// randomised one (light, colours, sensor noise, camera mounts).
-        #[arg(long)]
-        nominal_look: bool,
+        /// How the demonstrations look: drawn anew per demonstration (light, colours, sensor
+        /// noise, camera mounts), the simulator's nominal look, or drawn with the cameras at
+        /// their nominal mounts.
+        #[arg(long, value_enum, default_value_t = LookArg::Randomised)]
+        look: LookArg,
     },
 }
 
@@ -251,7 +253,7 @@ fn main() -> ExitCode {
             out,
             fixed_cord,
             substep_ms,
-            nominal_look,
+            look,
             ..
         } => single_clip(
             &cli.plugin_dir,
@@ -262,7 +264,7 @@ fn main() -> ExitCode {
             tether_cable::single_clip::Conditions {
                 cord: cord_mode(*fixed_cord),
                 substep: substep_ms.map(|ms| ms * 1e-3),
-                look: look(*nominal_look),
+                look: (*look).into(),
             },
             out,
         ),
@@ -293,14 +295,14 @@ fn main() -> ExitCode {
                     seed,
                     recovery_fraction,
                     fixed_cord,
-                    nominal_look,
+                    look,
                 },
         } => collect(
             *episodes,
             out,
             *seed,
             *recovery_fraction,
-            (cord_mode(*fixed_cord), look(*nominal_look)),
+            (cord_mode(*fixed_cord), (*look).into()),
         ),
         Command::Bench {
             models,
@@ -358,11 +360,24 @@ fn cord_mode(fixed: bool) -> tether_cable::single_clip::CordMode {
     }
 }
 
-fn look(nominal: bool) -> tether_cable::single_clip::Look {
-    if nominal {
-        tether_cable::single_clip::Look::Nominal
-    } else {
-        tether_cable::single_clip::Look::Randomised
+/// `--look`: how simulated scenes look.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LookArg {
+    /// Light, colours, sensor noise and camera mounts drawn anew each time.
+    Randomised,
+    /// The simulator's nominal look every time.
+    Nominal,
+    /// Light, colours and noise drawn anew, cameras at their nominal mounts.
+    FixedMounts,
+}
+
+impl From<LookArg> for tether_cable::single_clip::Look {
+    fn from(l: LookArg) -> Self {
+        match l {
+            LookArg::Randomised => Self::Randomised,
+            LookArg::Nominal => Self::Nominal,
+            LookArg::FixedMounts => Self::FixedMounts,
+        }
     }
 }
 

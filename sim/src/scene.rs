@@ -272,6 +272,14 @@ impl Scene {
         self.cameras = self.cameras.jittered(&mut rng);
     }
 
+    /// The light, colours and sensor noise of `randomise_look(seed)`, with every camera left
+    /// where the rig mounts it.
+    pub fn randomise_appearance(&mut self, seed: u64) {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        self.appearance = Appearance::randomised(&mut rng);
+    }
+
     /// Checks that the scene is one the simulator can represent.
     pub fn validate(&self) -> Result<(), SimError> {
         let p = &self.cord.params;

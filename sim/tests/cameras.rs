@@ -266,3 +266,26 @@ fn randomised_looks_are_seeded_and_the_noise_depends_on_time_not_on_render_count
         "whatever else was rendered in between"
     );
 }
+
+#[test]
+fn fixed_mounts_draw_the_randomised_light_and_colours_and_leave_the_cameras_where_the_rig_puts_them(
+) {
+    use rand::SeedableRng;
+    let nominal = Scene::sample_layout(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+    let (mut full, mut fixed) = (nominal.clone(), nominal.clone());
+    full.randomise_look(9);
+    fixed.randomise_appearance(9);
+    assert_eq!(
+        fixed.appearance, full.appearance,
+        "the same light and colours for the same seed"
+    );
+    assert_ne!(
+        fixed.appearance, nominal.appearance,
+        "a drawn look, not the nominal one"
+    );
+    assert_eq!(fixed.cameras, nominal.cameras, "no camera moved");
+    assert_ne!(
+        full.cameras, nominal.cameras,
+        "while randomise_look moves them"
+    );
+}

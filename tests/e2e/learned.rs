@@ -204,23 +204,11 @@ fn shipped_against_the_papers_scripted_strategy() -> (u32, u32, String) {
 }
 
 #[test]
-fn the_shipped_route_model_routes_in_the_single_clip_protocol() {
-    // A guard on the whole learned pipeline (export, manifests, encoder service, head, safety):
-    // a model that loads but does not steer routes none of these trials. Session 8 measured 5/20
-    // (the paper's scripted strategy 12/20): on the supersampled, shadowed, randomised images of
-    // issue #6 the retrained model no longer beats the scripted strategy, see the next test.
-    let (learned, scripted, stdout) = shipped_against_the_papers_scripted_strategy();
-    assert!(
-        learned >= 3,
-        "learned {learned}/20 (scripted {scripted}/20):\n{stdout}"
-    );
-}
-
-#[test]
-#[ignore = "lost in session 8 (issue #6): on the new images the retrained route model routes 5/20 against the scripted 12/20; restore when a training recipe beats it"]
 fn the_shipped_route_model_routes_more_often_than_the_papers_scripted_strategy() {
-    // Issue #4's target (learned at least twice the scripted successes) held on the simulator
-    // the session-5 model was trained on; #6 asks for it back on the new simulator.
+    // Issue #4's target (learned at least twice the scripted successes), lost on the images of
+    // issue #6 (session 8: 5/20 against 12/20) and back with the beta-NLL recipe (session 9:
+    // 20/20 against 12/20). It also guards the whole learned pipeline (export, manifests,
+    // encoder service, head, safety): a model that loads but does not steer routes few of these.
     let (learned, scripted, stdout) = shipped_against_the_papers_scripted_strategy();
     assert!(
         learned >= scripted + 5 && learned >= 15,

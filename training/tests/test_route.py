@@ -51,6 +51,29 @@ def test_tanh_gaussian_likelihood_peaks_at_the_mean():
     assert torch.isfinite(tanh_gaussian_log_prob(mean, log_std, torch.ones(1, 4))).all()
 
 
+def test_beta_nll_keeps_the_gradient_of_a_dimension_with_a_large_predicted_variance():
+    from tether_train.train_route import nll
+
+    # One dimension fits well (small std), the other not yet (large std); both means equally wrong.
+    mean = torch.tensor([[0.3, 0.3, 0.0, 0.0]], requires_grad=True)
+    log_std = torch.tensor([[-2.0, 0.5, 0.0, 0.0]])
+    a = torch.zeros(1, 4)
+
+    def mean_grad(beta):
+        mean.grad = None
+        loss, plain = nll(lambda images, z: (mean, log_std), None, None, a, beta)
+        loss.backward()
+        return mean.grad[0, :2].abs(), loss, plain
+
+    g0, loss0, plain0 = mean_grad(0.0)
+    assert torch.equal(loss0, plain0), "beta 0 is the plain likelihood"
+    # Plain NLL: the gradient on a mean falls as 1/variance (e^5, about 150 times, here).
+    assert g0[0] / g0[1] > 100
+    g1, loss1, plain1 = mean_grad(1.0)
+    assert torch.allclose(g1[0], g1[1]), "beta 1: the same pull on both means, as squared error gives"
+    assert torch.allclose(plain1, plain0), "the plain NLL is still reported"
+
+
 def test_log_std_is_clipped():
     p = RoutePolicy(TINY)
     with torch.no_grad():

@@ -29,6 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--no-recovery", action="store_true", help="ablation: drop the recovery demonstrations")
     r.add_argument("--action-norm", choices=["stats", "fixed"],
                    help="per-dimension action scales from the dataset's stats.json (default) or its one fixed scale")
+    r.add_argument("--nll-beta", type=float,
+                   help="beta-NLL: weight each dimension's likelihood by its predicted variance^beta (default 0.5; 0: the paper's plain NLL)")
     f = sub.add_parser("parity-fixture", help="export a random model plus inputs and PyTorch outputs (for the host's parity test)")
     f.add_argument("--out", required=True, type=Path)
     f.add_argument("--config", default="tiny", choices=sorted(CONFIGS))
@@ -51,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             from .train_route import train_route
 
             cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial,
-                                                      action_norm=args.action_norm)
+                                                      action_norm=args.action_norm, nll_beta=args.nll_beta)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             if args.side_camera:

@@ -37,6 +37,12 @@ class RouteConfig:
     # dataset's statistics (data.action_scale_from_stats), or "fixed", the one constant scale
     # the dataset records (0.08 m/s for every speed; before issue #6).
     action_norm: str = "stats"
+    # beta-NLL (Seitzer et al., 2022): each dimension's log-likelihood weighted by its
+    # predicted variance to the power beta (not differentiated), so a dimension the features do
+    # not yet explain, whose variance grows, keeps its share of the gradient. 0: the plain NLL
+    # of the paper, with which lateral steering was not learned from randomised images (one
+    # 1600-step run each: lateral R^2 0.00 with plain NLL, 0.57 with beta 0.5; ARCHITECTURE.md).
+    nll_beta: float = 0.5
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

@@ -116,10 +116,16 @@ class RoutePolicy(nn.Module):
 ACTION_EPS = 0.99  # normalised actions are clipped to +-0.99 so that atanh stays finite
 
 
-def tanh_gaussian_log_prob(mean, log_std, action):
-    """Log-density of `action` (in (-1, 1)) under tanh(Normal(mean, exp(log_std)))."""
+def tanh_gaussian_log_prob_per_dim(mean, log_std, action):
+    """Log-density of each dimension of `action` (in (-1, 1)) under tanh(Normal(mean,
+    exp(log_std))): the dimensions are independent, so the joint one is their sum."""
     a = torch.clamp(action, -ACTION_EPS, ACTION_EPS)
     pre = torch.atanh(a)
     std = torch.exp(log_std)
     log_normal = -0.5 * ((pre - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)
-    return (log_normal - torch.log1p(-a * a)).sum(dim=-1)
+    return log_normal - torch.log1p(-a * a)
+
+
+def tanh_gaussian_log_prob(mean, log_std, action):
+    """Log-density of `action` (in (-1, 1)) under tanh(Normal(mean, exp(log_std)))."""
+    return tanh_gaussian_log_prob_per_dim(mean, log_std, action).sum(dim=-1)

@@ -17,7 +17,7 @@ import torch
 from .config import RouteConfig
 from .data import RouteData, action_scale_from_stats, load_route
 from .export import export_route
-from .models import RoutePolicy, tanh_gaussian_log_prob
+from .models import RoutePolicy, tanh_gaussian_log_prob, tanh_gaussian_log_prob_per_dim
 
 log = logging.getLogger("tether_train")
 
@@ -65,9 +65,16 @@ class Batcher:
         return self.batch(rows, augment=True)
 
 
-def nll(policy, images, z, a) -> torch.Tensor:
+def nll(policy, images, z, a, beta: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The training loss (the mean negative log-likelihood, beta-weighted when beta > 0) and
+    the plain mean negative log-likelihood (what the report shows)."""
     mean, log_std = policy(images, z)
-    return -tanh_gaussian_log_prob(mean, log_std, a).mean()
+    per_dim = tanh_gaussian_log_prob_per_dim(mean, log_std, a)
+    plain = -per_dim.sum(dim=-1).mean()
+    if beta == 0.0:
+        return plain, plain
+    weight = torch.exp(2.0 * beta * log_std).detach()
+    return -(weight * per_dim).sum(dim=-1).mean(), plain
 
 
 def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> dict:
@@ -150,14 +157,14 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     t_train = time.time()
     for step in range(1, cfg.steps + 1):
         images, z, a = batcher.sample()
-        loss = nll(policy, images, z, a)
+        loss, plain = nll(policy, images, z, a, cfg.nll_beta)
         if not torch.isfinite(loss):
             raise FloatingPointError(f"training diverged at step {step} (loss {float(loss)})")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         sched.step()
-        running += float(loss.detach())
+        running += float(plain.detach())
         count += 1
         if step % cfg.eval_every == 0 or step == cfg.steps:
             history["step"].append(step)
