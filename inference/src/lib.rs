@@ -14,7 +14,7 @@ pub mod store;
 
 pub use environment::{environment, find_library};
 pub use image::{batch_frames, Frame};
-pub use manifest::{HeadSpec, ImageSpec, Manifest, ModelKind, TensorSpec};
+pub use manifest::{EncoderRef, HeadSpec, ImageSpec, Manifest, ModelKind, TensorSpec};
 pub use model::{Model, NamedTensor};
 pub use store::ModelStore;
 

@@ -78,12 +78,32 @@ fn ones() -> [f32; 3] {
     [1.0; 3]
 }
 
+/// Which encoder produced a head's features: one for every camera, or one per camera.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum EncoderRef {
+    /// One encoder for every camera (`encoder = "encoder"`).
+    Shared(String),
+    /// One encoder per camera, in the order of `cameras` (`encoder = ["a", "b"]`).
+    PerCamera(Vec<String>),
+}
+
+impl EncoderRef {
+    /// The encoder of the `i`-th camera.
+    pub fn for_camera(&self, i: usize) -> Option<&str> {
+        match self {
+            Self::Shared(name) => Some(name),
+            Self::PerCamera(names) => names.get(i).map(String::as_str),
+        }
+    }
+}
+
 /// What a policy head reads and how its actions scale back to physical units.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HeadSpec {
-    /// The encoder whose features it reads.
-    pub encoder: String,
+    /// The encoder whose features it reads (one name, or one per camera).
+    pub encoder: EncoderRef,
     /// Cameras whose features it reads, in the order of its feature inputs.
     pub cameras: Vec<String>,
     /// Physical units of one normalised action unit (m/s for vx, vy, vz; rad/s for wz).
@@ -157,9 +177,19 @@ impl Manifest {
                 }
             }
             ModelKind::RouteHead | ModelKind::SelectorHead | ModelKind::FlatBc => {
-                self.head
+                let h = self
+                    .head
                     .as_ref()
                     .ok_or("a head needs a [head] table (encoder, cameras)")?;
+                if let EncoderRef::PerCamera(names) = &h.encoder {
+                    if names.len() != h.cameras.len() {
+                        return Err(format!(
+                            "[head] encoder names {} encoders for {} cameras; give one per camera, or one name for all",
+                            names.len(),
+                            h.cameras.len()
+                        ));
+                    }
+                }
             }
         }
         if self.model.kind == ModelKind::RouteHead {
@@ -227,5 +257,26 @@ action_scale = [0.05, 0.05, 0.05, 0.5]
         .expect("write");
         let e = Manifest::load(&p).expect_err("short scale").to_string();
         assert!(e.contains("needs 4"), "{e}");
+    }
+
+    #[test]
+    fn a_head_names_one_encoder_or_one_per_camera() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("route_head.toml");
+        let per_camera = HEAD.replace(
+            "encoder = \"encoder\"",
+            "encoder = [\"encoder_wrist45\", \"encoder_wrist225\"]",
+        );
+        std::fs::write(&p, &per_camera).expect("write");
+        let m = Manifest::load(&p).expect("valid");
+        let h = m.head.expect("head");
+        assert_eq!(h.encoder.for_camera(1), Some("encoder_wrist225"));
+        assert_eq!(h.encoder.for_camera(2), None);
+        std::fs::write(&p, HEAD).expect("write");
+        let h = Manifest::load(&p).expect("valid").head.expect("head");
+        assert_eq!(h.encoder.for_camera(1), Some("encoder"));
+        std::fs::write(&p, per_camera.replace(", \"encoder_wrist225\"]", "]")).expect("write");
+        let e = Manifest::load(&p).expect_err("one short").to_string();
+        assert!(e.contains("1 encoders for 2 cameras"), "{e}");
     }
 }

@@ -61,11 +61,21 @@ impl ModelStore {
         self.models.keys().cloned().collect()
     }
 
-    /// The encoder, if one is loaded.
+    /// The first encoder by name, if one is loaded.
     pub fn encoder(&self) -> Option<&Arc<Model>> {
+        self.encoders().next()
+    }
+
+    /// Every loaded encoder, by name.
+    pub fn encoders(&self) -> impl Iterator<Item = &Arc<Model>> {
         self.models
             .values()
-            .find(|m| m.manifest.model.kind == ModelKind::Encoder)
+            .filter(|m| m.manifest.model.kind == ModelKind::Encoder)
+    }
+
+    /// Every loaded model with a `[head]` (the readers of encoder features), by name.
+    pub fn heads(&self) -> impl Iterator<Item = &Arc<Model>> {
+        self.models.values().filter(|m| m.manifest.head.is_some())
     }
 
     /// Whether no model is loaded.

@@ -109,29 +109,80 @@ fn encode(model: &Model, frames: &[Image]) -> Result<Vec<Vec<f32>>, String> {
     Ok(feats.data.chunks(dim.max(1)).map(|c| c.to_vec()).collect())
 }
 
-/// Models plus the encoder service, shared by every episode of a run.
+/// Checks that the blackboard will hold what every head reads: each camera of a head is
+/// encoded by the encoder its manifest names, and no camera by two encoders (the blackboard
+/// holds one feature vector per camera and frame).
+fn check_features(store: &ModelStore) -> Result<(), InferenceError> {
+    let mut owner: std::collections::BTreeMap<&str, &str> = Default::default();
+    for enc in store.encoders() {
+        for cam in enc.manifest.image.iter().flat_map(|i| i.cameras.iter()) {
+            if let Some(other) = owner.insert(cam, enc.name()) {
+                return Err(InferenceError::Manifest {
+                    path: enc.manifest_path.clone(),
+                    reason: format!(
+                        "camera {cam:?} is encoded by both {other:?} and {:?}; the blackboard holds one \
+                         feature vector per camera, so give each camera to one encoder",
+                        enc.name()
+                    ),
+                });
+            }
+        }
+    }
+    for head in store.heads() {
+        let Some(spec) = head.manifest.head.as_ref() else {
+            continue;
+        };
+        for (i, cam) in spec.cameras.iter().enumerate() {
+            let want = spec.encoder.for_camera(i).unwrap_or_default();
+            let err = |reason: String| InferenceError::Manifest {
+                path: head.manifest_path.clone(),
+                reason,
+            };
+            match owner.get(cam.as_str()) {
+                Some(got) if *got == want => {}
+                Some(got) => {
+                    return Err(err(format!(
+                    "[head] reads camera {cam:?} from encoder {want:?}, but {got:?} encodes it; \
+                         put the models of one training run together in one directory"
+                )))
+                }
+                None => {
+                    return Err(err(format!(
+                        "[head] reads camera {cam:?} from encoder {want:?}, which is not in {} \
+                         (loaded: {}); copy the encoder exported with this head next to it",
+                        head.manifest_path
+                            .parent()
+                            .map(|p| p.display().to_string())
+                            .unwrap_or_default(),
+                        store.names().join(", ")
+                    )))
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Models plus the encoder services, shared by every episode of a run.
 #[derive(Clone)]
 pub struct Perception {
     store: ModelStore,
-    encoder: Option<Arc<EncoderService>>,
-    cameras: Vec<String>,
+    /// One service per loaded encoder, by name; each publishes the features of its cameras.
+    encoders: Vec<Arc<EncoderService>>,
 }
 
 impl Perception {
-    /// Loads every model in `dir` (each with `threads` ONNX Runtime threads) and starts the
-    /// encoder service if one of them is an encoder.
+    /// Loads every model in `dir` (each with `threads` ONNX Runtime threads), checks that every
+    /// head's features come from a loaded encoder of its cameras, and starts one encoder service
+    /// per encoder.
     pub fn load(dir: &Path, threads: usize) -> Result<Self, InferenceError> {
         let store = ModelStore::load_dir(dir, threads)?;
-        let encoder = match store.encoder() {
-            Some(m) => Some(Arc::new(EncoderService::start(m.clone())?)),
-            None => None,
-        };
-        let cameras = encoder.as_ref().map(|e| e.cameras()).unwrap_or_default();
-        Ok(Self {
-            store,
-            encoder,
-            cameras,
-        })
+        check_features(&store)?;
+        let encoders = store
+            .encoders()
+            .map(|m| EncoderService::start(m.clone()).map(Arc::new))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { store, encoders })
     }
 
     /// The loaded models.
@@ -144,30 +195,29 @@ impl Perception {
         self.clone()
     }
 
-    /// Encodes the encoder's cameras and publishes the features (the host context calls it
+    /// Encodes every encoder's cameras and publishes the features (the host context calls it
     /// once per world state).
     pub fn refresh(
         &mut self,
         capture: &mut dyn FnMut(&str) -> Result<Image, SkillError>,
         board: &mut Blackboard,
     ) -> Result<(), SkillError> {
-        let Some(enc) = &self.encoder else {
-            return Ok(());
-        };
-        let frames = self
-            .cameras
-            .iter()
-            .map(|c| capture(c))
-            .collect::<Result<Vec<_>, _>>()?;
-        let ids: Vec<(String, u64)> = frames
-            .iter()
-            .map(|f| (f.camera.to_string(), f.frame_id))
-            .collect();
-        let feats = enc
-            .encode(frames)
-            .map_err(|e| SkillError::hardware(format!("encoder: {e}")))?;
-        for ((camera, id), f) in ids.into_iter().zip(feats) {
-            board.publish(&camera, id, f);
+        for enc in &self.encoders {
+            let frames = enc
+                .cameras()
+                .iter()
+                .map(|c| capture(c))
+                .collect::<Result<Vec<_>, _>>()?;
+            let ids: Vec<(String, u64)> = frames
+                .iter()
+                .map(|f| (f.camera.to_string(), f.frame_id))
+                .collect();
+            let feats = enc
+                .encode(frames)
+                .map_err(|e| SkillError::hardware(format!("encoder {}: {e}", enc.model.name())))?;
+            for ((camera, id), f) in ids.into_iter().zip(feats) {
+                board.publish(&camera, id, f);
+            }
         }
         Ok(())
     }

@@ -173,3 +173,31 @@ def test_flattened_features_keep_the_grid_and_export(tiny_dataset, tmp_path):
 def test_unknown_spatial_aggregation_is_refused():
     with pytest.raises(ValueError, match="spatial"):
         RoutePolicy(TINY.with_overrides(spatial="max"))
+
+
+def test_ablation_separate_encoders_exports_one_encoder_per_camera(tiny_dataset, tmp_path):
+    """The paper's "no shared ResNet": each wrist camera through its own encoder, each exported
+    with a manifest naming its camera, and the head naming the encoder of each feature input."""
+    out = tmp_path / "separate"
+    cfg = TINY.with_overrides(steps=2, shared_encoder=False, augment=False)
+    report = train_route(tiny_dataset, out, cfg, seed=0, threads=1, command="test")
+    assert not (out / "encoder.onnx").exists()
+    head = tomllib.loads((out / "route_head.toml").read_text())
+    assert head["head"]["encoder"] == ["encoder_wrist45", "encoder_wrist225"]
+    assert head["head"]["cameras"] == ["wrist45", "wrist225"]
+    policy = RoutePolicy(cfg, (32, 32))
+    policy.load_state_dict(torch.load(out / "route_policy.pt")["state_dict"])
+    policy.eval()
+    x = torch.rand(2, 3, 32, 32)
+    outputs = []
+    for cam, enc in policy.camera_encoders():
+        m = tomllib.loads((out / f"encoder_{cam}.toml").read_text())
+        assert m["model"]["name"] == f"encoder_{cam}" and m["image"]["cameras"] == [cam]
+        got = ort.InferenceSession(str(out / f"encoder_{cam}.onnx")).run(None, {"image": x.numpy()})[0]
+        with torch.no_grad():
+            want = enc(x).numpy()
+        assert np.abs(got - want).max() < 1e-4, cam
+        outputs.append(got)
+    # Two encoders, not one under two names.
+    assert np.abs(outputs[0] - outputs[1]).max() > 1e-3
+    assert set(report["files"]) >= {"encoder_wrist45.onnx", "encoder_wrist225.toml", "route_head.onnx"}

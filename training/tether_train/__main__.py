@@ -27,6 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--no-augment", action="store_true", help="ablation: no RandAugment")
     r.add_argument("--side-camera", action="store_true", help="ablation: the side camera instead of the wrist cameras")
     r.add_argument("--no-recovery", action="store_true", help="ablation: drop the recovery demonstrations")
+    r.add_argument("--separate-encoders", action="store_true",
+                   help="ablation: one encoder per wrist camera instead of one shared (the paper's 'no shared ResNet')")
     r.add_argument("--action-norm", choices=["stats", "fixed"],
                    help="per-dimension action scales from the dataset's stats.json (default) or its one fixed scale")
     r.add_argument("--nll-beta", type=float,
@@ -35,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--out", required=True, type=Path)
     f.add_argument("--config", default="tiny", choices=sorted(CONFIGS))
     f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--separate-encoders", action="store_true", help="one encoder per camera")
     b = sub.add_parser("bench", help="encoder latency in PyTorch eager (the host's bench compares ort)")
     b.add_argument("--config", default="paper", choices=sorted(CONFIGS))
     b.add_argument("--threads", type=int, default=2)
@@ -60,11 +63,16 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(cameras=("side",))
             if args.no_recovery:
                 cfg = cfg.with_overrides(recovery=False)
+            if args.separate_encoders:
+                cfg = cfg.with_overrides(shared_encoder=False)
             train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes)
         elif args.cmd == "parity-fixture":
             from .parity import write_fixture
 
-            write_fixture(args.out, CONFIGS[args.config], args.seed)
+            cfg = CONFIGS[args.config]
+            if args.separate_encoders:
+                cfg = cfg.with_overrides(shared_encoder=False)
+            write_fixture(args.out, cfg, args.seed)
         elif args.cmd == "bench":
             from .parity import bench_encoder
 

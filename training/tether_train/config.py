@@ -32,6 +32,9 @@ class RouteConfig:
     randaugment_ops: int = 2
     randaugment_magnitude: int = 9
     cameras: tuple[str, ...] = ("wrist45", "wrist225")
+    # One encoder for every camera (the paper's shared ResNet) or one per camera (its "no
+    # shared ResNet" ablation).
+    shared_encoder: bool = True
     recovery: bool = True
     # How actions are normalised to the policy's (-1, 1): "stats", per dimension from the
     # dataset's statistics (data.action_scale_from_stats), or "fixed", the one constant scale

@@ -55,31 +55,41 @@ def _export(module: nn.Module, args: tuple, path: Path, input_names, output_name
 
 def export_route(policy, cfg, out: Path, image_size: tuple[int, int], action_scale, dataset: str,
                  command: str, version: int = 1) -> list[Path]:
-    """Exports `encoder.onnx` and `route_head.onnx` with their manifests into `out`."""
+    """Exports the encoder (`encoder.onnx`, or `encoder_<camera>.onnx` for each camera when the
+    policy has one encoder per camera) and `route_head.onnx`, with their manifests, into `out`."""
     out.mkdir(parents=True, exist_ok=True)
     policy = policy.eval().cpu()
     h, w = image_size
-    d = policy.encoder.out_dim
     cams = list(cfg.cameras)
+    provenance = {"version": version, "dataset": dataset, "trained_with": command, "config": cfg.name}
+    if policy.shared:
+        encoders = [("encoder", policy.encoder, cams)]
+    else:
+        encoders = [(f"encoder_{c}", enc, [c]) for c, enc in policy.camera_encoders()]
+    d = encoders[0][1].out_dim
+    files = []
     with torch.no_grad():
-        _export(policy.encoder, (torch.rand(2, 3, h, w),), out / "encoder.onnx", ["image"], ["features"])
+        for name, enc, enc_cams in encoders:
+            _export(enc, (torch.rand(2, 3, h, w),), out / f"{name}.onnx", ["image"], ["features"])
+            write_manifest(
+                out / f"{name}.toml",
+                {"name": name, "kind": "encoder", "file": f"{name}.onnx", **provenance},
+                [("image", [-1, 3, h, w])],
+                [("features", [-1, d])],
+                {"image": {"cameras": enc_cams, "height": h, "width": w, "scale": 1.0 / 255.0,
+                           "mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0]}},
+            )
+            files += [out / f"{name}.onnx", out / f"{name}.toml"]
         feats = tuple(torch.randn(2, d) for _ in cams)
         _export(_HeadGraph(policy.head, len(cams)).eval(), feats + (torch.rand(2, 1) * 0.1,),
                 out / "route_head.onnx", [f"features_{c}" for c in cams] + ["z"], ["mean", "log_std"], varargs=True)
-    provenance = {"version": version, "dataset": dataset, "trained_with": command, "config": cfg.name}
-    write_manifest(
-        out / "encoder.toml",
-        {"name": "encoder", "kind": "encoder", "file": "encoder.onnx", **provenance},
-        [("image", [-1, 3, h, w])],
-        [("features", [-1, d])],
-        {"image": {"cameras": cams, "height": h, "width": w, "scale": 1.0 / 255.0,
-                   "mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0]}},
-    )
+    # The head names the encoder of its features: one name, or one per camera.
+    encoder_ref = "encoder" if policy.shared else [name for name, _, _ in encoders]
     write_manifest(
         out / "route_head.toml",
         {"name": "route_head", "kind": "route_head", "file": "route_head.onnx", **provenance},
         [(f"features_{c}", [-1, d]) for c in cams] + [("z", [-1, 1])],
         [("mean", [-1, 4]), ("log_std", [-1, 4])],
-        {"head": {"encoder": "encoder", "cameras": cams, "action_scale": [float(s) for s in action_scale]}},
+        {"head": {"encoder": encoder_ref, "cameras": cams, "action_scale": [float(s) for s in action_scale]}},
     )
-    return [out / n for n in ("encoder.onnx", "encoder.toml", "route_head.onnx", "route_head.toml")]
+    return files + [out / "route_head.onnx", out / "route_head.toml"]

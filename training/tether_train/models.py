@@ -97,20 +97,40 @@ class RouteHead(nn.Module):
 
 
 class RoutePolicy(nn.Module):
-    """The encoder shared by every camera, and the head."""
+    """The encoder shared by every camera (or one encoder per camera), and the head."""
 
     def __init__(self, cfg, image_size: tuple[int, int] = (128, 128)):
         super().__init__()
         self.cameras = list(cfg.cameras)
-        self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size)
-        self.head = RouteHead(self.encoder.out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
+        self.shared = cfg.shared_encoder
+        if self.shared:
+            self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size)
+            out_dim = self.encoder.out_dim
+        else:
+            # Created only for this ablation, so that the shared policy draws its initial
+            # weights exactly as before and old runs reproduce bit for bit.
+            self.encoders = nn.ModuleList(
+                Encoder(cfg.width, cfg.groups, cfg.spatial, image_size) for _ in self.cameras)
+            out_dim = self.encoders[0].out_dim
+        self.head = RouteHead(out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
                               cfg.log_std_min, cfg.log_std_max)
 
+    def camera_encoders(self) -> list[tuple[str, "Encoder"]]:
+        """The encoder of each camera, in camera order (the same module for all when shared)."""
+        if self.shared:
+            return [(c, self.encoder) for c in self.cameras]
+        return list(zip(self.cameras, self.encoders))
+
+    def features(self, images: list[torch.Tensor]) -> list[torch.Tensor]:
+        """One feature batch per camera."""
+        if self.shared:
+            # One encoder call for all cameras (one batch), as the host does.
+            n = images[0].shape[0]
+            return list(self.encoder(torch.cat(images, dim=0)).split(n, dim=0))
+        return [enc(x) for enc, x in zip(self.encoders, images)]
+
     def forward(self, images: list[torch.Tensor], z: torch.Tensor):
-        # One encoder call for all cameras (one batch), as the host does.
-        n = z.shape[0]
-        feats = self.encoder(torch.cat(images, dim=0))
-        return self.head(list(feats.split(n, dim=0)), z)
+        return self.head(self.features(images), z)
 
 
 ACTION_EPS = 0.99  # normalised actions are clipped to +-0.99 so that atanh stays finite

@@ -24,8 +24,9 @@ def write_fixture(out: Path, cfg, seed: int, size: int = 128) -> None:
     z = torch.tensor([[0.0423]])
     with torch.no_grad():
         images = [pixels[i : i + 1].permute(0, 3, 1, 2).float() / 255.0 for i in range(len(cfg.cameras))]
-        feats = policy.encoder(torch.cat(images))
-        mean, log_std = policy.head(list(feats.split(1)), z)
+        per_camera = policy.features(images)
+        feats = torch.cat(per_camera)
+        mean, log_std = policy.head(per_camera, z)
     fixture = {
         "cameras": list(cfg.cameras),
         "size": size,

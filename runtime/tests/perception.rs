@@ -1,0 +1,123 @@
+//! The host's perception with one encoder per camera (the paper's "no shared ResNet"
+//! ablation): each camera's features on the blackboard come from its own encoder and match
+//! PyTorch, and a models directory whose heads cannot be fed is refused by name.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use tether_runtime::blackboard::Blackboard;
+use tether_runtime::perception::Perception;
+use tether_skill_api::{Image, SkillError};
+
+#[derive(Deserialize)]
+struct Fixture {
+    cameras: Vec<String>,
+    size: u32,
+    pixels: Vec<u8>,
+    features: Vec<f32>,
+}
+
+/// A seeded random policy with one encoder per wrist camera, exported with its PyTorch outputs.
+fn separate_encoders_fixture(dir: &Path) -> Fixture {
+    let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
+    let out = tether_inference::python::tether_train(&training)
+        .args([
+            "parity-fixture",
+            "--config",
+            "tiny",
+            "--separate-encoders",
+            "--out",
+        ])
+        .arg(dir)
+        .output()
+        .expect("python3 runs (install training/requirements.txt: .ci/run does)");
+    assert!(
+        out.status.success(),
+        "parity-fixture failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("fixture.json")).expect("fixture.json");
+    serde_json::from_str(&text).expect("fixture parses")
+}
+
+fn refresh(p: &mut Perception, fx: &Fixture) -> Result<Blackboard, SkillError> {
+    let plane = (fx.size * fx.size * 3) as usize;
+    let mut board = Blackboard::default();
+    let mut capture = |camera: &str| -> Result<Image, SkillError> {
+        let i = fx
+            .cameras
+            .iter()
+            .position(|c| c == camera)
+            .ok_or_else(|| SkillError::hardware(format!("no camera {camera}")))?;
+        Ok(Image {
+            width: fx.size,
+            height: fx.size,
+            data: fx.pixels[i * plane..(i + 1) * plane].to_vec(),
+            camera: camera.to_string(),
+            frame_id: 1,
+        })
+    };
+    p.refresh(&mut capture, &mut board)?;
+    Ok(board)
+}
+
+#[test]
+fn each_camera_is_encoded_by_its_own_encoder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fx = separate_encoders_fixture(dir.path());
+    let mut p = Perception::load(dir.path(), 1).expect("models load");
+    assert!(p.store().get("encoder_wrist45").is_ok() && p.store().get("encoder_wrist225").is_ok());
+    let board = refresh(&mut p, &fx).expect("refresh");
+    let dim = fx.features.len() / fx.cameras.len();
+    for (i, cam) in fx.cameras.iter().enumerate() {
+        let f = board.get(cam, Some(1)).expect("features published");
+        let want = &fx.features[i * dim..(i + 1) * dim];
+        let d = f
+            .data
+            .iter()
+            .zip(want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        // PyTorch put each camera through its own encoder: a host that used one encoder for
+        // both would miss here for the other camera.
+        assert!(d < 1e-4, "{cam}: features differ from PyTorch by {d}");
+    }
+}
+
+#[test]
+fn a_head_whose_encoder_is_missing_or_doubled_is_refused_by_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    separate_encoders_fixture(dir.path());
+    let p = dir.path();
+    let toml = p.join("encoder_wrist225.toml");
+    let kept: PathBuf = p.join("kept.toml.off");
+    std::fs::rename(&toml, &kept).expect("move");
+    let e = Perception::load(p, 1)
+        .err()
+        .expect("missing encoder")
+        .to_string();
+    assert!(
+        e.contains("route_head.toml")
+            && e.contains("\"wrist225\"")
+            && e.contains("encoder_wrist225"),
+        "{e}"
+    );
+    std::fs::rename(&kept, &toml).expect("restore");
+
+    // A second encoder claiming a camera another encoder already encodes.
+    let text = std::fs::read_to_string(&toml).expect("manifest");
+    std::fs::write(
+        p.join("encoder_copy.toml"),
+        text.replace("name = \"encoder_wrist225\"", "name = \"encoder_copy\"")
+            .replace(
+                "cameras = [\n    \"wrist225\",\n]",
+                "cameras = [\n    \"wrist45\",\n]",
+            ),
+    )
+    .expect("write");
+    let e = Perception::load(p, 1)
+        .err()
+        .expect("doubled camera")
+        .to_string();
+    assert!(e.contains("both") && e.contains("\"wrist45\""), "{e}");
+}
