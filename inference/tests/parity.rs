@@ -23,17 +23,10 @@ fn training_dir() -> PathBuf {
 
 /// Exports a seeded random policy with `python -m tether_train parity-fixture`.
 fn fixture(dir: &Path, config: &str) -> Fixture {
-    let out = tether_inference::python::tether_train(&training_dir())
-        .args(["parity-fixture", "--config", config, "--out"])
-        .arg(dir)
-        .output()
-        .expect("python3 runs (install training/requirements.txt: .ci/run does)");
-    assert!(
-        out.status.success(),
-        "parity-fixture failed (pip install -r training/requirements.txt?):\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = std::fs::read_to_string(dir.join("fixture.json")).expect("fixture.json");
+    let path =
+        tether_inference::python::parity_fixture(&training_dir(), &["--config", config], dir)
+            .unwrap_or_else(|e| panic!("{e}"));
+    let text = std::fs::read_to_string(path).expect("fixture.json");
     serde_json::from_str(&text).expect("fixture parses")
 }
 

@@ -51,22 +51,40 @@ impl EncoderService {
     }
 
     /// The cameras it encodes, in batch order.
-    pub fn cameras(&self) -> Vec<String> {
+    pub fn cameras(&self) -> &[String] {
         self.model
             .manifest
             .image
             .as_ref()
-            .map(|i| i.cameras.clone())
+            .map(|i| i.cameras.as_slice())
             .unwrap_or_default()
     }
 
     /// Features of `frames` (one vector per frame), computed in one call on the encoder thread.
     pub fn encode(&self, frames: Vec<Image>) -> Result<Vec<Vec<f32>>, String> {
+        self.submit(frames)?.wait()
+    }
+
+    /// Hands `frames` to the encoder thread and returns at once, so that several encoders
+    /// can work on one world state side by side.
+    pub fn submit(&self, frames: Vec<Image>) -> Result<Pending, String> {
         let (reply, answer) = bounded(1);
         let jobs = self.jobs.as_ref().ok_or("the encoder thread has stopped")?;
         jobs.send(Job { frames, reply })
             .map_err(|_| "the encoder thread has stopped".to_string())?;
-        answer
+        Ok(Pending { answer })
+    }
+}
+
+/// Features on their way back from an encoder thread.
+pub struct Pending {
+    answer: Receiver<Result<Vec<Vec<f32>>, String>>,
+}
+
+impl Pending {
+    /// Waits for the features, at most [`ENCODE_TIMEOUT`].
+    pub fn wait(self) -> Result<Vec<Vec<f32>>, String> {
+        self.answer
             .recv_timeout(ENCODE_TIMEOUT)
             .map_err(|_| format!("no features within {} s", ENCODE_TIMEOUT.as_secs()))?
     }
@@ -107,6 +125,10 @@ fn encode(model: &Model, frames: &[Image]) -> Result<Vec<Vec<f32>>, String> {
     let n = frames.len().max(1);
     let dim = feats.data.len() / n;
     Ok(feats.data.chunks(dim.max(1)).map(|c| c.to_vec()).collect())
+}
+
+fn encoder_error(enc: &EncoderService, e: String) -> SkillError {
+    SkillError::hardware(format!("encoder {}: {e}", enc.model.name()))
 }
 
 /// Checks that the blackboard will hold what every head reads: each camera of a head is
@@ -202,6 +224,9 @@ impl Perception {
         capture: &mut dyn FnMut(&str) -> Result<Image, SkillError>,
         board: &mut Blackboard,
     ) -> Result<(), SkillError> {
+        // Every encoder gets its frames before any is waited on: with one encoder per camera
+        // they run side by side on their threads.
+        let mut pending = Vec::with_capacity(self.encoders.len());
         for enc in &self.encoders {
             let frames = enc
                 .cameras()
@@ -212,9 +237,11 @@ impl Perception {
                 .iter()
                 .map(|f| (f.camera.to_string(), f.frame_id))
                 .collect();
-            let feats = enc
-                .encode(frames)
-                .map_err(|e| SkillError::hardware(format!("encoder {}: {e}", enc.model.name())))?;
+            let job = enc.submit(frames).map_err(|e| encoder_error(enc, e))?;
+            pending.push((enc, ids, job));
+        }
+        for (enc, ids, job) in pending {
+            let feats = job.wait().map_err(|e| encoder_error(enc, e))?;
             for ((camera, id), f) in ids.into_iter().zip(feats) {
                 board.publish(&camera, id, f);
             }

@@ -20,23 +20,13 @@ struct Fixture {
 /// A seeded random policy with one encoder per wrist camera, exported with its PyTorch outputs.
 fn separate_encoders_fixture(dir: &Path) -> Fixture {
     let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
-    let out = tether_inference::python::tether_train(&training)
-        .args([
-            "parity-fixture",
-            "--config",
-            "tiny",
-            "--separate-encoders",
-            "--out",
-        ])
-        .arg(dir)
-        .output()
-        .expect("python3 runs (install training/requirements.txt: .ci/run does)");
-    assert!(
-        out.status.success(),
-        "parity-fixture failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = std::fs::read_to_string(dir.join("fixture.json")).expect("fixture.json");
+    let path = tether_inference::python::parity_fixture(
+        &training,
+        &["--config", "tiny", "--separate-encoders"],
+        dir,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let text = std::fs::read_to_string(path).expect("fixture.json");
     serde_json::from_str(&text).expect("fixture parses")
 }
 
