@@ -36,6 +36,10 @@ pub struct Cable {
     bl1: Vec<f64>,
     bl2: Vec<f64>,
     by: Vec<Vec3>,
+    // What the bending factorisation was made for: it depends on the masses and the
+    // compliance only, which change when the cord is grasped or released, not per substep.
+    bend_w: Vec<f64>,
+    bend_alpha: f64,
 }
 
 impl Cable {
@@ -67,6 +71,8 @@ impl Cable {
             bl1: vec![0.0; np],
             bl2: vec![0.0; np],
             by: vec![Vec3::zeros(); np],
+            bend_w: Vec::new(),
+            bend_alpha: f64::NAN,
         }
     }
 
@@ -264,35 +270,19 @@ impl Cable {
             return; // no bending constraint, or no bending stiffness
         }
         let m = np - 2; // constraint j couples particles j, j + 1, j + 2
-        let w = &self.w;
-        let (d, l1, l2, y) = (&mut self.bd, &mut self.bl1, &mut self.bl2, &mut self.by);
+        if self.bend_alpha != alpha_tilde || self.bend_w != self.w {
+            self.factor_bending(alpha_tilde);
+        }
+        let (d, l1, l2, y) = (&self.bd, &self.bl1, &self.bl2, &mut self.by);
         for j in 0..m {
-            let (wa, wb, wc) = (w[j], w[j + 1], w[j + 2]);
-            let a_jj = wa + 4.0 * wb + wc + alpha_tilde;
-            // Row j's entries left of the diagonal: (j, j-1) shares particles j and j + 1,
-            // (j, j-2) shares particle j.
-            let a_j1 = if j >= 1 { -2.0 * (wa + wb) } else { 0.0 };
-            let a_j2 = if j >= 2 { wa } else { 0.0 };
             let c = self.x[j] - self.x[j + 1] * 2.0 + self.x[j + 2];
-            let (mut dj, mut yj) = (a_jj, -c);
-            l2[j] = 0.0;
-            l1[j] = 0.0;
+            let mut yj = -c;
             if j >= 2 {
-                l2[j] = a_j2 / d[j - 2];
-                dj -= l2[j] * l2[j] * d[j - 2];
                 yj -= y[j - 2] * l2[j];
             }
             if j >= 1 {
-                let l2_prev = if j >= 2 {
-                    l2[j] * d[j - 2] * l1[j - 1]
-                } else {
-                    0.0
-                };
-                l1[j] = (a_j1 - l2_prev) / d[j - 1];
-                dj -= l1[j] * l1[j] * d[j - 1];
                 yj -= y[j - 1] * l1[j];
             }
-            d[j] = dj;
             y[j] = yj;
         }
         // Back substitution in place: y becomes the multipliers.
@@ -306,12 +296,47 @@ impl Cable {
             }
             y[j] = z;
         }
+        let w = &self.w;
         for j in 0..m {
             let dl = y[j];
             self.x[j] += dl * w[j];
             self.x[j + 1] -= dl * (2.0 * w[j + 1]);
             self.x[j + 2] += dl * w[j + 2];
         }
+    }
+
+    /// LDL^T factorisation of the bending system for the current masses and `alpha_tilde`.
+    fn factor_bending(&mut self, alpha_tilde: f64) {
+        let m = self.x.len() - 2;
+        let w = &self.w;
+        let (d, l1, l2) = (&mut self.bd, &mut self.bl1, &mut self.bl2);
+        for j in 0..m {
+            let (wa, wb, wc) = (w[j], w[j + 1], w[j + 2]);
+            let a_jj = wa + 4.0 * wb + wc + alpha_tilde;
+            // Row j's entries left of the diagonal: (j, j-1) shares particles j and j + 1,
+            // (j, j-2) shares particle j.
+            let a_j1 = if j >= 1 { -2.0 * (wa + wb) } else { 0.0 };
+            let a_j2 = if j >= 2 { wa } else { 0.0 };
+            let mut dj = a_jj;
+            l2[j] = 0.0;
+            l1[j] = 0.0;
+            if j >= 2 {
+                l2[j] = a_j2 / d[j - 2];
+                dj -= l2[j] * l2[j] * d[j - 2];
+            }
+            if j >= 1 {
+                let l2_prev = if j >= 2 {
+                    l2[j] * d[j - 2] * l1[j - 1]
+                } else {
+                    0.0
+                };
+                l1[j] = (a_j1 - l2_prev) / d[j - 1];
+                dj -= l1[j] * l1[j] * d[j - 1];
+            }
+            d[j] = dj;
+        }
+        self.bend_w.clone_from(&self.w);
+        self.bend_alpha = alpha_tilde;
     }
 
     /// Keeps every particle above the table (z = radius at rest). Returns whether any touched.
@@ -673,6 +698,34 @@ mod tests {
                     "alpha {alpha}, constraint {j}: residual {r:?}"
                 );
             }
+        }
+    }
+
+    /// The bending factorisation is reused across substeps; a grasp (a particle's mass set
+    /// to infinite) or another compliance must refactor it: each solve equals that of a cord
+    /// that never solved before.
+    #[test]
+    fn reused_bending_factorisation_follows_mass_and_compliance_changes() {
+        let kinked = || {
+            let mut c = straight(12, 0.0125);
+            for (i, p) in c.x.iter_mut().enumerate() {
+                p.y = 0.004 * ((i * 7 % 5) as f64 - 2.0);
+            }
+            c
+        };
+        let mut reused = kinked();
+        reused.solve_bending(0.3);
+        for (grasped, alpha) in [(None, 0.3), (Some(6), 0.3), (Some(6), 2.0), (None, 2.0)] {
+            let mut fresh = Cable::new(reused.x.clone(), 0.0125, 0.003, 0.0005);
+            for c in [&mut reused, &mut fresh] {
+                c.w = vec![1.0 / 0.0005; c.len()];
+                c.w[0] = 0.0;
+                if let Some(k) = grasped {
+                    c.w[k] = 0.0;
+                }
+                c.solve_bending(alpha);
+            }
+            assert_eq!(reused.x, fresh.x, "grasped {grasped:?}, alpha {alpha}");
         }
     }
 
