@@ -106,10 +106,41 @@ fn rows(demo: &Demo) -> Vec<Vec<Value>> {
         .collect()
 }
 
-/// Collects `episodes` successful demonstrations into a new dataset at `out`, from `seed`;
-/// `on_episode` is called after each attempt with the report so far.
+/// How a collection run treats its output directory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Output {
+    /// A new dataset (the directory must not exist or be empty).
+    New,
+    /// Continue the dataset there, started with the same options: the result is the
+    /// dataset an uninterrupted run would have written.
+    Resume,
+}
+
+impl CollectReport {
+    fn progress(&self, attempts: usize) -> serde_json::Value {
+        json!({"attempts": attempts, "insertion": self.insertion, "recovery": self.recovery})
+    }
+
+    fn from_progress(p: &serde_json::Value) -> Option<(Self, usize)> {
+        let pair = |k: &str| -> Option<(usize, usize)> {
+            let v = p.get(k)?.as_array()?;
+            Some((v.first()?.as_u64()? as usize, v.get(1)?.as_u64()? as usize))
+        };
+        let report = Self {
+            insertion: pair("insertion")?,
+            recovery: pair("recovery")?,
+            ..Self::default()
+        };
+        Some((report, p.get("attempts")?.as_u64()? as usize))
+    }
+}
+
+/// Collects `episodes` successful demonstrations into the dataset at `out`, from `seed`;
+/// `on_attempt` is called after each attempt with the report so far.
+#[allow(clippy::too_many_arguments)] // the collection's options, each a flag of `tether collect`
 pub fn collect_route(
     out: &Path,
+    output: Output,
     episodes: usize,
     seed: u64,
     recovery_fraction: f64,
@@ -148,7 +179,11 @@ pub fn collect_route(
         "look": look,
         "demonstrator": "cable/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
     });
-    let mut writer = DatasetWriter::create(
+    let open = match output {
+        Output::New => DatasetWriter::create,
+        Output::Resume => DatasetWriter::resume,
+    };
+    let mut writer = open(
         out,
         5,
         "tether_sim",
@@ -156,8 +191,21 @@ pub fn collect_route(
         vec!["route the cable into the clip".into()],
         extra,
     )?;
-    let mut report = CollectReport::default();
-    let mut attempt = 0usize;
+    // Attempts are seeded by their index, so a resumed run repeats exactly the attempts
+    // after the last episode written.
+    let (mut report, mut attempt) = match CollectReport::from_progress(writer.progress()) {
+        Some(p) => p,
+        None if writer.episodes() == 0 => (CollectReport::default(), 0),
+        None => {
+            return Err(tether_dataset::DatasetError::Resume {
+                path: out.join("meta/info.json"),
+                reason: "no record of the collection's attempts: collect anew".into(),
+            }
+            .into())
+        }
+    };
+    report.episodes = writer.episodes();
+    report.frames = writer.frames();
     let max_attempts = episodes * 10 + 20;
     while writer.episodes() < episodes {
         if attempt >= max_attempts {
@@ -204,12 +252,14 @@ pub fn collect_route(
         tally.0 += 1;
         if demo.success && !demo.steps.is_empty() {
             tally.1 += 1;
+            writer.set_progress(report.progress(attempt));
             writer.write_episode(
                 0,
                 &rows(&demo),
                 EpisodeSummary {
                     kind: kind.name().into(),
                     success: true,
+                    attempt: (attempt - 1) as u64,
                 },
             )?;
         }

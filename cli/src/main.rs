@@ -162,9 +162,13 @@ enum CollectWhat {
         /// Successful demonstrations to record.
         #[arg(long)]
         episodes: usize,
-        /// New dataset directory.
+        /// Dataset directory: a new one, or with --resume the one to continue.
         #[arg(long)]
         out: PathBuf,
+        /// Continue the interrupted collection in --out (same options; --episodes is the
+        /// total wanted): the result equals an uninterrupted run's.
+        #[arg(long)]
+        resume: bool,
         /// Seed of the first attempt.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -292,6 +296,7 @@ fn main() -> ExitCode {
                 CollectWhat::Route {
                     episodes,
                     out,
+                    resume,
                     seed,
                     recovery_fraction,
                     fixed_cord,
@@ -300,6 +305,11 @@ fn main() -> ExitCode {
         } => collect(
             *episodes,
             out,
+            if *resume {
+                tether_cable::collect::Output::Resume
+            } else {
+                tether_cable::collect::Output::New
+            },
             *seed,
             *recovery_fraction,
             (cord_mode(*fixed_cord), (*look).into()),
@@ -384,6 +394,7 @@ impl From<LookArg> for tether_cable::single_clip::Look {
 fn collect(
     episodes: usize,
     out: &Path,
+    output: tether_cable::collect::Output,
     seed: u64,
     recovery_fraction: f64,
     (cord, look): (
@@ -399,6 +410,7 @@ fn collect(
     let bar = progress(episodes as u64, "demonstrations");
     let report = tether_cable::collect::collect_route(
         out,
+        output,
         episodes,
         seed,
         recovery_fraction,

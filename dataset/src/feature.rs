@@ -40,6 +40,15 @@ impl Feature {
         }
     }
 
+    /// Components its statistics have (an image's are per colour channel).
+    pub fn stats_dim(&self) -> usize {
+        match &self.kind {
+            FeatureKind::Image { .. } => 3,
+            FeatureKind::Vector(n) => n.len(),
+            _ => 1,
+        }
+    }
+
     /// Its entry in `meta/info.json`'s `features`.
     pub fn info(&self) -> Json {
         match &self.kind {

@@ -9,10 +9,13 @@
 //! ```
 //!
 //! Images are LeRobot's `image` dtype: a struct of PNG `bytes` and a `path` inside the
-//! Parquet file. Every file is written to a temporary name and renamed, data before metadata,
-//! so a dataset whose writer is killed holds exactly its complete episodes.
+//! Parquet file. Every file is written under a temporary name (`*.partial`) and renamed; the
+//! rename of the episodes table commits an episode, so a dataset whose writer is killed holds
+//! exactly its complete episodes, no data file that its tables do not list, and nothing that
+//! [`DatasetWriter::resume`] cannot complete or roll back.
 
 pub mod feature;
+mod resume;
 pub mod stats;
 pub mod writer;
 
@@ -40,10 +43,24 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     /// The output directory already holds something.
-    #[error("{}: already holds a dataset or other files; choose a new output directory", path.display())]
+    #[error("{}: {}", path.display(), if *resumable {
+        "already holds a dataset; continue it with --resume or choose a new output directory"
+    } else {
+        "already holds other files; choose a new output directory"
+    })]
     NotEmpty {
         /// The directory.
         path: PathBuf,
+        /// Whether it holds a dataset that could be resumed.
+        resumable: bool,
+    },
+    /// An existing dataset cannot be continued.
+    #[error("{}: cannot resume: {reason}", path.display())]
+    Resume {
+        /// The file or directory at fault.
+        path: PathBuf,
+        /// What is wrong and what to do.
+        reason: String,
     },
     /// A step does not fit the dataset's features.
     #[error("episode {episode}, step {step}: {reason}")]

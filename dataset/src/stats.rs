@@ -24,6 +24,11 @@ impl Running {
         }
     }
 
+    /// Observations added so far.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
     /// Adds one observation of every component.
     pub fn add(&mut self, v: &[f64]) {
         self.add_weighted(v, 1);
@@ -49,6 +54,34 @@ impl Running {
             self.max[i] = self.max[i].max(*x);
         }
         self.count += n;
+    }
+
+    /// Its exact state (every sum as the bits of its `f64`), for a collection that resumes.
+    pub fn state(&self) -> Json {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+        json!({
+            "count": self.count,
+            "sum": bits(&self.sum),
+            "sum_sq": bits(&self.sum_sq),
+            "min": bits(&self.min),
+            "max": bits(&self.max),
+        })
+    }
+
+    /// Statistics of `dim` components back from [`Running::state`]; `None` if `state` is not one.
+    pub fn from_state(state: &Json, dim: usize) -> Option<Self> {
+        let floats = |key: &str| -> Option<Vec<f64>> {
+            let v = state.get(key)?.as_array()?;
+            let out: Option<Vec<f64>> = v.iter().map(|b| b.as_u64().map(f64::from_bits)).collect();
+            out.filter(|o| o.len() == dim)
+        };
+        Some(Self {
+            count: state.get("count")?.as_u64()?,
+            sum: floats("sum")?,
+            sum_sq: floats("sum_sq")?,
+            min: floats("min")?,
+            max: floats("max")?,
+        })
     }
 
     /// The JSON LeRobot expects; `image` reshapes to per-channel `[3, 1, 1]`.
@@ -93,5 +126,21 @@ mod tests {
         assert_eq!(j["std"], json!([1.0, 0.0]));
         assert_eq!(j["min"], json!([1.0, 10.0]));
         assert_eq!(j["count"], json!([2]));
+    }
+
+    #[test]
+    fn state_round_trips_exactly() {
+        let mut r = Running::new(2);
+        for v in [[0.1, 1.0 / 3.0], [f64::MIN_POSITIVE, -7.25e-9]] {
+            r.add(&v);
+        }
+        let back = Running::from_state(&r.state(), 2).expect("state");
+        assert_eq!(back.to_json(false), r.to_json(false));
+        assert_eq!(back.sum_sq, r.sum_sq);
+        assert!(
+            Running::from_state(&r.state(), 3).is_none(),
+            "wrong dimension"
+        );
+        assert!(Running::from_state(&json!({"count": 1}), 2).is_none());
     }
 }

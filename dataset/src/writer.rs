@@ -21,6 +21,12 @@ use crate::feature::{Feature, FeatureKind, Value};
 use crate::stats::Running;
 use crate::{DatasetError, CHUNK_SIZE, CODEBASE_VERSION};
 
+/// The dataset's metadata files, relative to its root.
+pub(crate) const INFO: &str = "meta/info.json";
+pub(crate) const STATS: &str = "meta/stats.json";
+pub(crate) const TASKS: &str = "meta/tasks.parquet";
+pub(crate) const EPISODES_TABLE: &str = "meta/episodes/chunk-000/file-000.parquet";
+
 /// What the episodes table says about an episode beyond LeRobot's columns.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EpisodeSummary {
@@ -28,15 +34,18 @@ pub struct EpisodeSummary {
     pub kind: String,
     /// Whether it ended in success.
     pub success: bool,
+    /// The collector's attempt (the index its seed derives from) that produced it: a
+    /// resumed collection continues after the last one.
+    pub attempt: u64,
 }
 
 #[derive(Clone, Debug)]
-struct EpisodeMeta {
-    index: usize,
-    task_index: usize,
-    length: usize,
-    from: usize,
-    summary: EpisodeSummary,
+pub(crate) struct EpisodeMeta {
+    pub(crate) index: usize,
+    pub(crate) task_index: usize,
+    pub(crate) length: usize,
+    pub(crate) from: usize,
+    pub(crate) summary: EpisodeSummary,
 }
 
 /// Writes a dataset episode by episode.
@@ -50,31 +59,38 @@ pub struct DatasetWriter {
     episodes: Vec<EpisodeMeta>,
     total_frames: usize,
     stats: BTreeMap<String, Running>,
+    progress: Json,
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
+pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
     move |source| DatasetError::Io {
         path: path.to_path_buf(),
         source,
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+/// Writes `bytes` to `path`'s temporary name (synced) and returns that name.
+fn stage_bytes(path: &Path, bytes: &[u8]) -> Result<PathBuf, DatasetError> {
     let tmp = tmp_path(path);
     let mut f = File::create(&tmp).map_err(io(&tmp))?;
     f.write_all(bytes).map_err(io(&tmp))?;
     f.sync_all().map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    Ok(tmp)
 }
 
-fn tmp_path(path: &Path) -> PathBuf {
+/// The temporary name a file is written under before it is renamed into place. Readers
+/// (LeRobot globs `*.parquet`) never see it.
+pub(crate) fn tmp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(".partial");
+    name.push(PARTIAL);
     path.with_file_name(name)
 }
 
-fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<(), DatasetError> {
+/// The suffix of a file not yet in the dataset.
+pub(crate) const PARTIAL: &str = ".partial";
+
+/// Writes `batch` to `path`'s temporary name (synced) and returns that name.
+fn stage_parquet(path: &Path, batch: &RecordBatch) -> Result<PathBuf, DatasetError> {
     let pq = |e: parquet::errors::ParquetError| DatasetError::Parquet {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -88,7 +104,20 @@ fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<(), DatasetError> {
     w.write(batch).map_err(pq)?;
     let file = w.into_inner().map_err(pq)?;
     file.sync_all().map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    Ok(tmp)
+}
+
+/// Renames a staged file into place.
+fn commit(tmp: &Path, path: &Path) -> Result<(), DatasetError> {
+    std::fs::rename(tmp, path).map_err(io(path))
+}
+
+/// The directory a new dataset is built in before it appears at `root` in one rename.
+fn staging_dir(root: &Path) -> PathBuf {
+    let mut name = std::ffi::OsString::from(".");
+    name.push(root.file_name().unwrap_or_default());
+    name.push(PARTIAL);
+    root.with_file_name(name)
 }
 
 fn png(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, String> {
@@ -105,7 +134,9 @@ fn png(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, String> {
 
 impl DatasetWriter {
     /// Starts a dataset in `root` (created; it must not exist or be empty) with these step
-    /// features, task descriptions and an extra `tether` entry for `meta/info.json`.
+    /// features, task descriptions and an extra `tether` entry for `meta/info.json`. The
+    /// dataset is built beside `root` and appears there whole: a writer killed before leaves
+    /// `root` as it was.
     pub fn create(
         root: &Path,
         fps: u32,
@@ -119,26 +150,25 @@ impl DatasetWriter {
             if !empty {
                 return Err(DatasetError::NotEmpty {
                     path: root.to_path_buf(),
+                    resumable: root.join("meta/info.json").is_file(),
                 });
             }
         }
+        let staging = staging_dir(root);
+        if staging.exists() {
+            // Left by a writer killed while it created this dataset.
+            std::fs::remove_dir_all(&staging).map_err(io(&staging))?;
+        }
         for d in ["meta/episodes/chunk-000", "data/chunk-000"] {
-            let p = root.join(d);
+            let p = staging.join(d);
             std::fs::create_dir_all(&p).map_err(io(&p))?;
         }
         let stats = features
             .iter()
-            .map(|f| {
-                let dim = match &f.kind {
-                    FeatureKind::Image { .. } => 3,
-                    FeatureKind::Vector(n) => n.len(),
-                    _ => 1,
-                };
-                (f.name.clone(), Running::new(dim))
-            })
+            .map(|f| (f.name.clone(), Running::new(f.stats_dim())))
             .collect();
-        let w = Self {
-            root: root.to_path_buf(),
+        let mut w = Self {
+            root: staging.clone(),
             fps,
             robot_type: robot_type.to_string(),
             features,
@@ -147,10 +177,65 @@ impl DatasetWriter {
             episodes: Vec::new(),
             total_frames: 0,
             stats,
+            progress: Json::Null,
         };
-        w.write_tasks()?;
-        w.write_info()?;
+        for (tmp, path) in [w.stage_tasks()?, w.stage_info()?] {
+            commit(&tmp, &path)?;
+        }
+        if root.exists() {
+            std::fs::remove_dir(root).map_err(io(root))?;
+        }
+        std::fs::rename(&staging, root).map_err(io(root))?;
+        w.root = root.to_path_buf();
         Ok(w)
+    }
+
+    /// Opens the dataset in `root` to add episodes, written before with the same fps,
+    /// features and tasks: a file a killed writer left half-committed is completed or
+    /// dropped, and the statistics continue exactly where they stopped. `extra` must equal
+    /// the `tether` entry of `meta/info.json` but for its `command`, which it replaces (the
+    /// command that reproduces the whole dataset).
+    pub fn resume(
+        root: &Path,
+        fps: u32,
+        robot_type: &str,
+        features: Vec<Feature>,
+        tasks: Vec<String>,
+        extra: Json,
+    ) -> Result<Self, DatasetError> {
+        let found = crate::resume::open(root, fps, &features, &tasks, &extra)?;
+        let w = Self {
+            root: root.to_path_buf(),
+            fps,
+            robot_type: robot_type.to_string(),
+            features,
+            tasks,
+            extra,
+            episodes: found.episodes,
+            total_frames: found.total_frames,
+            stats: found.stats,
+            progress: found.progress,
+        };
+        let (tmp, path) = w.stage_info()?;
+        commit(&tmp, &path)?;
+        Ok(w)
+    }
+
+    /// What the collector last recorded with [`DatasetWriter::set_progress`] (`null` if
+    /// nothing).
+    pub fn progress(&self) -> &Json {
+        &self.progress
+    }
+
+    /// Records the collector's progress (attempts, tallies): written with the next episode,
+    /// so that a resumed collection reports as if it had never stopped.
+    pub fn set_progress(&mut self, progress: Json) {
+        self.progress = progress;
+    }
+
+    /// The attempt of the last episode written, if any.
+    pub fn last_attempt(&self) -> Option<u64> {
+        self.episodes.last().map(|e| e.summary.attempt)
     }
 
     /// The dataset's directory.
@@ -178,13 +263,29 @@ impl DatasetWriter {
     }
 
     /// Writes one complete episode: `steps[t][k]` is feature `k` at step `t`. The episode is
-    /// in the dataset once this returns; a crash before leaves the dataset as it was.
+    /// in the dataset once this returns; a crash before leaves the dataset as it was (or,
+    /// past the commit, as `resume` completes it).
     pub fn write_episode(
         &mut self,
         task_index: usize,
         steps: &[Vec<Value>],
         summary: EpisodeSummary,
     ) -> Result<usize, DatasetError> {
+        let index = self.episodes.len();
+        for (tmp, path) in &self.stage_episode(task_index, steps, summary)? {
+            commit(tmp, path)?;
+        }
+        Ok(index)
+    }
+
+    /// Stages an episode's files under temporary names, in the order they must be renamed
+    /// (the episodes table first: that rename commits the episode), and counts it in.
+    fn stage_episode(
+        &mut self,
+        task_index: usize,
+        steps: &[Vec<Value>],
+        summary: EpisodeSummary,
+    ) -> Result<[(PathBuf, PathBuf); 4], DatasetError> {
         let index = self.episodes.len();
         let bad = |step: usize, reason: String| DatasetError::BadStep {
             episode: index,
@@ -225,7 +326,7 @@ impl DatasetWriter {
             std::fs::create_dir_all(dir).map_err(io(dir))?;
         }
         let batch = self.episode_batch(index, task_index, from, steps, &path)?;
-        write_parquet(&path, &batch)?;
+        let saved_stats = self.stats.clone();
         self.update_stats(steps);
         self.episodes.push(EpisodeMeta {
             index,
@@ -235,12 +336,30 @@ impl DatasetWriter {
             summary,
         });
         self.total_frames += n;
-        // Data first, then the tables that point at it: a crash in between leaves an
-        // unlisted data file, never a listed episode without data.
-        self.write_episodes_table()?;
-        self.write_stats()?;
-        self.write_info()?;
-        Ok(index)
+        // Everything is staged under temporary names first; renaming the episodes table is
+        // the commit, then the data and the totals follow it. Readers never see a data file
+        // that no table lists, and a writer killed anywhere leaves a dataset that `resume`
+        // completes (the table was renamed) or rolls back (it was not).
+        let staged = (|| {
+            let data = (stage_parquet(&path, &batch)?, path.clone());
+            let stats = self.stage_stats()?;
+            let info = self.stage_info()?;
+            let table = self.stage_episodes_table()?;
+            Ok::<_, DatasetError>([table, data, stats, info])
+        })();
+        staged.inspect_err(|_| {
+            self.stats = saved_stats;
+            self.episodes.pop();
+            self.total_frames = from;
+            for p in [
+                path.clone(),
+                self.root.join(EPISODES_TABLE),
+                self.root.join(STATS),
+                self.root.join(INFO),
+            ] {
+                let _ = std::fs::remove_file(tmp_path(&p));
+            }
+        })
     }
 
     fn episode_batch(
@@ -417,8 +536,8 @@ impl DatasetWriter {
         }
     }
 
-    fn write_episodes_table(&self) -> Result<(), DatasetError> {
-        let path = self.root.join("meta/episodes/chunk-000/file-000.parquet");
+    fn stage_episodes_table(&self) -> Result<(PathBuf, PathBuf), DatasetError> {
+        let path = self.root.join(EPISODES_TABLE);
         let e = &self.episodes;
         let col = |f: &dyn Fn(&EpisodeMeta) -> i64| -> ArrayRef {
             Arc::new(Int64Array::from_iter_values(e.iter().map(f)))
@@ -450,6 +569,7 @@ impl DatasetWriter {
                     e.iter().map(|m| m.summary.success).collect::<Vec<_>>(),
                 )),
             ),
+            ("tether/attempt", col(&|m| m.summary.attempt as i64)),
         ];
         let batch =
             RecordBatch::try_from_iter(columns.into_iter().map(|(n, c)| (n.to_string(), c)))
@@ -457,29 +577,46 @@ impl DatasetWriter {
                     path: path.clone(),
                     reason: err.to_string(),
                 })?;
-        write_parquet(&path, &batch)
+        Ok((stage_parquet(&path, &batch)?, path))
     }
 
-    fn write_tasks(&self) -> Result<(), DatasetError> {
-        let path = self.root.join("meta/tasks.parquet");
-        let batch = RecordBatch::try_from_iter([
-            (
-                "task_index",
-                Arc::new(Int64Array::from_iter_values(0..self.tasks.len() as i64)) as ArrayRef,
-            ),
-            (
-                "task",
-                Arc::new(StringArray::from_iter_values(self.tasks.iter())) as ArrayRef,
-            ),
+    /// `meta/tasks.parquet` as LeRobot writes it with pandas: the task string is the
+    /// frame's index (LeRobot looks tasks up by `tasks.index`), `task_index` its column.
+    fn stage_tasks(&self) -> Result<(PathBuf, PathBuf), DatasetError> {
+        let path = self.root.join(TASKS);
+        let pandas = json!({
+            "index_columns": ["task"],
+            "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode",
+                                "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+            "columns": [
+                {"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
+                 "numpy_type": "int64", "metadata": null},
+                {"name": "task", "field_name": "task", "pandas_type": "unicode",
+                 "numpy_type": "object", "metadata": null},
+            ],
+            "creator": {"library": "tether-dataset", "version": env!("CARGO_PKG_VERSION")},
+            "pandas_version": "2.2.0",
+        });
+        let schema = Schema::new(vec![
+            Field::new("task_index", DataType::Int64, false),
+            Field::new("task", DataType::Utf8, false),
         ])
+        .with_metadata([("pandas".to_string(), pandas.to_string())].into());
+        let batch = RecordBatch::try_new(
+            Arc::new(schema),
+            vec![
+                Arc::new(Int64Array::from_iter_values(0..self.tasks.len() as i64)) as ArrayRef,
+                Arc::new(StringArray::from_iter_values(self.tasks.iter())) as ArrayRef,
+            ],
+        )
         .map_err(|e| DatasetError::Parquet {
             path: path.clone(),
             reason: e.to_string(),
         })?;
-        write_parquet(&path, &batch)
+        Ok((stage_parquet(&path, &batch)?, path))
     }
 
-    fn write_stats(&self) -> Result<(), DatasetError> {
+    fn stage_stats(&self) -> Result<(PathBuf, PathBuf), DatasetError> {
         let mut out = serde_json::Map::new();
         for f in &self.features {
             if let Some(r) = self.stats.get(&f.name) {
@@ -489,12 +626,12 @@ impl DatasetWriter {
                 );
             }
         }
-        let path = self.root.join("meta/stats.json");
+        let path = self.root.join(STATS);
         let text = serde_json::to_vec_pretty(&Json::Object(out)).unwrap_or_default();
-        write_atomic(&path, &text)
+        Ok((stage_bytes(&path, &text)?, path))
     }
 
-    fn write_info(&self) -> Result<(), DatasetError> {
+    fn stage_info(&self) -> Result<(PathBuf, PathBuf), DatasetError> {
         let mut features = serde_json::Map::new();
         for f in &self.features {
             features.insert(f.name.clone(), f.info());
@@ -526,10 +663,19 @@ impl DatasetWriter {
             "video_path": null,
             "features": features,
             "tether": self.extra,
+            // Not LeRobot's: what a resumed writer needs to continue exactly.
+            "tether_resume": {
+                "progress": self.progress,
+                "stats": self
+                    .stats
+                    .iter()
+                    .map(|(k, r)| (k.clone(), r.state()))
+                    .collect::<serde_json::Map<_, _>>(),
+            },
         });
-        let path = self.root.join("meta/info.json");
+        let path = self.root.join(INFO);
         let text = serde_json::to_vec_pretty(&info).unwrap_or_default();
-        write_atomic(&path, &text)
+        Ok((stage_bytes(&path, &text)?, path))
     }
 }
 
@@ -575,6 +721,7 @@ mod tests {
         let summary = EpisodeSummary {
             kind: "insertion".into(),
             success: true,
+            attempt: 0,
         };
         w.write_episode(0, &(0..3).map(step).collect::<Vec<_>>(), summary.clone())
             .expect("episode 0");
@@ -608,6 +755,165 @@ mod tests {
         let e = DatasetWriter::create(&root, 5, "sim", features(), vec!["route".into()], json!({}))
             .err()
             .expect("not empty");
-        assert!(e.to_string().contains("already holds"), "{e}");
+        assert!(e.to_string().contains("--resume"), "{e}");
+    }
+
+    fn summary(attempt: u64) -> EpisodeSummary {
+        EpisodeSummary {
+            kind: "insertion".into(),
+            success: true,
+            attempt,
+        }
+    }
+
+    fn episode(e: usize) -> Vec<Vec<Value>> {
+        (0..2 + e % 3).map(|t| step(t + e)).collect()
+    }
+
+    fn create(root: &Path) -> DatasetWriter {
+        DatasetWriter::create(root, 5, "sim", features(), vec!["route".into()], json!({}))
+            .expect("create")
+    }
+
+    fn resume(root: &Path) -> Result<DatasetWriter, DatasetError> {
+        DatasetWriter::resume(root, 5, "sim", features(), vec!["route".into()], json!({}))
+    }
+
+    /// Every file of a dataset, by path relative to its root, with its bytes.
+    fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+        let mut out = BTreeMap::new();
+        let mut dirs = vec![root.to_path_buf()];
+        while let Some(d) = dirs.pop() {
+            for e in std::fs::read_dir(&d).expect("dir") {
+                let p = e.expect("entry").path();
+                if p.is_dir() {
+                    dirs.push(p);
+                } else {
+                    let rel = p.strip_prefix(root).expect("inside").to_path_buf();
+                    out.insert(rel, std::fs::read(&p).expect("read"));
+                }
+            }
+        }
+        out
+    }
+
+    /// A writer killed after any number of the renames that follow an episode's staging is
+    /// completed (the episodes table was renamed) or rolled back (it was not) by `resume`;
+    /// then the dataset goes on to be byte for byte the one an uninterrupted writer writes.
+    #[test]
+    fn resume_completes_or_rolls_back_a_killed_writer_and_continues_exactly() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let whole = dir.path().join("whole");
+        let mut w = create(&whole);
+        for e in 0..4 {
+            w.set_progress(json!({"attempts": e + 1}));
+            w.write_episode(0, &episode(e), summary(e as u64))
+                .expect("episode");
+        }
+        let want = files(&whole);
+        for renamed in 0..=4 {
+            let root = dir.path().join(format!("killed{renamed}"));
+            let mut w = create(&root);
+            for e in 0..2 {
+                w.set_progress(json!({"attempts": e + 1}));
+                w.write_episode(0, &episode(e), summary(e as u64))
+                    .expect("episode");
+            }
+            w.set_progress(json!({"attempts": 3}));
+            let staged = w.stage_episode(0, &episode(2), summary(2)).expect("staged");
+            for (tmp, path) in staged.iter().take(renamed) {
+                commit(tmp, path).expect("rename");
+            }
+            drop(w); // killed here
+            let mut w = resume(&root).expect("resume");
+            let committed = renamed >= 1;
+            assert_eq!(
+                w.episodes(),
+                if committed { 3 } else { 2 },
+                "{renamed} renamed"
+            );
+            assert_eq!(w.last_attempt(), Some(if committed { 2 } else { 1 }));
+            assert_eq!(
+                w.progress(),
+                &json!({"attempts": if committed { 3 } else { 2 }})
+            );
+            let left: Vec<_> = files(&root)
+                .into_keys()
+                .filter(|p| p.to_string_lossy().ends_with(PARTIAL))
+                .collect();
+            assert!(left.is_empty(), "{renamed} renamed: {left:?} left");
+            for e in w.episodes()..4 {
+                w.set_progress(json!({"attempts": e + 1}));
+                w.write_episode(0, &episode(e), summary(e as u64))
+                    .expect("episode");
+            }
+            assert!(
+                files(&root) == want,
+                "{renamed} renamed: the resumed dataset differs"
+            );
+        }
+    }
+
+    #[test]
+    fn resume_refuses_what_it_cannot_continue() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let root = dir.path().join("ds");
+        let e = resume(&root).err().expect("nothing there").to_string();
+        assert!(
+            e.contains("not a dataset") && e.contains("leave out --resume"),
+            "{e}"
+        );
+        let mut w = create(&root);
+        w.write_episode(0, &episode(0), summary(0))
+            .expect("episode");
+        let other = vec![Feature::new(
+            "action",
+            FeatureKind::Vector(vec!["a".into()]),
+        )];
+        let e = DatasetWriter::resume(&root, 5, "sim", other, vec!["route".into()], json!({}))
+            .err()
+            .expect("other features")
+            .to_string();
+        assert!(
+            e.contains("\"action\"") && e.contains("tether.command"),
+            "{e}"
+        );
+        let e = DatasetWriter::resume(&root, 5, "sim", features(), vec!["pick".into()], json!({}))
+            .err()
+            .expect("other tasks")
+            .to_string();
+        assert!(e.contains("tasks.parquet") && e.contains("pick"), "{e}");
+        let seeded = json!({"seed": 4, "command": "collect --episodes 9"});
+        let e = DatasetWriter::resume(&root, 5, "sim", features(), vec!["route".into()], seeded)
+            .err()
+            .expect("made otherwise")
+            .to_string();
+        assert!(e.contains("tether.seed") && e.contains("null"), "{e}");
+        std::fs::remove_file(root.join(DatasetWriter::data_file(0))).expect("rm");
+        let e = resume(&root).err().expect("data lost").to_string();
+        assert!(
+            e.contains("file-000.parquet") && e.contains("missing"),
+            "{e}"
+        );
+    }
+
+    /// A dataset appears whole or not at all: what a writer killed while creating it left
+    /// beside the directory does not stop the next one.
+    #[test]
+    fn create_builds_beside_the_directory_and_clears_a_killed_attempt() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let root = dir.path().join("ds");
+        let staging = staging_dir(&root);
+        std::fs::create_dir_all(staging.join("meta")).expect("mkdir");
+        std::fs::write(staging.join("meta/tasks.parquet.partial"), b"half").expect("junk");
+        std::fs::create_dir(&root).expect("an empty directory is fine");
+        let w = create(&root);
+        assert_eq!(w.root(), root);
+        assert!(
+            !staging.exists(),
+            "the killed attempt's directory is cleared"
+        );
+        assert!(root.join("meta/info.json").is_file() && root.join(TASKS).is_file());
+        assert_eq!(resume(&root).expect("resumable").episodes(), 0);
     }
 }

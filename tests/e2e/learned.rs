@@ -2,43 +2,8 @@
 //! reads, `python -m tether_train route` trains and exports, `tether eval --single-clip` runs
 //! the exported models through ONNX Runtime in the `route` plugin.
 
-use std::path::Path;
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
-
 use crate::common::{root, tether, text};
-
-fn python(args: &[&str]) -> Output {
-    tether_inference::python::with_training(&root().join("training"))
-        .args(args)
-        .output()
-        .expect("python3 runs (pip install -r training/requirements.txt)")
-}
-
-/// What pyarrow and the training loader see in a dataset: (listed episodes, rows, info total).
-fn inspect(dir: &Path) -> serde_json::Value {
-    let script = r#"
-import json, sys
-import pyarrow.parquet as pq
-from pathlib import Path
-from tether_train.data import read_info, episode_files, load_route
-root = Path(sys.argv[1])
-info = read_info(root)
-files = episode_files(root, info)
-rows = sum(pq.read_table(p).num_rows for _, p in files)
-d = load_route(root, ("wrist45", "wrist225"))
-print(json.dumps({"listed": len(files), "rows": rows, "info_episodes": info["total_episodes"],
-                  "info_frames": info["total_frames"], "train_rows": len(d)}))
-"#;
-    let out = python(&["-c", script, dir.to_str().expect("utf8")]);
-    assert!(
-        out.status.success(),
-        "pyarrow could not read {}: {}",
-        dir.display(),
-        text(&out).1
-    );
-    serde_json::from_str(text(&out).0.trim()).expect("json")
-}
+use crate::datasets::{inspect, python};
 
 #[test]
 fn collect_train_and_evaluate_the_learned_route() {
@@ -236,48 +201,4 @@ fn a_missing_model_directory_is_named() {
         err.contains("no_models_here") && err.contains("models directory"),
         "{err}"
     );
-}
-
-#[test]
-fn a_killed_collection_keeps_its_complete_episodes() {
-    let tmp = tempfile::tempdir().expect("temp");
-    let data = tmp.path().join("data");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args([
-            "collect",
-            "route",
-            "--episodes",
-            "500",
-            "--seed",
-            "9",
-            "--out",
-        ])
-        .arg(&data)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn");
-    let info = data.join("meta/info.json");
-    let start = Instant::now();
-    loop {
-        let n = std::fs::read_to_string(&info)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|v| v["total_episodes"].as_u64())
-            .unwrap_or(0);
-        if n >= 3 {
-            break;
-        }
-        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().expect("SIGKILL");
-    child.wait().expect("reaped");
-    let seen = inspect(&data);
-    let listed = seen["listed"].as_u64().unwrap_or(0);
-    assert!(listed >= 3, "{seen}");
-    // Every listed episode has its data; the totals lag the table by at most the episode in
-    // flight.
-    let info_eps = seen["info_episodes"].as_u64().unwrap_or(0);
-    assert!(info_eps == listed || info_eps + 1 == listed, "{seen}");
 }

@@ -1,6 +1,7 @@
 //! End-to-end tests: the real `tether` binary and real plugin libraries, built here.
 
 mod common;
+mod datasets;
 mod episodes;
 mod learned;
 mod plugins;

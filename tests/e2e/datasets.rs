@@ -1,0 +1,215 @@
+//! Datasets as their readers see them: `tether collect` output that pyarrow, the training
+//! loader and LeRobot (where installed) read, that a kill at any moment leaves usable, and
+//! that `--resume` completes into the dataset an uninterrupted run writes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{root, tether, text};
+
+/// Runs the training package's interpreter with `args`.
+pub fn python(args: &[&str]) -> Output {
+    tether_inference::python::with_training(&root().join("training"))
+        .args(args)
+        .output()
+        .expect("python3 runs (pip install -r training/requirements.txt)")
+}
+
+/// What pyarrow and the training loader see in a dataset: listed episodes, their rows, the
+/// data files on disk, info's totals, the training rows, the task as pandas would index it.
+pub fn inspect(dir: &Path) -> serde_json::Value {
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq
+from pathlib import Path
+from tether_train.data import read_info, episode_files, load_route
+root = Path(sys.argv[1])
+info = read_info(root)
+files = episode_files(root, info)
+rows = sum(pq.read_table(p).num_rows for _, p in files)
+d = load_route(root, ("wrist45", "wrist225"))
+tasks = pq.read_table(root / "meta" / "tasks.parquet")
+print(json.dumps({"listed": len(files), "rows": rows, "info_episodes": info["total_episodes"],
+                  "info_frames": info["total_frames"], "train_rows": len(d),
+                  "data_files": len(list((root / "data").glob("*/*.parquet"))),
+                  "task_index_columns": tasks.schema.pandas_metadata["index_columns"],
+                  "tasks": tasks.column("task").to_pylist()}))
+"#;
+    let out = python(&["-c", script, dir.to_str().expect("utf8")]);
+    assert!(
+        out.status.success(),
+        "pyarrow could not read {}: {}",
+        dir.display(),
+        text(&out).1
+    );
+    serde_json::from_str(text(&out).0.trim()).expect("json")
+}
+
+/// Every file under `root` (relative path -> bytes).
+fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).expect("dir") {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else {
+                let rel = p.strip_prefix(root).expect("inside").to_path_buf();
+                out.insert(rel, std::fs::read(&p).expect("read"));
+            }
+        }
+    }
+    out
+}
+
+fn collect(out: &Path, episodes: usize, resume: bool) -> Output {
+    let n = episodes.to_string();
+    let mut args = vec!["collect", "route", "--episodes", &n, "--seed", "9"];
+    if resume {
+        args.push("--resume");
+    }
+    args.extend(["--out", out.to_str().expect("utf8")]);
+    tether(&args)
+}
+
+fn total_episodes(dir: &Path) -> u64 {
+    std::fs::read_to_string(dir.join("meta/info.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["total_episodes"].as_u64())
+        .unwrap_or(0)
+}
+
+fn spawn_collect(out: &Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args([
+            "collect",
+            "route",
+            "--episodes",
+            "500",
+            "--seed",
+            "9",
+            "--out",
+        ])
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn")
+}
+
+/// Killed mid-collection, the dataset lists every complete episode, holds no data file its
+/// tables do not list, and `--resume` turns it into exactly the dataset one run writes.
+#[test]
+fn a_killed_collection_keeps_its_episodes_and_resumes_into_the_uninterrupted_dataset() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("data");
+    let mut child = spawn_collect(&data);
+    let start = Instant::now();
+    while total_episodes(&data) < 2 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reaped");
+    let seen = inspect(&data);
+    let listed = seen["listed"].as_u64().unwrap_or(0);
+    assert!((2..6).contains(&listed), "{seen}");
+    assert_eq!(seen["data_files"], listed, "an unlisted data file: {seen}");
+    assert_eq!(seen["info_episodes"], listed, "{seen}");
+    assert_eq!(seen["task_index_columns"], serde_json::json!(["task"]));
+    assert_eq!(
+        seen["tasks"],
+        serde_json::json!(["route the cable into the clip"])
+    );
+
+    let out = collect(&data, 6, false);
+    assert!(!out.status.success());
+    assert!(text(&out).1.contains("--resume"), "{}", text(&out).1);
+    let out = collect(&data, 6, true);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert!(text(&out).0.contains("6 episodes"), "{}", text(&out).0);
+    let whole = tmp.path().join("whole");
+    let out = collect(&whole, 6, false);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let (a, b) = (files(&data), files(&whole));
+    assert_eq!(
+        a.keys().collect::<Vec<_>>(),
+        b.keys().collect::<Vec<_>>(),
+        "the same files"
+    );
+    for (p, bytes) in &a {
+        assert!(
+            *bytes == b[p],
+            "{} differs from the uninterrupted run's",
+            p.display()
+        );
+    }
+    lerobot_reads(&data, 6);
+}
+
+/// Killed in its first moments, a collection leaves no directory, or one that resumes: never
+/// one that neither a new collection nor `--resume` accepts.
+#[test]
+fn a_collection_killed_at_once_leaves_nothing_in_the_way() {
+    let tmp = tempfile::tempdir().expect("temp");
+    for (i, delay_ms) in [0u64, 3, 10, 30, 100].into_iter().enumerate() {
+        let data = tmp.path().join(format!("data{i}"));
+        let mut child = spawn_collect(&data);
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        child.kill().expect("SIGKILL");
+        child.wait().expect("reaped");
+        let resume = data.join("meta/info.json").is_file();
+        assert!(
+            resume || !data.exists(),
+            "killed after {delay_ms} ms: {} is neither absent nor a dataset",
+            data.display()
+        );
+        let out = collect(&data, 1, resume);
+        assert!(
+            out.status.success(),
+            "killed after {delay_ms} ms, then collect (resume {resume}): {}",
+            text(&out).1
+        );
+    }
+}
+
+/// LeRobot, where an interpreter has it (`TETHER_LEROBOT_PYTHON`, else the training one),
+/// reads every step with its task string.
+fn lerobot_reads(dir: &Path, episodes: usize) {
+    let script = r#"
+import json, sys
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+ds = LeRobotDataset("local/tether", root=sys.argv[1])
+print(json.dumps({"episodes": ds.num_episodes, "frames": ds.num_frames, "len": len(ds),
+                  "task": ds[0]["task"], "last": ds[len(ds) - 1]["task"]}))
+"#;
+    let interpreter = std::env::var("TETHER_LEROBOT_PYTHON")
+        .unwrap_or_else(|_| tether_inference::python::interpreter());
+    let has = Command::new(&interpreter)
+        .args(["-c", "import lerobot"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has {
+        eprintln!("LeRobot not installed for {interpreter}: its check skipped (pyarrow's ran)");
+        return;
+    }
+    let out = Command::new(&interpreter)
+        .args(["-c", script, dir.to_str().expect("utf8")])
+        .env("HF_HUB_OFFLINE", "1")
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "LeRobot could not read it: {}",
+        text(&out).1
+    );
+    let seen: serde_json::Value = serde_json::from_str(text(&out).0.trim()).expect("json");
+    assert_eq!(seen["episodes"], episodes, "{seen}");
+    assert_eq!(seen["len"], seen["frames"], "{seen}");
+    assert_eq!(seen["task"], "route the cable into the clip", "{seen}");
+    assert_eq!(seen["last"], "route the cable into the clip", "{seen}");
+}
