@@ -22,7 +22,8 @@ pub mod writer;
 pub use feature::{Feature, FeatureKind, Value};
 pub use writer::{DatasetWriter, EpisodeSummary};
 
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 /// The layout version written (LeRobot's `codebase_version`).
 pub const CODEBASE_VERSION: &str = "v3.0";
@@ -80,4 +81,26 @@ pub enum DatasetError {
         /// The library's message.
         reason: String,
     },
+}
+
+/// Every file under `root` by its path relative to it, with its bytes: two datasets are the
+/// same dataset when these are equal.
+pub fn contents(root: &Path) -> Result<BTreeMap<PathBuf, Vec<u8>>, DatasetError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| DatasetError::Io { path, source }
+    };
+    let mut out = BTreeMap::new();
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).map_err(io(&d))? {
+            let p = e.map_err(io(&d))?.path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if let Ok(rel) = p.strip_prefix(root) {
+                out.insert(rel.to_path_buf(), std::fs::read(&p).map_err(io(&p))?);
+            }
+        }
+    }
+    Ok(out)
 }

@@ -779,22 +779,8 @@ mod tests {
         DatasetWriter::resume(root, 5, "sim", features(), vec!["route".into()], json!({}))
     }
 
-    /// Every file of a dataset, by path relative to its root, with its bytes.
     fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-        let mut out = BTreeMap::new();
-        let mut dirs = vec![root.to_path_buf()];
-        while let Some(d) = dirs.pop() {
-            for e in std::fs::read_dir(&d).expect("dir") {
-                let p = e.expect("entry").path();
-                if p.is_dir() {
-                    dirs.push(p);
-                } else {
-                    let rel = p.strip_prefix(root).expect("inside").to_path_buf();
-                    out.insert(rel, std::fs::read(&p).expect("read"));
-                }
-            }
-        }
-        out
+        crate::contents(root).expect("readable")
     }
 
     /// A writer killed after any number of the renames that follow an episode's staging is

@@ -47,22 +47,8 @@ print(json.dumps({"listed": len(files), "rows": rows, "info_episodes": info["tot
     serde_json::from_str(text(&out).0.trim()).expect("json")
 }
 
-/// Every file under `root` (relative path -> bytes).
 fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut dirs = vec![root.to_path_buf()];
-    while let Some(d) = dirs.pop() {
-        for e in std::fs::read_dir(&d).expect("dir") {
-            let p = e.expect("entry").path();
-            if p.is_dir() {
-                dirs.push(p);
-            } else {
-                let rel = p.strip_prefix(root).expect("inside").to_path_buf();
-                out.insert(rel, std::fs::read(&p).expect("read"));
-            }
-        }
-    }
-    out
+    tether_dataset::contents(root).expect("readable")
 }
 
 fn collect(out: &Path, episodes: usize, resume: bool) -> Output {
