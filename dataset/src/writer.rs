@@ -145,6 +145,16 @@ impl DatasetWriter {
         tasks: Vec<String>,
         extra: Json,
     ) -> Result<Self, DatasetError> {
+        if root.file_name().is_none() || root.ends_with("..") {
+            // The dataset is built beside its directory and renamed into place.
+            return Err(DatasetError::Io {
+                path: root.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "name the dataset's directory (for example ../NAME), not the current or a parent one",
+                ),
+            });
+        }
         if root.exists() {
             let empty = std::fs::read_dir(root).map_err(io(root))?.next().is_none();
             if !empty {
@@ -901,5 +911,17 @@ mod tests {
         );
         assert!(root.join("meta/info.json").is_file() && root.join(TASKS).is_file());
         assert_eq!(resume(&root).expect("resumable").episodes(), 0);
+        let e = DatasetWriter::create(
+            Path::new("."),
+            5,
+            "sim",
+            features(),
+            vec!["route".into()],
+            json!({}),
+        )
+        .err()
+        .expect("no name")
+        .to_string();
+        assert!(e.contains("name the dataset's directory"), "{e}");
     }
 }
