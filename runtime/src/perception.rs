@@ -60,13 +60,9 @@ impl EncoderService {
             .unwrap_or_default()
     }
 
-    /// Features of `frames` (one vector per frame), computed in one call on the encoder thread.
-    pub fn encode(&self, frames: Vec<Image>) -> Result<Vec<Vec<f32>>, String> {
-        self.submit(frames)?.wait()
-    }
-
-    /// Hands `frames` to the encoder thread and returns at once, so that several encoders
-    /// can work on one world state side by side.
+    /// Hands `frames` to the encoder thread (features of all of them in one call, one vector
+    /// per frame) and returns at once, so that several encoders work on one world state side
+    /// by side.
     pub fn submit(&self, frames: Vec<Image>) -> Result<Pending, String> {
         let (reply, answer) = bounded(1);
         let jobs = self.jobs.as_ref().ok_or("the encoder thread has stopped")?;
