@@ -141,6 +141,47 @@ def test_the_same_command_and_data_give_the_same_weights(tiny_dataset, tmp_path)
     assert any(not torch.equal(weights[0][k], other[k]) for k in other)
 
 
+def test_a_run_stopped_and_resumed_ends_with_the_weights_of_an_uninterrupted_one(tiny_dataset, tmp_path):
+    """Stopped after any step (here after a checkpoint and between two), resumed with the same
+    command: bit-identical weights and the same loss history as one uninterrupted run."""
+    cfg = TINY.with_overrides(steps=6, augment=True, eval_every=2)
+    whole = train_route(tiny_dataset, tmp_path / "whole", cfg, seed=3, threads=1, command="test")
+    out = tmp_path / "resumed"
+    assert train_route(tiny_dataset, out, cfg, seed=3, threads=1, checkpoint_every=2, stop_after=3) == {"stopped_at": 3}
+    assert (out / "checkpoint.pt").is_file() and not (out / "route_policy.pt").exists()
+    assert train_route(tiny_dataset, out, cfg, seed=3, threads=1, checkpoint_every=2, stop_after=5,
+                       resume=True) == {"stopped_at": 5}
+    resumed = train_route(tiny_dataset, out, cfg, seed=3, threads=1, command="test", checkpoint_every=2, resume=True)
+    assert not (out / "checkpoint.pt").exists(), "a finished run removes its checkpoint"
+    assert resumed["history"] == whole["history"]
+    a = torch.load(tmp_path / "whole" / "route_policy.pt")["state_dict"]
+    b = torch.load(out / "route_policy.pt")["state_dict"]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_a_checkpoint_of_another_run_is_refused(tiny_dataset, tmp_path):
+    from tether_train.checkpoint import CheckpointError
+
+    cfg = TINY.with_overrides(steps=4, augment=False)
+    out = tmp_path / "run"
+    train_route(tiny_dataset, out, cfg, seed=3, threads=1, stop_after=2)
+    with pytest.raises(CheckpointError, match="seed: 3 there, 4 now"):
+        train_route(tiny_dataset, out, cfg, seed=4, threads=1, resume=True)
+    with pytest.raises(CheckpointError, match="lr"):
+        train_route(tiny_dataset, out, cfg.with_overrides(lr=0.5), seed=3, threads=1, resume=True)
+    # Without --resume the checkpoint is ignored: a fresh run, which replaces it at the end.
+    train_route(tiny_dataset, out, cfg, seed=4, threads=1)
+    assert not (out / "checkpoint.pt").exists()
+
+
+def test_the_manifest_command_leaves_out_the_checkpoint_options():
+    from tether_train.train_route import weight_args
+
+    argv = ["route", "--data", "d", "--resume", "--checkpoint-every", "100", "--stop-after=7", "--seed", "1"]
+    assert weight_args(argv) == ["route", "--data", "d", "--seed", "1"]
+
+
 def test_ablation_side_camera_uses_only_the_side_camera(tiny_dataset, tmp_path):
     out = tmp_path / "side"
     train_route(tiny_dataset, out, TINY.with_overrides(steps=2, cameras=("side",), augment=False), seed=0, threads=1)

@@ -7,6 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
+from .checkpoint import CheckpointError
 from .config import CONFIGS
 from .data import DatasetError
 
@@ -33,6 +34,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="per-dimension action scales from the dataset's stats.json (default) or its one fixed scale")
     r.add_argument("--nll-beta", type=float,
                    help="beta-NLL: weight each dimension's likelihood by its predicted variance^beta (default 0.5; 0: the paper's plain NLL)")
+    r.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
+                   help="save the run's state to OUT/checkpoint.pt every N steps (default 500; 0: never)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.pt if there is one (same weights as an uninterrupted run)")
+    r.add_argument("--stop-after", type=int, metavar="STEP",
+                   help="end after this step, checkpointed and not exported (continue with --resume)")
     f = sub.add_parser("parity-fixture", help="export a random model plus inputs and PyTorch outputs (for the host's parity test)")
     f.add_argument("--out", required=True, type=Path)
     f.add_argument("--config", default="tiny", choices=sorted(CONFIGS))
@@ -65,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(recovery=False)
             if args.separate_encoders:
                 cfg = cfg.with_overrides(shared_encoder=False)
-            train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes)
+            train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes,
+                        checkpoint_every=args.checkpoint_every or None, resume=args.resume, stop_after=args.stop_after)
         elif args.cmd == "parity-fixture":
             from .parity import write_fixture
 
@@ -77,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             from .parity import bench_encoder
 
             bench_encoder(CONFIGS[args.config], args.threads, args.iters, args.batch)
-    except DatasetError as e:
+    except (DatasetError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import checkpoint
 from .config import RouteConfig
 from .data import RouteData, action_scale_from_stats, load_route
 from .export import export_route
@@ -127,8 +128,13 @@ def split(data: RouteData, seed: int, val_fraction: float = 0.05):
 
 
 def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads: int | None = None,
-                command: str | None = None, max_episodes: int | None = None) -> dict:
-    """Trains, exports `encoder.onnx` + `route_head.onnx` with manifests, writes the report."""
+                command: str | None = None, max_episodes: int | None = None, checkpoint_every: int | None = None,
+                resume: bool = False, stop_after: int | None = None) -> dict:
+    """Trains, exports `encoder.onnx` + `route_head.onnx` with manifests, writes the report.
+
+    With `checkpoint_every`, the state is saved to `out/checkpoint.pt` that often; `resume`
+    continues from it (the same weights as an uninterrupted run). `stop_after` ends the run
+    after that step, checkpointed and not exported (`{"stopped_at": step}`), as a kill would."""
     if threads:
         torch.set_num_threads(threads)
     seed_everything(seed)
@@ -154,8 +160,21 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     history = {"step": [], "train_nll": [], "val_step": [], "val_nll": [], "val_action_mae": [],
                "val_action_mae_per_dim": [], "val_action_mae_low": [], "val_action_r2_per_dim": []}
     running, count = 0.0, 0
-    t_train = time.time()
-    for step in range(1, cfg.steps + 1):
+    key = checkpoint.fingerprint(data_dir, config_json(cfg), seed, torch.get_num_threads(), max_episodes)
+    done, spent = 0, 0.0
+    state = checkpoint.load(out, key) if resume else None
+    if state is not None:
+        done = checkpoint.restore(state, policy, opt, sched, rng)
+        history, running, count, spent = (state["extra"][k] for k in ("history", "running", "count", "seconds"))
+        log.info("resumed from %s at step %d/%d", out / checkpoint.NAME, done, cfg.steps)
+    out.mkdir(parents=True, exist_ok=True)
+    t_train = time.time() - spent
+
+    def save(step: int) -> None:
+        extra = {"history": history, "running": running, "count": count, "seconds": time.time() - t_train}
+        checkpoint.save(out, step, key, policy, opt, sched, rng, extra)
+
+    for step in range(done + 1, cfg.steps + 1):
         images, z, a = batcher.sample()
         loss, plain = nll(policy, images, z, a, cfg.nll_beta)
         if not torch.isfinite(loss):
@@ -184,12 +203,18 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
                 val = f"val nll {history['val_nll'][-1]:.3f}, R^2 per dim (vx vy vz wz) {r2}"
             log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1], val,
                      time.time() - t_train)
+        if checkpoint_every and step % checkpoint_every == 0 and step < cfg.steps:
+            save(step)
+        if stop_after is not None and step >= stop_after and step < cfg.steps:
+            save(step)
+            log.info("stopped after step %d; --resume continues", step)
+            return {"stopped_at": step}
     train_seconds = time.time() - t_train
-    command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in weight_args(sys.argv[1:]))
     files = export_route(policy, cfg, out, (h, w), scale, describe_dataset(data_dir, data), command)
     torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")
     report = {
-        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
+        "config": config_json(cfg),
         "seed": seed,
         "dataset": str(data_dir),
         "episodes": data.episodes,
@@ -208,7 +233,28 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     }
     (out / "training_report.json").write_text(json.dumps(report, indent=2) + "\n")
     plot_report(history, out / "training_report.png", cfg)
+    checkpoint.remove(out)
     return report
+
+
+def weight_args(argv: list[str]) -> list[str]:
+    """The command line without the options that do not change the weights (checkpointing)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--resume":
+            continue
+        elif a in ("--checkpoint-every", "--stop-after"):
+            skip = True
+        elif not a.startswith(("--checkpoint-every=", "--stop-after=")):
+            out.append(a)
+    return out
+
+
+def config_json(cfg: RouteConfig) -> dict:
+    """The config as JSON values (tuples as lists)."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()}
 
 
 def describe_dataset(data_dir: Path, data: RouteData) -> str:
