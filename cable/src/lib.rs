@@ -9,7 +9,9 @@
 pub mod bench;
 pub mod cell;
 pub mod collect;
+pub mod collect_selector;
 pub mod demonstrator;
+pub mod expert;
 pub mod sim_backend;
 pub mod single_clip;
 pub mod verdict;

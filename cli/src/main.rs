@@ -185,6 +185,33 @@ enum CollectWhat {
         #[arg(long, value_enum, default_value_t = LookArg::Randomised)]
         look: LookArg,
     },
+    /// High-level demonstrations: a simulated expert that sees the truth triggers one
+    /// primitive at a time on layouts of the paper's distribution; writes OUT/selector (one
+    /// row per decision, with 3-5 relabelled frames before it) and OUT/flat (every 5 Hz step).
+    Selector {
+        /// Successful episodes to record (the paper: about 250).
+        #[arg(long)]
+        episodes: usize,
+        /// Directory for the two datasets (must not exist or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the first attempt.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Clip counts drawn per episode, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+        clips: Vec<usize>,
+        /// Task file whose host tables (limits, budgets, primitive tables, models) every
+        /// episode uses; its clips are replaced by each episode's sampled layout.
+        #[arg(long, default_value = "configs/tasks/three_clips_a.toml")]
+        task: PathBuf,
+        /// Models directory (default: the task's `models`).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// The primitive the expert routes with.
+        #[arg(long, default_value = "route")]
+        route: String,
+    },
 }
 
 /// Log format on stderr.
@@ -314,6 +341,32 @@ fn main() -> ExitCode {
             *recovery_fraction,
             (cord_mode(*fixed_cord), (*look).into()),
         ),
+        Command::Collect {
+            what:
+                CollectWhat::Selector {
+                    episodes,
+                    out,
+                    seed,
+                    clips,
+                    task,
+                    models,
+                    route,
+                },
+        } => collect_selector(
+            &cli.plugin_dir,
+            tether_cable::collect_selector::Options {
+                episodes: *episodes,
+                seed: *seed,
+                clips: clips.clone(),
+                template: task.clone(),
+                roles: tether_cable::expert::Roles {
+                    route: route.clone(),
+                    ..Default::default()
+                },
+            },
+            out,
+            models.as_deref(),
+        ),
         Command::Bench {
             models,
             iters,
@@ -389,6 +442,60 @@ impl From<LookArg> for tether_cable::single_clip::Look {
             LookArg::FixedMounts => Self::FixedMounts,
         }
     }
+}
+
+fn collect_selector(
+    dirs: &[PathBuf],
+    options: tether_cable::collect_selector::Options,
+    out: &Path,
+    models: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(options.episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(
+        !options.clips.is_empty() && options.clips.iter().all(|n| (1..=4).contains(n)),
+        "--clips {:?}: use clip counts from 1 to 4",
+        options.clips
+    );
+    let template = tether_cable::cell::load(&options.template)?;
+    let registry = Registry::discover(dirs);
+    for p in &registry.problems {
+        tracing::warn!("{p}");
+    }
+    for name in options.roles.vocabulary() {
+        anyhow::ensure!(
+            registry.primitives.contains_key(name),
+            "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
+        );
+    }
+    let perception = task_models(&template, models)?;
+    let bar = progress(options.episodes as u64, "episodes");
+    let report = tether_cable::collect_selector::collect_selector(
+        &registry,
+        perception.as_ref(),
+        out,
+        &options,
+        |r| {
+            bar.set_position(r.episodes as u64);
+            bar.set_message(format!("{} attempts, dropped {:?}", r.attempts, r.dropped));
+        },
+    )?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {} episodes ({:?} by clips) in {} attempts, dropped {:?}; {} decision rows (labels {:?}), {} steps at 5 Hz",
+        out.display(),
+        report.episodes,
+        report.by_clips,
+        report.attempts,
+        report.dropped,
+        report.decision_rows,
+        report.labels,
+        report.flat_steps
+    );
+    std::fs::write(
+        out.join("collect_report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn collect(
@@ -694,12 +801,13 @@ fn run(
         .map(tether_runtime::record::Recorder::start)
         .transpose()?;
     let op = operator.then(tether_runtime::record::terminal_operator);
-    let hooks = Hooks {
+    let mut hooks = Hooks {
         record: recorder.as_ref().map(|r| r.sender()),
         operator: op.as_ref().map(|(link, _)| link),
         classify: Some(tether_cable::verdict::classify),
+        ..Default::default()
     };
-    let result = run_episode(&registry, &task, &name, &config, seed, &mut ctx, &hooks)?;
+    let result = run_episode(&registry, &task, &name, &config, seed, &mut ctx, &mut hooks)?;
     drop(hooks);
     if let Some(r) = recorder {
         for f in r.finish().map_err(anyhow::Error::msg)? {

@@ -110,7 +110,7 @@ pub fn run_trial(
         &config,
         seed,
         &mut ctx,
-        &crate::scheduler::Hooks {
+        &mut crate::scheduler::Hooks {
             classify: setup.classify,
             ..Default::default()
         },

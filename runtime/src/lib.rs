@@ -17,6 +17,7 @@ pub mod record;
 pub mod registry;
 pub mod safety;
 pub mod scheduler;
+pub mod tap;
 pub mod task;
 pub mod testing;
 pub mod validate;

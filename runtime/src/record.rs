@@ -156,6 +156,8 @@ pub struct Proposal {
     pub history: Vec<String>,
     /// What the selector wants to run.
     pub proposed: String,
+    /// How the last primitive on this clip ended (`None` at the start of a clip).
+    pub last_outcome: Option<Outcome>,
 }
 
 /// The operator's answer.
@@ -182,7 +184,12 @@ pub struct OperatorLink {
 /// proposal is accepted.
 pub fn terminal_operator() -> (OperatorLink, JoinHandle<()>) {
     spawn_operator(|p: &Proposal| {
-        eprint!("clip {} after {:?}: selector proposes {:?} [enter: accept | o NAME: override | s: stop] ", p.clip, p.history, p.proposed);
+        let last = p
+            .last_outcome
+            .as_ref()
+            .map(|o| format!(" (last {o})"))
+            .unwrap_or_default();
+        eprint!("clip {} after {:?}{last}: selector proposes {:?} [enter: accept | o NAME: override | s: stop] ", p.clip, p.history, p.proposed);
         let mut line = String::new();
         match std::io::stdin().lock().read_line(&mut line) {
             Ok(0) | Err(_) => Verdict::Accept,

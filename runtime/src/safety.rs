@@ -32,6 +32,15 @@ pub fn gripper_to_base(tcp: &Isometry3<f64>, v: [f64; 4]) -> ([f64; 3], f64) {
     ([v_tcp.x, v_tcp.y, v_tcp.z], w.z)
 }
 
+/// The inverse of [`gripper_to_base`]: the gripper-frame 4-D twist (vx, vy, vz, wz) that moves
+/// the TCP at `linear` (base frame, m/s) and turns it at `yaw_rate` (rad/s).
+pub fn base_to_gripper(tcp: &Isometry3<f64>, linear: [f64; 3], yaw_rate: f64) -> [f64; 4] {
+    // The TCP point's velocity is the gripper-frame one rotated into the base frame, and the
+    // yaw rate is the same in both (the tool's z stays vertical): undo the rotation.
+    let v = tcp.rotation.inverse() * Vector3::new(linear[0], linear[1], linear[2]);
+    [v.x, v.y, v.z, yaw_rate]
+}
+
 /// Why a command was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refused {
@@ -179,6 +188,26 @@ mod tests {
         );
         let (v, w) = gripper_to_base(&t, [0.0, 0.0, 0.0, 1.0]);
         assert!(close(v, [0.0, 0.0, 0.0]) && w == 1.0, "{v:?} {w}");
+    }
+
+    #[test]
+    fn base_to_gripper_undoes_gripper_to_base() {
+        for (yaw, g) in [
+            (0.0, [0.1, 0.0, 0.0, 0.0]),
+            (37.0, [0.02, -0.03, 0.01, 0.4]),
+            (-120.0, [0.0, 0.05, -0.02, -0.3]),
+        ] {
+            let t = tcp(0.2, -0.1, 0.15, yaw);
+            let (v, w) = gripper_to_base(&t, g);
+            let back = base_to_gripper(&t, v, w);
+            assert!(
+                (0..4).all(|k| (back[k] - g[k]).abs() < 1e-12),
+                "yaw {yaw}: {back:?} != {g:?}"
+            );
+        }
+        // Hand-worked: base +y is the 90-degree gripper's +x.
+        let g = base_to_gripper(&tcp(0.0, 0.0, 0.1, 90.0), [0.0, 0.1, 0.0], 0.0);
+        assert!(close([g[0], g[1], g[2]], [0.1, 0.0, 0.0]), "{g:?}");
     }
 
     #[test]

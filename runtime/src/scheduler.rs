@@ -39,14 +39,24 @@ pub fn not_achieved(
     (FailureClass::NotRouted, format!("routed {routed:?}"), first)
 }
 
-/// Optional companions of an episode: the recorder's channel, the operator's, and the task's
-/// failure classifier.
+/// An operator inside the host's process who sees the host context when it answers: a
+/// simulated expert reading the simulator's truth through it, or a recorder that captures the
+/// moment of each decision. It answers every proposal, in place of the operator channel.
+pub trait Oracle {
+    /// The verdict on `proposal`.
+    fn decide(&mut self, ctx: &mut HostContext, proposal: &Proposal) -> Verdict;
+}
+
+/// Optional companions of an episode: the recorder's channel, the operator (at the end of a
+/// channel, or in-process with the context in hand), and the task's failure classifier.
 #[derive(Default)]
 pub struct Hooks<'a> {
     /// Events go to the recorder here.
     pub record: Option<Sender<Event>>,
     /// Each decision is put to this operator, who may accept, override or stop it.
     pub operator: Option<&'a OperatorLink>,
+    /// Each decision is put to this in-process operator instead (it takes precedence).
+    pub oracle: Option<&'a mut dyn Oracle>,
     /// What a failed episode means for the task (`not_achieved` when `None`).
     pub classify: Option<Classifier>,
 }
@@ -265,7 +275,7 @@ pub fn run_episode(
     selector_config: &toml::Table,
     seed: u64,
     ctx: &mut HostContext,
-    hooks: &Hooks<'_>,
+    hooks: &mut Hooks<'_>,
 ) -> Result<EpisodeResult, RunError> {
     let emit = |ev: Event| {
         if let Some(tx) = &hooks.record {
@@ -335,6 +345,7 @@ pub fn run_episode(
     let mut primitive_runs = 0u32;
     let mut actions = 0u32;
     let mut at_advance: Vec<Option<bool>> = vec![None; clip_count];
+    let mut last_outcome: Option<Outcome> = None;
     ctx.set_current_clip(0);
 
     let end = (|| -> End {
@@ -433,29 +444,29 @@ pub fn run_episode(
                 }
                 Decision::Run(name) => name,
             };
-            let (name, by) = match hooks.operator {
-                None => (proposed.clone(), "selector"),
-                Some(op) => {
-                    let p = Proposal {
-                        clip,
-                        history: history.clone(),
-                        proposed: proposed.clone(),
-                    };
-                    match op
-                        .proposals
-                        .send(p)
-                        .ok()
-                        .and_then(|_| op.verdicts.recv().ok())
-                    {
-                        None | Some(Verdict::Accept) => (proposed.clone(), "selector"),
-                        Some(Verdict::Override(n)) => (n, "operator"),
-                        Some(Verdict::Stop) => {
-                            return End::failed(
-                                FailureClass::OperatorStop,
-                                "the operator stopped the episode",
-                            )
-                        }
-                    }
+            let proposal = Proposal {
+                clip,
+                history: history.clone(),
+                proposed: proposed.clone(),
+                last_outcome: last_outcome.clone(),
+            };
+            let verdict = match (hooks.oracle.as_deref_mut(), hooks.operator) {
+                (Some(oracle), _) => Some(oracle.decide(ctx, &proposal)),
+                (None, Some(op)) => op
+                    .proposals
+                    .send(proposal)
+                    .ok()
+                    .and_then(|_| op.verdicts.recv().ok()),
+                (None, None) => None,
+            };
+            let (name, by) = match verdict {
+                None | Some(Verdict::Accept) => (proposed.clone(), "selector"),
+                Some(Verdict::Override(n)) => (n, "operator"),
+                Some(Verdict::Stop) => {
+                    return End::failed(
+                        FailureClass::OperatorStop,
+                        "the operator stopped the episode",
+                    )
                 }
             };
             emit(Event::Decision {
@@ -532,6 +543,7 @@ pub fn run_episode(
             }
             per_clip += 1;
             primitive_runs += 1;
+            last_outcome = Some(outcome.clone());
             history.push(name.clone());
             if history.len() > HISTORY_LEN {
                 history.remove(0);
@@ -546,6 +558,7 @@ pub fn run_episode(
                 clip += 1;
                 per_clip = 0;
                 history.clear();
+                last_outcome = None;
                 ctx.set_current_clip(clip);
                 drop(clip_span);
                 clip_span = tracing::info_span!("clip", index = clip).entered();

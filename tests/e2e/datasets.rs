@@ -134,7 +134,7 @@ fn a_killed_collection_keeps_its_episodes_and_resumes_into_the_uninterrupted_dat
             p.display()
         );
     }
-    lerobot_reads(&data, 6);
+    lerobot_reads(&data, 6, "route the cable into the clip");
 }
 
 /// Killed in its first moments, a collection leaves no directory, or one that resumes: never
@@ -164,8 +164,8 @@ fn a_collection_killed_at_once_leaves_nothing_in_the_way() {
 }
 
 /// LeRobot, where an interpreter has it (`TETHER_LEROBOT_PYTHON`, else the training one),
-/// reads every step with its task string.
-fn lerobot_reads(dir: &Path, episodes: usize) {
+/// reads every step with its task string `task`.
+pub fn lerobot_reads(dir: &Path, episodes: usize, task: &str) {
     let script = r#"
 import json, sys
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -196,6 +196,6 @@ print(json.dumps({"episodes": ds.num_episodes, "frames": ds.num_frames, "len": l
     let seen: serde_json::Value = serde_json::from_str(text(&out).0.trim()).expect("json");
     assert_eq!(seen["episodes"], episodes, "{seen}");
     assert_eq!(seen["len"], seen["frames"], "{seen}");
-    assert_eq!(seen["task"], "route the cable into the clip", "{seen}");
-    assert_eq!(seen["last"], "route the cable into the clip", "{seen}");
+    assert_eq!(seen["task"], task, "{seen}");
+    assert_eq!(seen["last"], task, "{seen}");
 }

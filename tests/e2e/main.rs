@@ -7,3 +7,4 @@ mod learned;
 mod plugins;
 mod record;
 mod scripted;
+mod selector;

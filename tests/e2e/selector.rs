@@ -1,0 +1,168 @@
+//! High-level demonstrations end to end: `tether collect selector` runs the simulated expert
+//! with the real plugins (the shipped learned route among them) and writes the decision and
+//! the 5 Hz datasets that training and LeRobot read.
+
+use std::path::Path;
+
+use crate::common::{root, tether, text};
+use crate::datasets::{lerobot_reads, python};
+
+fn collect(out: &Path, episodes: usize, seed: u64) -> std::process::Output {
+    let task = root().join("configs/tasks/three_clips_a.toml");
+    tether(&[
+        "collect",
+        "selector",
+        "--episodes",
+        &episodes.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--clips",
+        "1,2",
+        "--task",
+        task.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+    ])
+}
+
+/// Checks, in Python over pyarrow as a training loader reads them, what every row promises;
+/// prints a summary.
+const CHECK: &str = r#"
+import json, math, sys
+import pyarrow.parquet as pq
+from pathlib import Path
+root = Path(sys.argv[1])
+sel_info = json.loads((root / "selector/meta/info.json").read_text())
+flat_info = json.loads((root / "flat/meta/info.json").read_text())
+voc = sel_info["tether"]["vocabulary"]
+assert voc == ["pickup", "route", "perturb", "go_next"], voc
+summary = {"episodes": 0, "decisions": 0, "relabelled": 0, "flat_steps": 0, "max_twist_error": 0.0}
+for f in sorted((root / "selector/data").glob("*/*.parquet")):
+    t = pq.read_table(f).to_pydict()
+    n = len(t["action"])
+    summary["episodes"] += 1
+    decisions = [i for i in range(n) if not t["relabelled"][i]]
+    summary["decisions"] += len(decisions)
+    summary["relabelled"] += n - len(decisions)
+    clips = t["observation.clip_count"][0]
+    per_clip = {}
+    prev = -1
+    for i in decisions:
+        # 3-5 frames before a decision (fewer only when the last decision was that recent)
+        # carry its label, history and clip, and are flagged.
+        run = list(range(prev + 1, i))
+        assert len(run) <= 5, (f, i, run)
+        for j in run:
+            for k in ("action", "observation.history", "observation.clip_index"):
+                assert t[k][j] == t[k][i], (f, j, k)
+        prev = i
+        c = t["observation.clip_index"][i]
+        seen = per_clip.setdefault(c, [])
+        tokens = [int(x) for x in t["observation.history"][i]]
+        # Right-aligned, 0 = padding: the last slot is the latest primitive on this clip.
+        want = ([0] * 6 + [v + 1 for v in seen])[-6:]
+        assert tokens == want, (f, i, tokens, want)
+        seen.append(t["action"][i])
+        assert 0 <= t["action"][i] < 4
+    labels = [voc[t["action"][i]] for i in decisions]
+    # The expert moves on once per clip, the last go_next ends the episode.
+    assert labels.count("go_next") == clips and labels[-1] == "go_next", labels
+    assert sorted(per_clip) == list(range(clips)), per_clip
+    assert t["next.done"][-1] and not any(t["next.done"][:-1])
+for f in sorted((root / "flat/data").glob("*/*.parquet")):
+    t = pq.read_table(f).to_pydict()
+    n = len(t["action"])
+    summary["flat_steps"] += n
+    ts = t["timestamp"]
+    assert all(abs(ts[k] - 0.2 * k) < 1e-4 for k in range(n)), ts[:5]
+    prims = set(t["primitive"])
+    assert {1, 2, 4} <= prims, prims  # pickup, route and go_next all ran, moves included
+    for k in range(n - 1):
+        x, y, z, yaw = t["observation.state"][k]
+        x1, y1, z1, yaw1 = t["observation.state"][k + 1]
+        vx, vy, vz, wz, g = t["action"][k]
+        # The gripper-frame twist held for one period takes the TCP to the next step's pose.
+        c, s = math.cos(yaw), math.sin(yaw)
+        err = max(abs(x + 0.2 * (c * vx - s * vy) - x1), abs(y + 0.2 * (s * vx + c * vy) - y1),
+                  abs(z + 0.2 * vz - z1), abs((yaw + 0.2 * wz - yaw1 + math.pi) % (2 * math.pi) - math.pi))
+        summary["max_twist_error"] = max(summary["max_twist_error"], err)
+        assert g == t["observation.gripper"][k + 1], (f, k)
+    assert t["next.done"][-1]
+summary["info"] = [sel_info["total_episodes"], flat_info["total_episodes"], sel_info["total_frames"], flat_info["total_frames"]]
+print(json.dumps(summary))
+"#;
+
+#[test]
+fn the_expert_writes_decisions_with_their_history_and_the_whole_episode_at_5_hz() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("hl");
+    let out = collect(&data, 2, 4);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert!(text(&out).0.contains("2 episodes"), "{}", text(&out).0);
+    let check = python(&["-c", CHECK, data.to_str().expect("utf8")]);
+    assert!(check.status.success(), "{}", text(&check).1);
+    let seen: serde_json::Value = serde_json::from_str(text(&check).0.trim()).expect("json");
+    assert_eq!(seen["episodes"], 2, "{seen}");
+    assert!(
+        seen["relabelled"].as_u64() > Some(seen["decisions"].as_u64().unwrap_or(0)),
+        "about 3-5 relabelled frames per decision: {seen}"
+    );
+    assert!(seen["max_twist_error"].as_f64() < Some(1e-5), "{seen}");
+    assert_eq!(
+        seen["info"],
+        serde_json::json!([
+            2,
+            2,
+            seen["decisions"].as_u64().unwrap_or(0) + seen["relabelled"].as_u64().unwrap_or(0),
+            seen["flat_steps"]
+        ]),
+        "{seen}"
+    );
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(data.join("collect_report.json")).expect("report"),
+    )
+    .expect("json");
+    assert_eq!(report["episodes"], 2, "{report}");
+    for d in ["selector", "flat"] {
+        lerobot_reads(&data.join(d), 2, "route the cable through every clip");
+    }
+
+    // The same seed gives the same datasets, byte for byte.
+    let again = tmp.path().join("again");
+    let out = collect(&again, 2, 4);
+    assert!(out.status.success(), "{}", text(&out).1);
+    for d in ["selector", "flat"] {
+        assert!(
+            tether_dataset::contents(&data.join(d)).expect("read")
+                == tether_dataset::contents(&again.join(d)).expect("read"),
+            "{d} differs between two runs of one command"
+        );
+    }
+}
+
+#[test]
+fn a_missing_primitive_is_named_before_anything_runs() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let out = tether(&[
+        "collect",
+        "selector",
+        "--episodes",
+        "1",
+        "--route",
+        "route_teleported",
+        "--task",
+        root()
+            .join("configs/tasks/three_clips_a.toml")
+            .to_str()
+            .expect("utf8"),
+        "--out",
+        tmp.path().join("x").to_str().expect("utf8"),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out).1.contains("route_teleported"),
+        "{}",
+        text(&out).1
+    );
+    assert!(!tmp.path().join("x").exists(), "nothing written");
+}
