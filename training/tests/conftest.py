@@ -69,3 +69,60 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
 @pytest.fixture
 def tiny_dataset(tmp_path):
     return write_dataset(tmp_path / "ds")
+
+
+VOCABULARY = ["pickup", "route", "perturb", "go_next"]
+# The rule of the synthetic decisions: what follows the last primitive (token) of the history.
+NEXT_AFTER = {0: 0, 1: 1, 2: 3, 3: 0, 4: 0}
+
+
+def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, size: int = 32, seed: int = 0) -> Path:
+    """Random images; each label follows from the last history token alone (`NEXT_AFTER`), so
+    a head learns it from the history and cannot from the images."""
+    rng = np.random.default_rng(seed)
+    (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    image = {"dtype": "image", "shape": [size, size, 3], "names": ["height", "width", "channels"]}
+    features = {f"observation.images.{c}": image for c in CAMERAS}
+    features.update({
+        "observation.z": {"dtype": "float32", "shape": [1]},
+        "observation.history": {"dtype": "float32", "shape": [6]},
+        "action": {"dtype": "int64", "shape": [1]},
+        "relabelled": {"dtype": "bool", "shape": [1]},
+        "episode_index": {"dtype": "int64", "shape": [1]},
+    })
+    info = {"codebase_version": "v3.0", "fps": 5, "total_episodes": episodes, "features": features,
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "tether": {"kind": "selector_decisions", "vocabulary": VOCABULARY, "command": "synthetic"}}
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    for e in range(episodes):
+        rows = []
+        for _ in range(decisions):
+            n = int(rng.integers(0, 7))
+            hist = [0] * (6 - n) + [int(t) for t in rng.integers(1, 5, n)]
+            label = NEXT_AFTER[hist[-1]]
+            for relabelled in (True, False):
+                rows.append((hist, label, relabelled))
+        cols = {f"observation.images.{c}": [{"bytes": _png(rng, size), "path": None} for _ in rows] for c in CAMERAS}
+        cols["observation.z"] = rng.uniform(0.0, 0.1, len(rows)).astype(np.float32)
+        cols["observation.history"] = [list(map(float, h)) for h, _, _ in rows]
+        cols["action"] = [lab for _, lab, _ in rows]
+        cols["relabelled"] = [r for _, _, r in rows]
+        cols["episode_index"] = [e] * len(rows)
+        pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")
+    pq.write_table(pa.table({"episode_index": list(range(episodes)), "data/chunk_index": [0] * episodes,
+                             "data/file_index": list(range(episodes))}),
+                   root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    return root
+
+
+@pytest.fixture(scope="session")
+def tiny_encoder(tmp_path_factory):
+    """A tiny route model directory (its encoder is what the selector reads)."""
+    from tether_train.config import TINY
+    from tether_train.train_route import train_route
+
+    tmp = tmp_path_factory.mktemp("enc")
+    out = tmp / "route"
+    train_route(write_dataset(tmp / "ds"), out, TINY.with_overrides(steps=2, augment=False), seed=0, threads=1)
+    return out

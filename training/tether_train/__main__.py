@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .checkpoint import CheckpointError
-from .config import CONFIGS
+from .config import CONFIGS, SELECTOR_CONFIGS
 from .data import DatasetError
 
 
@@ -40,6 +40,20 @@ def main(argv: list[str] | None = None) -> int:
                    help="continue from OUT/checkpoint.pt if there is one (same weights as an uninterrupted run)")
     r.add_argument("--stop-after", type=int, metavar="STEP",
                    help="end after this step, checkpointed and not exported (continue with --resume)")
+    s = sub.add_parser("selector", help="train the high-level selector head on a frozen encoder and export ONNX")
+    s.add_argument("--data", required=True, type=Path, help="OUT/selector written by `tether collect selector`")
+    s.add_argument("--encoder", required=True, type=Path,
+                   help="route model directory whose encoder (route_policy.pt, encoder.onnx) the head reads, frozen")
+    s.add_argument("--out", required=True, type=Path, help="directory for the head and the report")
+    s.add_argument("--config", default="cpu", choices=sorted(SELECTOR_CONFIGS), help="hyper-parameters (default: cpu)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--steps", type=int, help="override the config's number of steps")
+    s.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+    s.add_argument("--no-history", action="store_true", help="ablation: no primitive history input (the paper's Table V)")
+    s.add_argument("--no-augment", action="store_true", help="no RandAugment before the frozen encoder")
+    s.add_argument("--checkpoint-every", type=int, default=500, metavar="N", help="checkpoint every N steps (0: never)")
+    s.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt if there is one")
+    s.add_argument("--stop-after", type=int, metavar="STEP", help="end after this step, checkpointed and not exported")
     f = sub.add_parser("parity-fixture", help="export a random model plus inputs and PyTorch outputs (for the host's parity test)")
     f.add_argument("--out", required=True, type=Path)
     f.add_argument("--config", default="tiny", choices=sorted(CONFIGS))
@@ -74,6 +88,17 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(shared_encoder=False)
             train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes,
                         checkpoint_every=args.checkpoint_every or None, resume=args.resume, stop_after=args.stop_after)
+        elif args.cmd == "selector":
+            from .train_selector import train_selector
+
+            cfg = SELECTOR_CONFIGS[args.config].with_overrides(steps=args.steps)
+            if args.no_history:
+                cfg = cfg.with_overrides(history=False)
+            if args.no_augment:
+                cfg = cfg.with_overrides(augment=False)
+            train_selector(args.data, args.encoder, args.out, cfg, args.seed, threads=args.threads,
+                           checkpoint_every=args.checkpoint_every or None, resume=args.resume,
+                           stop_after=args.stop_after)
         elif args.cmd == "parity-fixture":
             from .parity import write_fixture
 

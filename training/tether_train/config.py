@@ -65,3 +65,42 @@ CPU = RouteConfig(name="cpu", width=16, groups=8, lr=1e-3, batch=64, steps=6000,
 TINY = RouteConfig(name="tiny", width=4, groups=2, hidden=16, z_dim=8, lr=1e-3, batch=8, steps=4, eval_every=2)
 
 CONFIGS = {c.name: c for c in (PAPER, CPU, TINY)}
+
+
+@dataclass(frozen=True)
+class SelectorConfig:
+    """Everything that decides a selector-head training run (the paper's high-level policy)."""
+
+    name: str
+    # Head (DESIGN section 5, from the authors' code): image features -> Dense 256 + ReLU;
+    # history tokens -> embedding (5 tokens x 4 dims) -> flatten -> Dense 256 + ReLU; z through
+    # a linear layer; concatenated -> Dense 256 + ReLU -> 4 logits.
+    hidden: int = 256
+    embed_dim: int = 4
+    z_dim: int = 64
+    history: bool = True
+    # Optimiser: the paper's table (Adam with weight decay, cosine decay to zero).
+    lr: float = 3e-4
+    weight_decay: float = 0.05
+    betas: tuple[float, float] = (0.9, 0.99)
+    batch: int = 128
+    steps: int = 30_000
+    augment: bool = True
+    randaugment_ops: int = 2
+    randaugment_magnitude: int = 9
+    cameras: tuple[str, ...] = ("wrist45", "wrist225", "side")
+    val_fraction: float = 0.1
+    eval_every: int = 200
+
+    def with_overrides(self, **kw) -> "SelectorConfig":
+        """A copy with the given fields changed (None values ignored)."""
+        return dataclasses.replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+
+# The paper's table; 30k steps from the authors' code.
+SELECTOR_PAPER = SelectorConfig(name="paper")
+# Two cores, well under an hour: the encoder is frozen, so a step is three forward passes.
+SELECTOR_CPU = SelectorConfig(name="cpu", steps=3000, lr=1e-3)
+SELECTOR_TINY = SelectorConfig(name="tiny", hidden=16, z_dim=4, batch=8, steps=4, eval_every=2)
+
+SELECTOR_CONFIGS = {c.name: c for c in (SELECTOR_PAPER, SELECTOR_CPU, SELECTOR_TINY)}

@@ -1,0 +1,74 @@
+"""The selector head: loading decisions, learning from the history, export and its manifest."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from conftest import VOCABULARY, write_dataset, write_selector_dataset
+from tether_train.config import SELECTOR_TINY
+from tether_train.data import DatasetError
+from tether_train.train_selector import SelectorHead, load_selector, train_selector
+
+
+def test_loads_decisions_with_history_and_labels(tmp_path):
+    d = load_selector(write_selector_dataset(tmp_path / "s", episodes=2, decisions=3), ("wrist45", "side"))
+    assert len(d) == 12 and d.episodes == 2
+    assert d.history.shape == (12, 6) and d.history.dtype == np.int64
+    assert d.vocabulary == VOCABULARY
+    assert d.relabelled.sum() == 6
+    assert set(d.images) == {"wrist45", "side"}
+
+
+def test_a_route_dataset_is_refused_naming_the_file(tmp_path):
+    with pytest.raises(DatasetError, match="info.json.*not a selector dataset"):
+        load_selector(write_dataset(tmp_path / "r"), ("wrist45",))
+
+
+def test_the_head_learns_what_only_the_history_says_and_cannot_without_it(tmp_path, tiny_encoder):
+    """The labels follow from the last primitive alone and the images are noise: with the
+    history input the head learns the rule, without it (the paper's ablation) it cannot."""
+    data = write_selector_dataset(tmp_path / "s", episodes=10, decisions=12)
+    cfg = SELECTOR_TINY.with_overrides(steps=300, eval_every=100, batch=32, lr=3e-3, augment=False, val_fraction=0.3)
+    with_h = train_selector(data, tiny_encoder, tmp_path / "h", cfg, seed=0, threads=1, command="test")
+    without = train_selector(data, tiny_encoder, tmp_path / "n", cfg.with_overrides(history=False), seed=0,
+                             threads=1, command="test")
+    acc = with_h["history"]["val_decision_accuracy"][-1]
+    acc_n = without["history"]["val_decision_accuracy"][-1]
+    assert acc > 0.95, with_h["history"]["val_decision_accuracy"]
+    assert acc_n < 0.8, without["history"]["val_decision_accuracy"]
+    conf = np.asarray(with_h["history"]["confusion"][-1])
+    assert conf.shape == (4, 4) and conf.sum() == with_h["val_rows"] // 2
+    assert (tmp_path / "h" / "selector_report.png").is_file()
+
+
+def test_the_exported_head_gives_pytorchs_logits(tmp_path, tiny_encoder):
+    data = write_selector_dataset(tmp_path / "s", episodes=3, decisions=4)
+    out = tmp_path / "m"
+    train_selector(data, tiny_encoder, out, SELECTOR_TINY, seed=1, threads=1, command="test")
+    m = tomllib.loads((out / "selector_head.toml").read_text())
+    assert m["model"]["kind"] == "selector_head" and m["model"]["trained_with"] == "test"
+    assert m["head"]["cameras"] == ["wrist45", "wrist225", "side"]
+    assert m["selector"]["vocabulary"] == VOCABULARY and m["selector"]["history_length"] == 6
+    assert len(m["selector"]["encoder_sha256"]) == 64
+    names = [i["name"] for i in m["inputs"]]
+    assert names == ["features_wrist45", "features_wrist225", "features_side", "history", "z"]
+    saved = torch.load(out / "selector_head.pt", weights_only=False)
+    head = SelectorHead(m["inputs"][0]["shape"][1], 3, 4, SELECTOR_TINY)
+    head.load_state_dict(saved["state_dict"])
+    head.eval()
+    rng = np.random.default_rng(0)
+    d = m["inputs"][0]["shape"][1]
+    feats = [rng.standard_normal((5, d)).astype(np.float32) for _ in range(3)]
+    hist = np.array([[0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 1, 2], [1, 2, 2, 1, 2, 2], [2, 2, 3, 1, 2, 4], [0, 0, 0, 1, 1, 1]],
+                    dtype=np.float32)
+    z = rng.uniform(0, 0.1, (5, 1)).astype(np.float32)
+    s = ort.InferenceSession(str(out / "selector_head.onnx"))
+    got = s.run(None, dict(zip(names, feats + [hist, z])))[0]
+    with torch.no_grad():
+        want = head([torch.from_numpy(f) for f in feats], torch.from_numpy(hist), torch.from_numpy(z)).numpy()
+    assert np.abs(got - want).max() < 1e-4

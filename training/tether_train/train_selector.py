@@ -1,0 +1,403 @@
+"""The high-level primitive selector: a head over a frozen image encoder, the primitive history
+and z, trained by cross-entropy on the expert's decisions (`tether collect selector`)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from . import checkpoint
+from .config import SelectorConfig
+from .data import DatasetError, _decode, episode_files, read_info
+from .export import _export, write_manifest
+from .train_route import seed_everything, weight_args
+
+log = logging.getLogger("tether_train")
+
+HISTORY = 6  # primitive tokens per decision (the paper's history length)
+
+
+@dataclass
+class SelectorData:
+    """Decision rows in memory (relabelled frames included, flagged)."""
+
+    images: dict[str, np.ndarray]  # camera -> uint8 [N, H, W, 3]
+    z: np.ndarray  # float32 [N, 1]
+    history: np.ndarray  # int64 [N, 6], right-aligned tokens, 0 = padding
+    label: np.ndarray  # int64 [N], index into vocabulary
+    relabelled: np.ndarray  # bool [N]
+    episode: np.ndarray  # int64 [N]
+    vocabulary: list[str]
+    episodes: int
+
+    def __len__(self) -> int:
+        return len(self.label)
+
+
+def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> SelectorData:
+    """Loads every decision row of every complete episode under `root`."""
+    root = Path(root)
+    info = read_info(root)
+    extra = info.get("tether", {})
+    vocabulary = extra.get("vocabulary")
+    if extra.get("kind") != "selector_decisions" or not vocabulary:
+        raise DatasetError(f"{root / 'meta' / 'info.json'}: not a selector dataset (written by `tether collect "
+                           f"selector`: tether.kind 'selector_decisions' with a vocabulary)")
+    image_cols = [f"observation.images.{c}" for c in cameras]
+    need = image_cols + ["observation.z", "observation.history", "action", "relabelled", "episode_index"]
+    for c in need:
+        if c not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature {c!r} "
+                               f"(it has {', '.join(sorted(info['features']))})")
+    images = {c: [] for c in cameras}
+    cols = {k: [] for k in ("observation.z", "observation.history", "action", "relabelled", "episode_index")}
+    files = episode_files(root, info)
+    for ep, path in files:
+        if not path.is_file():
+            raise DatasetError(f"{path}: data file of episode {ep} is missing")
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(path)
+        missing = [c for c in need if c not in t.column_names]
+        if missing:
+            raise DatasetError(f"{path}: missing column(s) {', '.join(missing)}")
+        for cam, col in zip(cameras, image_cols):
+            images[cam].extend(_decode(cell, path, col) for cell in t.column(col).to_pylist())
+        for k in cols:
+            cols[k].extend(t.column(k).to_pylist())
+    if not cols["action"]:
+        raise DatasetError(f"{root}: no decisions")
+    history = np.asarray(cols["observation.history"], dtype=np.float32)
+    if history.ndim != 2 or history.shape[1] != HISTORY:
+        raise DatasetError(f"{root}: observation.history must hold {HISTORY} tokens per row, found shape {history.shape}")
+    label = np.asarray(cols["action"], dtype=np.int64)
+    if label.min() < 0 or label.max() >= len(vocabulary):
+        raise DatasetError(f"{root}: labels outside the vocabulary {vocabulary}")
+    return SelectorData(
+        images={c: np.stack(v) for c, v in images.items()},
+        z=np.asarray(cols["observation.z"], dtype=np.float32).reshape(-1, 1),
+        history=history.astype(np.int64),
+        label=label,
+        relabelled=np.asarray(cols["relabelled"], dtype=bool),
+        episode=np.asarray(cols["episode_index"], dtype=np.int64),
+        vocabulary=list(vocabulary),
+        episodes=len(files),
+    )
+
+
+class SelectorHead(nn.Module):
+    """Features of each camera, the history tokens and z -> one logit per primitive."""
+
+    def __init__(self, feat_dim: int, n_cameras: int, n_primitives: int, cfg: SelectorConfig):
+        super().__init__()
+        self.use_history = cfg.history
+        self.image = nn.Sequential(nn.Linear(feat_dim * n_cameras, cfg.hidden), nn.ReLU())
+        width = cfg.hidden
+        if self.use_history:
+            # Token 0 is padding; the rest are the primitives, so n + 1 embeddings.
+            self.embed = nn.Embedding(n_primitives + 1, cfg.embed_dim)
+            self.history = nn.Sequential(nn.Linear(HISTORY * cfg.embed_dim, cfg.hidden), nn.ReLU())
+            width += cfg.hidden
+        self.z = nn.Linear(1, cfg.z_dim)
+        self.mlp = nn.Sequential(nn.Linear(width + cfg.z_dim, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, n_primitives))
+
+    def forward(self, features: list[torch.Tensor], history: torch.Tensor, z: torch.Tensor):
+        parts = [self.image(torch.cat(list(features), dim=-1))]
+        if self.use_history:
+            # Tokens arrive as floats (the host's tensors are float32) and index the table.
+            parts.append(self.history(self.embed(history.round().long()).flatten(1)))
+        parts.append(self.z(z))
+        return self.mlp(torch.cat(parts, dim=-1))
+
+
+class FrozenEncoder:
+    """The encoder the host runs (`encoder.onnx` of a model directory, through ONNX Runtime),
+    frozen: the head learns from exactly the features it will see on the blackboard."""
+
+    def __init__(self, models: Path, threads: int | None):
+        import tomllib
+
+        import onnxruntime as ort
+
+        onnx, toml = Path(models) / "encoder.onnx", Path(models) / "encoder.toml"
+        if not onnx.is_file() or not toml.is_file():
+            raise DatasetError(f"{models}: no encoder.onnx with encoder.toml (a directory written by "
+                               "`python -m tether_train route`, one encoder shared by its cameras)")
+        manifest = tomllib.loads(toml.read_text())
+        image = manifest.get("image", {})
+        self.size = (int(image.get("height", 128)), int(image.get("width", 128)))
+        self.scale = float(image.get("scale", 1.0 / 255.0))
+        self.mean = np.asarray(image.get("mean", [0.0] * 3), dtype=np.float32).reshape(1, 3, 1, 1)
+        self.std = np.asarray(image.get("std", [1.0] * 3), dtype=np.float32).reshape(1, 3, 1, 1)
+        self.out_dim = int(manifest["outputs"][0]["shape"][1])
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+            opts.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
+        self.meta = {"dir": str(models), "file": "encoder.onnx", "sha256": hashlib.sha256(onnx.read_bytes()).hexdigest(),
+                     "config": manifest.get("model", {}).get("config"), "image_size": list(self.size)}
+
+    def __call__(self, images: torch.Tensor) -> torch.Tensor:
+        """Features of uint8 NCHW images."""
+        if tuple(images.shape[2:]) != self.size:
+            raise DatasetError(f"images are {tuple(images.shape[2:])}, the encoder takes {self.size}")
+        x = (images.numpy().astype(np.float32) * self.scale - self.mean) / self.std
+        return torch.from_numpy(self.session.run(None, {"image": x})[0])
+
+
+def split(data: SelectorData, seed: int, fraction: float):
+    """Held-out episodes (rows of one episode are near-duplicates)."""
+    eps = np.unique(data.episode)
+    rng = np.random.default_rng(seed)
+    rng.shuffle(eps)
+    n_val = max(1, int(round(len(eps) * fraction))) if len(eps) > 1 else 0
+    val = set(eps[:n_val].tolist())
+    is_val = np.array([e in val for e in data.episode])
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+class Batcher:
+    """Training batches: images through RandAugment (when on) and the frozen encoder."""
+
+    def __init__(self, data: SelectorData, encoder: FrozenEncoder, cfg: SelectorConfig, rng: np.random.Generator):
+        self.data, self.encoder, self.cfg, self.rng = data, encoder, cfg, rng
+        self.augment = None
+        if cfg.augment:
+            from torchvision.transforms import v2
+
+            self.augment = v2.RandAugment(num_ops=cfg.randaugment_ops, magnitude=cfg.randaugment_magnitude)
+
+    def features(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
+        batches = []
+        for cam in self.cfg.cameras:
+            x = torch.from_numpy(self.data.images[cam][rows]).permute(0, 3, 1, 2).contiguous()
+            if augment and self.augment is not None:
+                x = torch.stack([self.augment(im) for im in x])
+            batches.append(x)
+        # One encoder call for every camera, as the host batches them.
+        return list(self.encoder(torch.cat(batches, dim=0)).split(len(rows), dim=0))
+
+    def batch(self, rows: np.ndarray, augment: bool):
+        d = self.data
+        return (self.features(rows, augment), torch.from_numpy(d.history[rows].astype(np.float32)),
+                torch.from_numpy(d.z[rows]), torch.from_numpy(d.label[rows]))
+
+    def sample(self, idx: np.ndarray):
+        rows = self.rng.choice(idx, size=min(self.cfg.batch, len(idx)), replace=len(idx) < self.cfg.batch)
+        return self.batch(rows, augment=True)
+
+
+def evaluate(head: SelectorHead, batcher: Batcher, rows: np.ndarray, n_classes: int, chunk: int = 256) -> dict:
+    """Validation loss and accuracy over every row and over the decisions alone, accuracy per
+    primitive and the confusion matrix (rows: label, columns: prediction) of the decisions."""
+    head.eval()
+    total, n = 0.0, 0
+    preds, labels, flags = [], [], []
+    with torch.no_grad():
+        for s in range(0, len(rows), chunk):
+            r = rows[s : s + chunk]
+            f, h, z, y = batcher.batch(r, augment=False)
+            logits = head(f, h, z)
+            total += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
+            preds.append(logits.argmax(-1))
+            labels.append(y)
+            flags.append(torch.from_numpy(batcher.data.relabelled[r]))
+            n += len(r)
+    head.train()
+    if n == 0:
+        return {"val_loss": 0.0, "val_accuracy": 0.0, "val_decision_accuracy": 0.0,
+                "val_accuracy_per_primitive": [0.0] * n_classes, "confusion": [[0] * n_classes for _ in range(n_classes)]}
+    p, y, relab = torch.cat(preds), torch.cat(labels), torch.cat(flags)
+    dec = ~relab
+    conf = torch.zeros(n_classes, n_classes, dtype=torch.int64)
+    for a, b in zip(y[dec].tolist(), p[dec].tolist()):
+        conf[a, b] += 1
+    per = [float(conf[k, k]) / max(1, int(conf[k].sum())) for k in range(n_classes)]
+    return {"val_loss": total / n, "val_accuracy": float((p == y).float().mean()),
+            "val_decision_accuracy": float((p[dec] == y[dec]).float().mean()) if bool(dec.any()) else 0.0,
+            "val_accuracy_per_primitive": per, "confusion": conf.tolist()}
+
+
+def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorConfig, seed: int,
+                   threads: int | None = None, command: str | None = None, checkpoint_every: int | None = None,
+                   resume: bool = False, stop_after: int | None = None) -> dict:
+    """Trains the selector head on a frozen encoder; exports `selector_head.onnx` with its
+    manifest and writes the training report. Checkpoints as `train_route` does."""
+    if threads:
+        torch.set_num_threads(threads)
+    seed_everything(seed)
+    t0 = time.time()
+    encoder = FrozenEncoder(encoder_dir, threads)
+    enc_meta = encoder.meta
+    data = load_selector(data_dir, cfg.cameras)
+    log.info("loaded %d rows (%d decisions) from %d episodes in %.1f s", len(data), int((~data.relabelled).sum()),
+             data.episodes, time.time() - t0)
+    n_classes = len(data.vocabulary)
+    train_rows, val_rows = split(data, seed, cfg.val_fraction)
+    rng = np.random.default_rng(seed)
+    batcher = Batcher(data, encoder, cfg, rng)
+    head = SelectorHead(encoder.out_dim, len(cfg.cameras), n_classes, cfg)
+    opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
+    history = {"step": [], "train_loss": [], "val_step": [], "val_loss": [], "val_accuracy": [],
+               "val_decision_accuracy": [], "val_accuracy_per_primitive": [], "confusion": []}
+    running, count = 0.0, 0
+    cfg_json = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()}
+    key = checkpoint.fingerprint(data_dir, {**cfg_json, "encoder": enc_meta["sha256"]}, seed, torch.get_num_threads(), None)
+    done, spent = 0, 0.0
+    state = checkpoint.load(out, key) if resume else None
+    if state is not None:
+        done = checkpoint.restore(state, head, opt, sched, rng)
+        history, running, count, spent = (state["extra"][k] for k in ("history", "running", "count", "seconds"))
+        log.info("resumed from %s at step %d/%d", out / checkpoint.NAME, done, cfg.steps)
+    out.mkdir(parents=True, exist_ok=True)
+    t_train = time.time() - spent
+
+    def save(step: int) -> None:
+        extra = {"history": history, "running": running, "count": count, "seconds": time.time() - t_train}
+        checkpoint.save(out, step, key, head, opt, sched, rng, extra)
+
+    for step in range(done + 1, cfg.steps + 1):
+        f, h, z, y = batcher.sample(train_rows)
+        loss = nn.functional.cross_entropy(head(f, h, z), y)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"training diverged at step {step} (loss {float(loss)})")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        running += float(loss.detach())
+        count += 1
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            history["step"].append(step)
+            history["train_loss"].append(running / count)
+            running, count = 0.0, 0
+            val = ""
+            if len(val_rows):
+                v = evaluate(head, batcher, val_rows, n_classes)
+                history["val_step"].append(step)
+                for k in ("val_loss", "val_accuracy", "val_decision_accuracy", "val_accuracy_per_primitive", "confusion"):
+                    history[k].append(v[k])
+                per = " ".join(f"{n} {a:.2f}" for n, a in zip(data.vocabulary, v["val_accuracy_per_primitive"]))
+                val = f"val loss {v['val_loss']:.3f}, accuracy {v['val_accuracy']:.3f} (decisions {v['val_decision_accuracy']:.3f}; {per})"
+            log.info("step %d/%d train loss %.3f %s (%.0f s)", step, cfg.steps, history["train_loss"][-1], val,
+                     time.time() - t_train)
+        if checkpoint_every and step % checkpoint_every == 0 and step < cfg.steps:
+            save(step)
+        if stop_after is not None and step >= stop_after and step < cfg.steps:
+            save(step)
+            log.info("stopped after step %d; --resume continues", step)
+            return {"stopped_at": step}
+    train_seconds = time.time() - t_train
+    command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in weight_args(sys.argv[1:]))
+    info = read_info(Path(data_dir))
+    dataset = f"{data_dir}: {info.get('tether', {}).get('command')} ({data.episodes} episodes, {len(data)} rows)"
+    files = export_selector(head, cfg, out, encoder.out_dim, data.vocabulary, enc_meta, dataset, command)
+    torch.save({"config": cfg_json, "state_dict": head.state_dict(), "seed": seed, "encoder": enc_meta},
+               out / "selector_head.pt")
+    report = {
+        "config": cfg_json,
+        "seed": seed,
+        "dataset": str(data_dir),
+        "encoder": enc_meta,
+        "episodes": data.episodes,
+        "vocabulary": data.vocabulary,
+        "train_rows": int(len(train_rows)),
+        "val_rows": int(len(val_rows)),
+        "label_counts": [int((data.label[~data.relabelled] == k).sum()) for k in range(n_classes)],
+        "train_seconds": round(train_seconds, 1),
+        "torch_threads": torch.get_num_threads(),
+        "command": command,
+        "optimizer": f"AdamW lr {cfg.lr} wd {cfg.weight_decay} betas {cfg.betas}, cosine decay over {cfg.steps} steps, batch {cfg.batch}",
+        "history": history,
+        "files": [f.name for f in files],
+    }
+    (out / "selector_report.json").write_text(json.dumps(report, indent=2) + "\n")
+    plot_report(history, data.vocabulary, out / "selector_report.png", cfg)
+    checkpoint.remove(out)
+    return report
+
+
+class _SelectorGraph(nn.Module):
+    """The head with one named argument per camera, then history and z, for export."""
+
+    def __init__(self, head: SelectorHead, n_cameras: int):
+        super().__init__()
+        self.head, self.n = head, n_cameras
+
+    def forward(self, *args):
+        return self.head(list(args[: self.n]), args[self.n], args[self.n + 1])
+
+
+def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim: int, vocabulary: list[str],
+                    encoder: dict, dataset: str, command: str, version: int = 1) -> list[Path]:
+    """Exports `selector_head.onnx` and its manifest into `out`."""
+    head = head.eval().cpu()
+    cams = list(cfg.cameras)
+    feats = tuple(torch.randn(2, feat_dim) for _ in cams)
+    hist = torch.tensor([[0, 0, 0, 0, 1, 2], [1, 2, 2, 3, 1, 2]], dtype=torch.float32)
+    with torch.no_grad():
+        _export(_SelectorGraph(head, len(cams)).eval(), feats + (hist, torch.rand(2, 1) * 0.1),
+                out / "selector_head.onnx", [f"features_{c}" for c in cams] + ["history", "z"], ["logits"], varargs=True)
+    write_manifest(
+        out / "selector_head.toml",
+        {"name": "selector_head", "kind": "selector_head", "file": "selector_head.onnx", "version": version,
+         "dataset": dataset, "trained_with": command, "config": cfg.name},
+        [(f"features_{c}", [-1, feat_dim]) for c in cams] + [("history", [-1, HISTORY]), ("z", [-1, 1])],
+        [("logits", [-1, len(vocabulary)])],
+        {"head": {"encoder": "encoder", "cameras": cams},
+         "selector": {"vocabulary": vocabulary, "history_length": HISTORY, "history_uses": cfg.history,
+                      "tokens": "vocabulary index + 1, right-aligned, 0 = padding",
+                      "encoder_sha256": encoder["sha256"], "encoder_dir": encoder["dir"]}},
+    )
+    return [out / "selector_head.onnx", out / "selector_head.toml"]
+
+
+def plot_report(history: dict, vocabulary: list[str], path: Path, cfg: SelectorConfig) -> None:
+    """Loss and accuracy curves and the last confusion matrix, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    ax[0].plot(history["step"], history["train_loss"], ".-", label="train")
+    if history["val_loss"]:
+        ax[0].plot(history["val_step"], history["val_loss"], ".-", label="validation")
+    ax[0].set_xlabel("step")
+    ax[0].set_ylabel("cross-entropy")
+    ax[0].legend()
+    ax[0].set_title(f"selector, config {cfg.name}{'' if cfg.history else ', no history'}")
+    if history["val_accuracy"]:
+        ax[1].plot(history["val_step"], history["val_decision_accuracy"], ".-", label="decisions")
+        for name, acc in zip(vocabulary, zip(*history["val_accuracy_per_primitive"])):
+            ax[1].plot(history["val_step"], acc, label=name, alpha=0.6)
+        ax[1].set_ylim(0, 1.05)
+        ax[1].legend(fontsize=7)
+        conf = np.asarray(history["confusion"][-1])
+        ax[2].imshow(conf, cmap="Blues")
+        for i in range(conf.shape[0]):
+            for j in range(conf.shape[1]):
+                ax[2].text(j, i, str(conf[i, j]), ha="center", va="center", fontsize=8)
+        ax[2].set_xticks(range(len(vocabulary)), vocabulary, rotation=30, fontsize=8)
+        ax[2].set_yticks(range(len(vocabulary)), vocabulary, fontsize=8)
+        ax[2].set_xlabel("predicted")
+        ax[2].set_ylabel("expert")
+        ax[2].set_title("validation decisions")
+    ax[1].set_xlabel("step")
+    ax[1].set_ylabel("validation accuracy")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
