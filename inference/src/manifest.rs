@@ -111,6 +111,32 @@ pub struct HeadSpec {
     pub action_scale: Vec<f64>,
 }
 
+/// What a selector head's inputs and outputs mean.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelectorSpec {
+    /// Primitive names in the order of the logits (token = index + 1; 0 is padding).
+    pub vocabulary: Vec<String>,
+    /// Primitive tokens of the history input.
+    pub history_length: usize,
+    /// Whether the head reads the history (false: the no-history ablation).
+    #[serde(default = "yes")]
+    pub history_uses: bool,
+    /// How the tokens are laid out, in words.
+    #[serde(default)]
+    pub tokens: String,
+    /// SHA-256 of the encoder graph whose features it was trained on.
+    #[serde(default)]
+    pub encoder_sha256: String,
+    /// Where that encoder was read from at training time.
+    #[serde(default)]
+    pub encoder_dir: String,
+}
+
+fn yes() -> bool {
+    true
+}
+
 /// A model manifest, as read from `<name>.toml`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -127,6 +153,9 @@ pub struct Manifest {
     /// Inputs and action scale (heads).
     #[serde(default)]
     pub head: Option<HeadSpec>,
+    /// Vocabulary and history (selector heads).
+    #[serde(default)]
+    pub selector: Option<SelectorSpec>,
 }
 
 impl Manifest {
@@ -190,6 +219,27 @@ impl Manifest {
                         ));
                     }
                 }
+            }
+        }
+        if self.model.kind == ModelKind::SelectorHead {
+            let s = self
+                .selector
+                .as_ref()
+                .ok_or("a selector head needs a [selector] table (vocabulary, history_length)")?;
+            if s.vocabulary.is_empty() || s.history_length == 0 {
+                return Err(
+                    "[selector] needs a vocabulary and a history length of at least 1".into(),
+                );
+            }
+            if !self
+                .outputs
+                .iter()
+                .any(|o| o.shape.last() == Some(&(s.vocabulary.len() as i64)))
+            {
+                return Err(format!(
+                    "[selector] names {} primitives but no output has that many logits",
+                    s.vocabulary.len()
+                ));
             }
         }
         if self.model.kind == ModelKind::RouteHead {

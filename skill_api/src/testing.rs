@@ -5,7 +5,7 @@ use crate::host::{HostHardware, PrimitiveHandle, SelectorHandle};
 use crate::plugin::{Decision, Ending, Level, Status};
 use crate::types::{
     CameraCalibration, ClipEstimate, Features, GripperCommand, Image, Pose, SkillError, TaskInfo,
-    Twist4,
+    Tensor, Twist4,
 };
 use crate::{Primitive, Selector};
 
@@ -18,6 +18,18 @@ pub enum Command {
     Move(Pose),
     /// `gripper`.
     Gripper(GripperCommand),
+}
+
+/// A model the fake host serves: its manifest (TOML text, as `Hardware::model_manifest` gives
+/// it) and what it answers to the inputs a plugin passes (features are not bound).
+#[derive(Clone)]
+pub struct FakeModel {
+    /// The name plugins ask for.
+    pub name: String,
+    /// The manifest's text.
+    pub manifest: String,
+    /// The outputs for the plugin's inputs.
+    pub run: fn(&[Tensor]) -> Vec<Tensor>,
 }
 
 /// A hardware that records commands and answers from fixed state: the TCP jumps to each move
@@ -39,6 +51,8 @@ pub struct FakeHardware {
     pub features: Option<Vec<f32>>,
     /// The clock (s); each twist advances it by one control period.
     pub time: f64,
+    /// Models served through `infer`, `infer_head` and `model_manifest`.
+    pub models: Vec<FakeModel>,
     seed: u64,
 }
 
@@ -57,12 +71,20 @@ impl Default for FakeHardware {
             logs: Vec::new(),
             features: None,
             time: 0.0,
+            models: Vec::new(),
             seed: 0x9e3779b97f4a7c15,
         }
     }
 }
 
 impl FakeHardware {
+    fn model(&self, name: &str) -> Result<&FakeModel, SkillError> {
+        self.models
+            .iter()
+            .find(|m| m.name == name)
+            .ok_or_else(|| SkillError::unavailable(format!("the fake host has no model {name:?}")))
+    }
+
     /// Runs a primitive built from `config` (TOML text) for at most `ticks` ticks, the way the
     /// scheduler does (start, ticks, stop); returns how it ended.
     pub fn run<P: Primitive>(&mut self, config: &str, ticks: u32) -> Result<Status, SkillError> {
@@ -177,6 +199,15 @@ impl HostHardware for FakeHardware {
             data: f.clone(),
         })
     }
+    fn infer(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        Ok((self.model(model)?.run)(&inputs))
+    }
+    fn infer_head(&mut self, model: &str, inputs: Vec<Tensor>) -> Result<Vec<Tensor>, SkillError> {
+        self.infer(model, inputs)
+    }
+    fn model_manifest(&self, model: &str) -> Result<String, SkillError> {
+        Ok(self.model(model)?.manifest.clone())
+    }
     fn log(&self, _level: Level, _message: &str) {}
     fn now(&self) -> f64 {
         self.time
@@ -190,10 +221,19 @@ impl HostHardware for FakeHardware {
 /// on an empty history, after each known outcome and on every clip, and each decision names a
 /// primitive (non-empty), acts with finite numbers, or finishes.
 pub fn check_selector<S: Selector>(config: &str) -> Result<(), String> {
+    check_selector_with::<S>(config, Vec::new())
+}
+
+/// [`check_selector`] on a fake host that serves `models` (for a selector that runs a head).
+pub fn check_selector_with<S: Selector>(
+    config: &str,
+    models: Vec<FakeModel>,
+) -> Result<(), String> {
     let cfg =
         crate::plugin::parse_config::<S::Config>(S::NAME, config).map_err(|e| e.to_string())?;
     let mut h = SelectorHandle::in_process(S::new(cfg).map_err(|e| e.to_string())?);
     let mut hw = FakeHardware {
+        models,
         clips: (0..3)
             .map(|i| ClipEstimate {
                 position: [0.1 * i as f64, 0.0, 0.0],

@@ -166,3 +166,72 @@ fn a_missing_primitive_is_named_before_anything_runs() {
     );
     assert!(!tmp.path().join("x").exists(), "nothing written");
 }
+
+#[test]
+fn collect_train_and_run_the_learned_hierarchy() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("hl");
+    let out = collect(&data, 2, 7);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let models = tmp.path().join("models");
+    let encoder = root().join("models/route");
+    let train = python(&[
+        "-m",
+        "tether_train",
+        "selector",
+        "--data",
+        data.join("selector").to_str().expect("utf8"),
+        "--encoder",
+        encoder.to_str().expect("utf8"),
+        "--out",
+        models.to_str().expect("utf8"),
+        "--config",
+        "tiny",
+        "--threads",
+        "1",
+    ]);
+    assert!(train.status.success(), "{}", text(&train).1);
+    for f in [
+        "selector_head.onnx",
+        "selector_head.toml",
+        "encoder.onnx",
+        "encoder.toml",
+        "route_head.onnx",
+    ] {
+        assert!(
+            models.join(f).is_file(),
+            "{f} missing from the models directory"
+        );
+    }
+    // The host loads the directory (both heads, one encoder for the three cameras) and the
+    // learned selector drives a whole episode with the learned route.
+    let task = root().join("configs/tasks/one_clip_a.toml");
+    let run = tether(&[
+        "run",
+        task.to_str().expect("utf8"),
+        "--selector",
+        "learned",
+        "--models",
+        models.to_str().expect("utf8"),
+        "--seed",
+        "1",
+        "--json",
+    ]);
+    let (stdout, stderr) = text(&run);
+    assert!(
+        matches!(run.status.code(), Some(0 | 1)),
+        "the episode ran: {stderr}"
+    );
+    let record: serde_json::Value =
+        serde_json::from_str(stdout.trim().lines().last().unwrap_or("")).expect("json");
+    assert_eq!(record["selector"], "learned", "{record}");
+    let ran = record["primitives"].as_array().cloned().unwrap_or_default();
+    assert!(!ran.is_empty(), "{record}");
+    for p in &ran {
+        let name = p["name"].as_str().unwrap_or("");
+        assert!(
+            ["pickup", "route", "perturb", "go_next"].contains(&name),
+            "{name} from {record}"
+        );
+    }
+}

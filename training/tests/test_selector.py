@@ -72,3 +72,9 @@ def test_the_exported_head_gives_pytorchs_logits(tmp_path, tiny_encoder):
     with torch.no_grad():
         want = head([torch.from_numpy(f) for f in feats], torch.from_numpy(hist), torch.from_numpy(z)).numpy()
     assert np.abs(got - want).max() < 1e-4
+    # The directory is a whole models directory for the hierarchy: the encoder now encodes
+    # every camera either head reads, the route head beside the selector's.
+    enc = tomllib.loads((out / "encoder.toml").read_text())
+    assert enc["image"]["cameras"] == ["wrist45", "wrist225", "side"]
+    assert (out / "encoder.onnx").read_bytes() == (tiny_encoder / "encoder.onnx").read_bytes()
+    assert (out / "route_head.toml").is_file()

@@ -305,6 +305,7 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     info = read_info(Path(data_dir))
     dataset = f"{data_dir}: {info.get('tether', {}).get('command')} ({data.episodes} episodes, {len(data)} rows)"
     files = export_selector(head, cfg, out, encoder.out_dim, data.vocabulary, enc_meta, dataset, command)
+    files += assemble_models(Path(encoder_dir), out, list(cfg.cameras))
     torch.save({"config": cfg_json, "state_dict": head.state_dict(), "seed": seed, "encoder": enc_meta},
                out / "selector_head.pt")
     report = {
@@ -363,6 +364,32 @@ def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim
                       "encoder_sha256": encoder["sha256"], "encoder_dir": encoder["dir"]}},
     )
     return [out / "selector_head.onnx", out / "selector_head.toml"]
+
+
+def assemble_models(encoder_dir: Path, out: Path, cameras: list[str]) -> list[Path]:
+    """Makes `out` a models directory the learned hierarchy runs from: the encoder (the same
+    graph, its manifest listing every camera either head reads, so the host encodes them all)
+    and the route head of `encoder_dir` beside the selector head."""
+    import shutil
+    import tomllib
+
+    import tomli_w
+
+    written = []
+    if Path(encoder_dir).resolve() != Path(out).resolve():
+        for name in ("encoder.onnx", "route_head.onnx", "route_head.toml"):
+            src = Path(encoder_dir) / name
+            if src.is_file():
+                shutil.copyfile(src, out / name)
+                written.append(out / name)
+    manifest = tomllib.loads((Path(encoder_dir) / "encoder.toml").read_text())
+    have = list(manifest["image"]["cameras"])
+    manifest["image"]["cameras"] = have + [c for c in cameras if c not in have]
+    header = "# Written by tether_train; read by the tether host (inference/src/manifest.rs).\n"
+    tmp = out / "encoder.toml.tmp"
+    tmp.write_text(header + tomli_w.dumps(manifest))
+    tmp.replace(out / "encoder.toml")
+    return written + [out / "encoder.toml"]
 
 
 def plot_report(history: dict, vocabulary: list[str], path: Path, cfg: SelectorConfig) -> None:
