@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use tether_dataset::{DatasetWriter, EpisodeSummary, Feature, FeatureKind, Value};
 use tether_runtime::context::HostContext;
@@ -32,6 +32,7 @@ use tether_runtime::tap::{Tap, TapFrame, TapLog};
 use tether_runtime::task::Task;
 use tether_skill_api::{GripperCommand, Image};
 
+pub use crate::collect::Output;
 use crate::expert::{Expert, Roles};
 use crate::sim_backend::SimHardware;
 
@@ -77,7 +78,7 @@ pub enum CollectError {
 }
 
 /// What a collection run did.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct SelectorReport {
     /// Episodes written (to both datasets).
     pub episodes: usize,
@@ -468,13 +469,54 @@ pub fn record_episode(
     })
 }
 
+/// The seed of attempt `attempt`: attempts are seeded by their index, so a resumed collection
+/// repeats exactly the attempts after the last one written.
+fn attempt_seed(options: &Options, attempt: usize) -> u64 {
+    options
+        .seed
+        .wrapping_mul(0x9e37_79b9)
+        .wrapping_add(attempt as u64)
+}
+
+/// Runs attempt `attempt`: its clip count and the recorded episode.
+fn run_attempt(
+    registry: &Registry,
+    perception: Option<&Perception>,
+    options: &Options,
+    attempt: usize,
+) -> Result<(usize, Recorded), CollectError> {
+    let seed = attempt_seed(options, attempt);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = options.clips[rng.gen_range(0..options.clips.len().max(1))];
+    let task = episode_task(&options.template, n, rng.gen())?;
+    let _span = tracing::info_span!("expert_episode", attempt, clips = n).entered();
+    let rec = record_episode(registry, &task, seed, perception, &options.roles)?;
+    if let Some(e) = &rec.tap_error {
+        return Err(CollectError::Episode {
+            seed,
+            message: format!("recording failed: {e}"),
+        });
+    }
+    Ok((n, rec))
+}
+
+fn summary(n: usize, attempt: usize) -> EpisodeSummary {
+    EpisodeSummary {
+        kind: format!("{n}_clips"),
+        success: true,
+        attempt: attempt as u64,
+    }
+}
+
 /// Collects `options.episodes` successful expert episodes into `out/selector` and
-/// `out/flat`; `on_attempt` is called after each attempt with the report so far.
+/// `out/flat` (new, or continued with [`Output::Resume`] to what an uninterrupted run
+/// writes); `on_attempt` is called after each attempt with the report so far.
 pub fn collect_selector(
     registry: &Registry,
     perception: Option<&Perception>,
     out: &Path,
     options: &Options,
+    output: Output,
     mut on_attempt: impl FnMut(&SelectorReport),
 ) -> Result<SelectorReport, CollectError> {
     let roles = &options.roles;
@@ -515,23 +557,70 @@ pub fn collect_selector(
     flat_extra["action_frame"] = json!("gripper");
     flat_extra["action_units"] = json!(["m/s", "m/s", "m/s", "rad/s", "1 = close"]);
     let task_text = vec!["route the cable through every clip".to_string()];
-    let mut selector = DatasetWriter::create(
-        &out.join("selector"),
-        FPS,
-        "tether_sim",
-        selector_features(size),
-        task_text.clone(),
-        sel_extra,
-    )?;
-    let mut flat = DatasetWriter::create(
+    let open = match output {
+        Output::New => DatasetWriter::create,
+        Output::Resume => DatasetWriter::resume,
+    };
+    // Flat first, then selector, for every episode: a kill between the two leaves flat one
+    // episode ahead, which a resume completes by running that attempt again.
+    let mut flat = open(
         &out.join("flat"),
         FPS,
         "tether_sim",
         flat_features(size),
-        task_text,
+        task_text.clone(),
         flat_extra,
     )?;
-    let mut report = SelectorReport::default();
+    let mut selector = open(
+        &out.join("selector"),
+        FPS,
+        "tether_sim",
+        selector_features(size),
+        task_text,
+        sel_extra,
+    )?;
+    let resume_error = |reason: String| {
+        CollectError::Dataset(tether_dataset::DatasetError::Resume {
+            path: out.to_path_buf(),
+            reason,
+        })
+    };
+    let progress = |w: &DatasetWriter| -> Option<SelectorReport> {
+        serde_json::from_value(w.progress().clone()).ok()
+    };
+    let mut report = match (flat.episodes(), selector.episodes()) {
+        (0, 0) => SelectorReport::default(),
+        (f, s) if f == s => progress(&selector).ok_or_else(|| {
+            resume_error("no record of the collection's attempts: collect anew".into())
+        })?,
+        (f, s) if f == s + 1 => {
+            let ahead = progress(&flat).ok_or_else(|| {
+                resume_error("no record of the collection's attempts: collect anew".into())
+            })?;
+            let attempt = flat
+                .last_attempt()
+                .ok_or_else(|| resume_error("flat lists no attempt".into()))?
+                as usize;
+            let (n, rec) = run_attempt(registry, perception, options, attempt)?;
+            if !rec.result.success {
+                return Err(resume_error(format!(
+                    "attempt {attempt} does not repeat as it ran (the code or the models changed?): collect anew"
+                )));
+            }
+            selector.set_progress(serde_json::to_value(&ahead).unwrap_or_default());
+            selector.write_episode(
+                0,
+                &selector_rows(roles, n, &rec.decisions),
+                summary(n, attempt),
+            )?;
+            ahead
+        }
+        (f, s) => {
+            return Err(resume_error(format!(
+                "flat has {f} episodes and selector {s}; they were written together: collect anew"
+            )))
+        }
+    };
     let max_attempts = options.episodes * 10 + 20;
     while report.episodes < options.episodes {
         if report.attempts >= max_attempts {
@@ -543,21 +632,7 @@ pub fn collect_selector(
         }
         let attempt = report.attempts;
         report.attempts += 1;
-        let seed = options
-            .seed
-            .wrapping_mul(0x9e37_79b9)
-            .wrapping_add(attempt as u64);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = options.clips[rng.gen_range(0..options.clips.len().max(1))];
-        let task = episode_task(&options.template, n, rng.gen())?;
-        let _span = tracing::info_span!("expert_episode", attempt, clips = n).entered();
-        let rec = record_episode(registry, &task, seed, perception, roles)?;
-        if let Some(e) = &rec.tap_error {
-            return Err(CollectError::Episode {
-                seed,
-                message: format!("recording failed: {e}"),
-            });
-        }
+        let (n, rec) = run_attempt(registry, perception, options, attempt)?;
         if !rec.result.success {
             let class = rec
                 .result
@@ -569,22 +644,22 @@ pub fn collect_selector(
             on_attempt(&report);
             continue;
         }
-        let summary = || EpisodeSummary {
-            kind: format!("{n}_clips"),
-            success: true,
-            attempt: attempt as u64,
-        };
         let sel_rows = selector_rows(roles, n, &rec.decisions);
         let flat_rows = flat_rows(roles, &rec.frames, &rec.decisions);
-        flat.write_episode(0, &flat_rows, summary())?;
-        selector.write_episode(0, &sel_rows, summary())?;
-        report.episodes += 1;
-        report.decision_rows += sel_rows.len();
-        report.flat_steps += flat_rows.len();
-        *report.by_clips.entry(n).or_default() += 1;
+        let mut next = report.clone();
+        next.episodes += 1;
+        next.decision_rows += sel_rows.len();
+        next.flat_steps += flat_rows.len();
+        *next.by_clips.entry(n).or_default() += 1;
         for d in &rec.decisions {
-            *report.labels.entry(d.chosen.clone()).or_default() += 1;
+            *next.labels.entry(d.chosen.clone()).or_default() += 1;
         }
+        let p = serde_json::to_value(&next).unwrap_or_default();
+        flat.set_progress(p.clone());
+        flat.write_episode(0, &flat_rows, summary(n, attempt))?;
+        selector.set_progress(p);
+        selector.write_episode(0, &sel_rows, summary(n, attempt))?;
+        report = next;
         on_attempt(&report);
     }
     Ok(report)

@@ -12,6 +12,7 @@ pub mod collect;
 pub mod collect_selector;
 pub mod demonstrator;
 pub mod expert;
+pub mod replay;
 pub mod sim_backend;
 pub mod single_clip;
 pub mod verdict;

@@ -114,16 +114,28 @@ enum Command {
         #[arg(long)]
         backend: Option<String>,
     },
-    /// Writes the four camera views of a task's episode start (after the cord has settled).
+    /// Writes the four camera views of a task's episode: its start (after the cord has
+    /// settled), or with --at any moment of the episode replayed from its seed.
     Render {
         /// The task file (TOML).
         task: PathBuf,
         /// Seed of the episode.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Output directory for wrist45.png, wrist225.png, top.png, side.png.
+        /// Output directory for wrist45.png, wrist225.png, top.png, side.png (with --at:
+        /// t<T>_<camera>.png).
         #[arg(long)]
         out: PathBuf,
+        /// Moments of the episode (s on its clock, comma-separated; to the nearest 0.2 s):
+        /// the episode is run as `tether run` runs it, recording every camera.
+        #[arg(long, value_delimiter = ',')]
+        at: Vec<f64>,
+        /// Selector of the replayed episode (default: the task's).
+        #[arg(long, requires = "at")]
+        selector: Option<String>,
+        /// Models directory (default: the task's `models`).
+        #[arg(long, requires = "at")]
+        models: Option<PathBuf>,
     },
     /// Prints the JSON schema of task files, with the configuration tables of every loaded
     /// plugin (`configs/task.schema.json` is this, with the shipped plugins).
@@ -192,9 +204,14 @@ enum CollectWhat {
         /// Successful episodes to record (the paper: about 250).
         #[arg(long)]
         episodes: usize,
-        /// Directory for the two datasets (must not exist or be empty).
+        /// Directory for the two datasets (must not exist or be empty; with --resume, the one
+        /// to continue).
         #[arg(long)]
         out: PathBuf,
+        /// Continue the interrupted collection in --out (same options; --episodes is the
+        /// total wanted): the result equals an uninterrupted run's.
+        #[arg(long)]
+        resume: bool,
         /// Seed of the first attempt.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -265,7 +282,25 @@ fn main() -> ExitCode {
             backend.as_deref(),
         ),
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
-        Command::Render { task, seed, out } => render(task, *seed, out),
+        Command::Render {
+            task,
+            seed,
+            out,
+            at,
+            selector,
+            models,
+        } if !at.is_empty() => render_at(
+            &cli.plugin_dir,
+            task,
+            *seed,
+            out,
+            at,
+            selector.as_deref(),
+            models.as_deref(),
+        ),
+        Command::Render {
+            task, seed, out, ..
+        } => render(task, *seed, out),
         Command::Schema => {
             let registry = Registry::discover(&cli.plugin_dir);
             print!(
@@ -346,6 +381,7 @@ fn main() -> ExitCode {
                 CollectWhat::Selector {
                     episodes,
                     out,
+                    resume,
                     seed,
                     clips,
                     task,
@@ -365,6 +401,11 @@ fn main() -> ExitCode {
                 },
             },
             out,
+            if *resume {
+                tether_cable::collect::Output::Resume
+            } else {
+                tether_cable::collect::Output::New
+            },
             models.as_deref(),
         ),
         Command::Bench {
@@ -448,6 +489,7 @@ fn collect_selector(
     dirs: &[PathBuf],
     options: tether_cable::collect_selector::Options,
     out: &Path,
+    output: tether_cable::collect::Output,
     models: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(options.episodes > 0, "--episodes must be at least 1");
@@ -474,6 +516,7 @@ fn collect_selector(
         perception.as_ref(),
         out,
         &options,
+        output,
         |r| {
             bar.set_position(r.episodes as u64);
             bar.set_message(format!("{} attempts, dropped {:?}", r.attempts, r.dropped));
@@ -712,6 +755,61 @@ fn render(path: &std::path::Path, seed: u64, out: &std::path::Path) -> anyhow::R
         let file = out.join(format!("{}.png", id.name()));
         sim.render(id).save_png(&file)?;
         println!("{}", file.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn render_at(
+    dirs: &[PathBuf],
+    path: &Path,
+    seed: u64,
+    out: &Path,
+    at: &[f64],
+    selector: Option<&str>,
+    models: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    for t in at {
+        anyhow::ensure!(
+            t.is_finite() && *t >= 0.0,
+            "--at {t}: give seconds from the episode's start, >= 0"
+        );
+    }
+    let task = tether_cable::cell::load(path)?;
+    let registry = Registry::discover(dirs);
+    for p in &registry.problems {
+        tracing::warn!("{p}");
+    }
+    let perception = task_models(&task, models)?;
+    let selector = selector.unwrap_or(&task.file.selector.name).to_string();
+    let replay =
+        tether_cable::replay::replay(&registry, &task, &selector, seed, perception.as_ref())
+            .map_err(|e| anyhow::anyhow!("{}: replaying seed {seed}: {e}", path.display()))?;
+    let r = &replay.result;
+    println!(
+        "episode: {} seed {seed} with {selector}, {:.1} s, {}, state digest {}",
+        task.name,
+        r.duration,
+        if r.success { "routed" } else { "not routed" },
+        r.state_digest.as_deref().unwrap_or("-")
+    );
+    std::fs::create_dir_all(out)?;
+    for &t in at {
+        let frame = replay.at(t).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--at {t}: the episode lasted {:.1} s; pick a moment inside it",
+                r.duration
+            )
+        })?;
+        for (camera, image) in replay.cameras.iter().zip(&frame.images) {
+            let file = out.join(format!("t{:.1}_{camera}.png", frame.time));
+            let img = tether_sim::Image {
+                width: image.width as usize,
+                height: image.height as usize,
+                data: image.data.clone(),
+            };
+            img.save_png(&file)?;
+            println!("{}", file.display());
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

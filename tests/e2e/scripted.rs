@@ -90,3 +90,53 @@ fn render_writes_the_four_camera_views() {
         assert_eq!(&bytes[1..4], b"PNG", "{name}.png is a PNG");
     }
 }
+
+#[test]
+fn render_at_shows_any_moment_of_the_episode_tether_run_runs() {
+    let dir = tempfile::tempdir().expect("temp");
+    let task = root().join("configs/tasks/two_clips_b.toml");
+    let out = tether(&[
+        "render",
+        task.to_str().expect("utf8"),
+        "--seed",
+        "4",
+        "--at",
+        "0,6",
+        "--out",
+        dir.path().to_str().expect("utf8"),
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    // The replay is the episode `tether run` runs from that seed, to the bit.
+    let run = episode("two_clips_b.toml", 4);
+    let digest = run["state_digest"].as_str().expect("digest");
+    assert!(
+        stdout.contains(&format!("state digest {digest}")),
+        "{stdout}"
+    );
+    for name in ["wrist45", "wrist225", "top", "side"] {
+        let start = std::fs::read(dir.path().join(format!("t0.0_{name}.png"))).expect("t0");
+        let later = std::fs::read(dir.path().join(format!("t6.0_{name}.png"))).expect("t6");
+        assert_eq!(&later[1..4], b"PNG");
+        if name != "side" {
+            assert_ne!(start, later, "{name}: the arm moved in 6 s");
+        }
+    }
+    // A moment after the end is refused with the episode's length.
+    let late = tether(&[
+        "render",
+        task.to_str().expect("utf8"),
+        "--seed",
+        "4",
+        "--at",
+        "9999",
+        "--out",
+        dir.path().to_str().expect("utf8"),
+    ]);
+    assert_eq!(late.status.code(), Some(2));
+    assert!(
+        text(&late).1.contains("the episode lasted"),
+        "{}",
+        text(&late).1
+    );
+}

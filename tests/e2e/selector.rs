@@ -7,22 +7,86 @@ use std::path::Path;
 use crate::common::{root, tether, text};
 use crate::datasets::{lerobot_reads, python};
 
-fn collect(out: &Path, episodes: usize, seed: u64) -> std::process::Output {
+fn collect_args(out: &Path, episodes: usize, seed: u64, resume: bool) -> Vec<String> {
     let task = root().join("configs/tasks/three_clips_a.toml");
-    tether(&[
-        "collect",
-        "selector",
-        "--episodes",
-        &episodes.to_string(),
-        "--seed",
-        &seed.to_string(),
-        "--clips",
-        "1,2",
-        "--task",
-        task.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-    ])
+    let mut args: Vec<String> = ["collect", "selector", "--episodes"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    args.extend([
+        episodes.to_string(),
+        "--seed".into(),
+        seed.to_string(),
+        "--clips".into(),
+        "1,2".into(),
+        "--task".into(),
+        task.to_string_lossy().into_owned(),
+        "--out".into(),
+        out.to_string_lossy().into_owned(),
+    ]);
+    if resume {
+        args.push("--resume".into());
+    }
+    args
+}
+
+fn collect(out: &Path, episodes: usize, seed: u64) -> std::process::Output {
+    let args = collect_args(out, episodes, seed, false);
+    tether(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+fn episodes_in(dataset: &Path) -> u64 {
+    std::fs::read_to_string(dataset.join("meta/info.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["total_episodes"].as_u64())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_killed_collection_resumes_into_the_datasets_of_an_uninterrupted_one() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let whole = tmp.path().join("whole");
+    let out = collect(&whole, 3, 11);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let part = tmp.path().join("part");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(collect_args(&part, 3, 11, false))
+        .env_remove("TETHER_PLUGIN_PATH")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let start = std::time::Instant::now();
+    while episodes_in(&part.join("flat")) < 1
+        && start.elapsed() < std::time::Duration::from_secs(120)
+    {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().expect("kill");
+    let _ = child.wait();
+    assert!(
+        episodes_in(&part.join("flat")) >= 1,
+        "no episode within 2 minutes"
+    );
+    // A plain collect into it is refused with the way out; --resume completes it.
+    let refused = collect(&part, 3, 11);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(
+        text(&refused).1.contains("--resume"),
+        "{}",
+        text(&refused).1
+    );
+    let args = collect_args(&part, 3, 11, true);
+    let resumed = tether(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(resumed.status.success(), "{}", text(&resumed).1);
+    for d in ["selector", "flat"] {
+        assert!(
+            tether_dataset::contents(&whole.join(d)).expect("read")
+                == tether_dataset::contents(&part.join(d)).expect("read"),
+            "{d}: the resumed dataset differs from the uninterrupted one"
+        );
+    }
 }
 
 /// Checks, in Python over pyarrow as a training loader reads them, what every row promises;

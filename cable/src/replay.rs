@@ -1,0 +1,87 @@
+//! An episode replayed from its seed with a 5 Hz [`Tap`] around the simulator: the same
+//! episode `tether run` runs (the tap changes nothing of it), with every camera's frame every
+//! 0.2 s, for `tether render --at`.
+
+use tether_runtime::context::HostContext;
+use tether_runtime::outcome::EpisodeResult;
+use tether_runtime::perception::Perception;
+use tether_runtime::registry::Registry;
+use tether_runtime::scheduler::{run_episode, Hooks};
+use tether_runtime::tap::{Tap, TapFrame};
+use tether_runtime::task::Task;
+
+use crate::sim_backend::SimHardware;
+
+/// The frame rate of a replay (Hz).
+pub const FPS: f64 = 5.0;
+
+/// An episode and what its cameras saw.
+pub struct Replay {
+    /// The episode record (equal to `tether run`'s for the same task, selector and seed).
+    pub result: EpisodeResult,
+    /// The camera names, in the order of each frame's images.
+    pub cameras: Vec<String>,
+    /// Every 0.2 s of the episode, oldest first.
+    pub frames: Vec<TapFrame>,
+}
+
+impl Replay {
+    /// The frame nearest to `time` (s on the episode's clock), if the episode lasted that long
+    /// (within half a period).
+    pub fn at(&self, time: f64) -> Option<&TapFrame> {
+        let nearest = self
+            .frames
+            .iter()
+            .min_by(|a, b| (a.time - time).abs().total_cmp(&(b.time - time).abs()))?;
+        ((nearest.time - time).abs() <= 0.5 / FPS + 1e-9).then_some(nearest)
+    }
+}
+
+/// Runs the episode of `task` from `seed` with `selector` (its table from the task when it is
+/// the task's own) on the simulator, recording every camera.
+pub fn replay(
+    registry: &Registry,
+    task: &Task,
+    selector: &str,
+    seed: u64,
+    perception: Option<&Perception>,
+) -> Result<Replay, String> {
+    let scene = crate::cell::scene(task, seed).map_err(|e| e.to_string())?;
+    let sim = tether_sim::Sim::new(scene, seed).map_err(|e| e.to_string())?;
+    let sim = SimHardware::new(sim, task.marker_colours());
+    let cameras: Vec<String> = tether_sim::CameraId::ALL
+        .iter()
+        .map(|c| c.name().to_string())
+        .collect();
+    let (tap, log) = Tap::new(Box::new(sim), 1.0 / FPS, cameras.clone());
+    let mut ctx = HostContext::new(Box::new(tap), task, seed);
+    if let Some(p) = perception {
+        ctx = ctx.with_perception(p.clone());
+    }
+    let config = if selector == task.file.selector.name {
+        task.file.selector.config.clone()
+    } else {
+        toml::Table::new()
+    };
+    let result = run_episode(
+        registry,
+        task,
+        selector,
+        &config,
+        seed,
+        &mut ctx,
+        &mut Hooks {
+            classify: Some(crate::verdict::classify),
+            ..Default::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    if let Some(e) = log.error() {
+        return Err(e);
+    }
+    Ok(Replay {
+        result,
+        cameras,
+        frames: log.drain(),
+    })
+}
