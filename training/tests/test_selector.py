@@ -78,3 +78,15 @@ def test_the_exported_head_gives_pytorchs_logits(tmp_path, tiny_encoder):
     assert enc["image"]["cameras"] == ["wrist45", "wrist225", "side"]
     assert (out / "encoder.onnx").read_bytes() == (tiny_encoder / "encoder.onnx").read_bytes()
     assert (out / "route_head.toml").is_file()
+
+
+def test_a_stopped_selector_run_resumes_to_the_uninterrupted_weights(tmp_path, tiny_encoder):
+    data = write_selector_dataset(tmp_path / "s", episodes=3, decisions=4)
+    cfg = SELECTOR_TINY.with_overrides(steps=6, augment=True, eval_every=2)
+    whole = train_selector(data, tiny_encoder, tmp_path / "w", cfg, seed=2, threads=1, command="t")
+    assert train_selector(data, tiny_encoder, tmp_path / "r", cfg, seed=2, threads=1, stop_after=3) == {"stopped_at": 3}
+    resumed = train_selector(data, tiny_encoder, tmp_path / "r", cfg, seed=2, threads=1, command="t", resume=True)
+    assert resumed["history"] == whole["history"]
+    a = torch.load(tmp_path / "w" / "selector_head.pt", weights_only=False)["state_dict"]
+    b = torch.load(tmp_path / "r" / "selector_head.pt", weights_only=False)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)

@@ -98,3 +98,60 @@ def restore(state: dict, policy, opt, sched, batch_rng: np.random.Generator) -> 
 def remove(out: Path) -> None:
     """Deletes the checkpoint of a finished run."""
     (Path(out) / NAME).unlink(missing_ok=True)
+
+
+class Progress:
+    """A training loop's state: the steps left, the running mean of the loss, the history of
+    what was logged, the time spent, and its checkpoints (restored from `out` when resuming)."""
+
+    def __init__(self, out: Path, key: dict, model, opt, sched, batch_rng: np.random.Generator, history: dict,
+                 steps: int, resume: bool, log=None):
+        import time
+
+        self._time = time.time
+        self.out, self.key, self.model, self.opt, self.sched, self.rng = Path(out), key, model, opt, sched, batch_rng
+        self.history, self.total = history, steps
+        self.done, self.running, self.count, spent = 0, 0.0, 0, 0.0
+        state = load(self.out, key) if resume else None
+        if state is not None:
+            self.done = restore(state, model, opt, sched, batch_rng)
+            self.history, self.running, self.count, spent = (
+                state["extra"][k] for k in ("history", "running", "count", "seconds"))
+            if log is not None:
+                log.info("resumed from %s at step %d/%d", self.out / NAME, self.done, steps)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.start = self._time() - spent
+
+    def steps(self) -> range:
+        """The steps still to run."""
+        return range(self.done + 1, self.total + 1)
+
+    def add(self, loss: float) -> None:
+        """Counts one step's loss into the running mean."""
+        self.running += loss
+        self.count += 1
+
+    def take_mean(self) -> float:
+        """The mean loss since the last call (which starts a new one)."""
+        mean = self.running / max(1, self.count)
+        self.running, self.count = 0.0, 0
+        return mean
+
+    def seconds(self) -> float:
+        """Training time so far, earlier sessions of a resumed run included."""
+        return self._time() - self.start
+
+    def save(self, step: int) -> None:
+        """Checkpoints the state after `step`."""
+        extra = {"history": self.history, "running": self.running, "count": self.count, "seconds": self.seconds()}
+        save(self.out, step, self.key, self.model, self.opt, self.sched, self.rng, extra)
+
+    def after(self, step: int, every: int | None, stop_after: int | None) -> bool:
+        """Checkpoints after `step` when it is due; whether the run stops here (`stop_after`)."""
+        last = step >= self.total
+        if every and step % every == 0 and not last:
+            self.save(step)
+        if stop_after is not None and step >= stop_after and not last:
+            self.save(step)
+            return True
+        return False

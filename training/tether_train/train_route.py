@@ -159,22 +159,10 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
     history = {"step": [], "train_nll": [], "val_step": [], "val_nll": [], "val_action_mae": [],
                "val_action_mae_per_dim": [], "val_action_mae_low": [], "val_action_r2_per_dim": []}
-    running, count = 0.0, 0
     key = checkpoint.fingerprint(data_dir, config_json(cfg), seed, torch.get_num_threads(), max_episodes)
-    done, spent = 0, 0.0
-    state = checkpoint.load(out, key) if resume else None
-    if state is not None:
-        done = checkpoint.restore(state, policy, opt, sched, rng)
-        history, running, count, spent = (state["extra"][k] for k in ("history", "running", "count", "seconds"))
-        log.info("resumed from %s at step %d/%d", out / checkpoint.NAME, done, cfg.steps)
-    out.mkdir(parents=True, exist_ok=True)
-    t_train = time.time() - spent
-
-    def save(step: int) -> None:
-        extra = {"history": history, "running": running, "count": count, "seconds": time.time() - t_train}
-        checkpoint.save(out, step, key, policy, opt, sched, rng, extra)
-
-    for step in range(done + 1, cfg.steps + 1):
+    run = checkpoint.Progress(out, key, policy, opt, sched, rng, history, cfg.steps, resume, log)
+    history = run.history
+    for step in run.steps():
         images, z, a = batcher.sample()
         loss, plain = nll(policy, images, z, a, cfg.nll_beta)
         if not torch.isfinite(loss):
@@ -183,12 +171,10 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
         loss.backward()
         opt.step()
         sched.step()
-        running += float(plain.detach())
-        count += 1
+        run.add(float(plain.detach()))
         if step % cfg.eval_every == 0 or step == cfg.steps:
             history["step"].append(step)
-            history["train_nll"].append(running / count)
-            running, count = 0.0, 0
+            history["train_nll"].append(run.take_mean())
             if len(val_rows):
                 v = evaluate(policy, batcher, val_rows)
                 history["val_step"].append(step)
@@ -202,14 +188,11 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
                 r2 = " ".join(f"{v:.2f}" for v in history["val_action_r2_per_dim"][-1])
                 val = f"val nll {history['val_nll'][-1]:.3f}, R^2 per dim (vx vy vz wz) {r2}"
             log.info("step %d/%d train nll %.3f %s (%.0f s)", step, cfg.steps, history["train_nll"][-1], val,
-                     time.time() - t_train)
-        if checkpoint_every and step % checkpoint_every == 0 and step < cfg.steps:
-            save(step)
-        if stop_after is not None and step >= stop_after and step < cfg.steps:
-            save(step)
+                     run.seconds())
+        if run.after(step, checkpoint_every, stop_after):
             log.info("stopped after step %d; --resume continues", step)
             return {"stopped_at": step}
-    train_seconds = time.time() - t_train
+    train_seconds = run.seconds()
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in weight_args(sys.argv[1:]))
     files = export_route(policy, cfg, out, (h, w), scale, describe_dataset(data_dir, data), command)
     torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")

@@ -253,23 +253,11 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
     history = {"step": [], "train_loss": [], "val_step": [], "val_loss": [], "val_accuracy": [],
                "val_decision_accuracy": [], "val_accuracy_per_primitive": [], "confusion": []}
-    running, count = 0.0, 0
     cfg_json = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()}
     key = checkpoint.fingerprint(data_dir, {**cfg_json, "encoder": enc_meta["sha256"]}, seed, torch.get_num_threads(), None)
-    done, spent = 0, 0.0
-    state = checkpoint.load(out, key) if resume else None
-    if state is not None:
-        done = checkpoint.restore(state, head, opt, sched, rng)
-        history, running, count, spent = (state["extra"][k] for k in ("history", "running", "count", "seconds"))
-        log.info("resumed from %s at step %d/%d", out / checkpoint.NAME, done, cfg.steps)
-    out.mkdir(parents=True, exist_ok=True)
-    t_train = time.time() - spent
-
-    def save(step: int) -> None:
-        extra = {"history": history, "running": running, "count": count, "seconds": time.time() - t_train}
-        checkpoint.save(out, step, key, head, opt, sched, rng, extra)
-
-    for step in range(done + 1, cfg.steps + 1):
+    run = checkpoint.Progress(out, key, head, opt, sched, rng, history, cfg.steps, resume, log)
+    history = run.history
+    for step in run.steps():
         f, h, z, y = batcher.sample(train_rows)
         loss = nn.functional.cross_entropy(head(f, h, z), y)
         if not torch.isfinite(loss):
@@ -278,12 +266,10 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
         loss.backward()
         opt.step()
         sched.step()
-        running += float(loss.detach())
-        count += 1
+        run.add(float(loss.detach()))
         if step % cfg.eval_every == 0 or step == cfg.steps:
             history["step"].append(step)
-            history["train_loss"].append(running / count)
-            running, count = 0.0, 0
+            history["train_loss"].append(run.take_mean())
             val = ""
             if len(val_rows):
                 v = evaluate(head, batcher, val_rows, n_classes)
@@ -293,14 +279,11 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
                 per = " ".join(f"{n} {a:.2f}" for n, a in zip(data.vocabulary, v["val_accuracy_per_primitive"]))
                 val = f"val loss {v['val_loss']:.3f}, accuracy {v['val_accuracy']:.3f} (decisions {v['val_decision_accuracy']:.3f}; {per})"
             log.info("step %d/%d train loss %.3f %s (%.0f s)", step, cfg.steps, history["train_loss"][-1], val,
-                     time.time() - t_train)
-        if checkpoint_every and step % checkpoint_every == 0 and step < cfg.steps:
-            save(step)
-        if stop_after is not None and step >= stop_after and step < cfg.steps:
-            save(step)
+                     run.seconds())
+        if run.after(step, checkpoint_every, stop_after):
             log.info("stopped after step %d; --resume continues", step)
             return {"stopped_at": step}
-    train_seconds = time.time() - t_train
+    train_seconds = run.seconds()
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in weight_args(sys.argv[1:]))
     info = read_info(Path(data_dir))
     dataset = f"{data_dir}: {info.get('tether', {}).get('command')} ({data.episodes} episodes, {len(data)} rows)"
