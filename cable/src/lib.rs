@@ -15,4 +15,5 @@ pub mod expert;
 pub mod replay;
 pub mod sim_backend;
 pub mod single_clip;
+pub mod strip;
 pub mod verdict;

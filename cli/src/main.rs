@@ -130,11 +130,15 @@ enum Command {
         /// the episode is run as `tether run` runs it, recording every camera.
         #[arg(long, value_delimiter = ',')]
         at: Vec<f64>,
+        /// Also write a picture of the whole replayed episode: the side and top cameras at
+        /// every decision, labelled with the clip, the primitive and how it ended.
+        #[arg(long)]
+        strip: Option<PathBuf>,
         /// Selector of the replayed episode (default: the task's).
-        #[arg(long, requires = "at")]
+        #[arg(long)]
         selector: Option<String>,
         /// Models directory (default: the task's `models`).
-        #[arg(long, requires = "at")]
+        #[arg(long)]
         models: Option<PathBuf>,
     },
     /// Prints the JSON schema of task files, with the configuration tables of every loaded
@@ -287,14 +291,15 @@ fn main() -> ExitCode {
             seed,
             out,
             at,
+            strip,
             selector,
             models,
-        } if !at.is_empty() => render_at(
+        } if !at.is_empty() || strip.is_some() => render_at(
             &cli.plugin_dir,
             task,
             *seed,
             out,
-            at,
+            (at, strip.as_deref()),
             selector.as_deref(),
             models.as_deref(),
         ),
@@ -764,7 +769,7 @@ fn render_at(
     path: &Path,
     seed: u64,
     out: &Path,
-    at: &[f64],
+    (at, strip): (&[f64], Option<&Path>),
     selector: Option<&str>,
     models: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
@@ -810,6 +815,10 @@ fn render_at(
             img.save_png(&file)?;
             println!("{}", file.display());
         }
+    }
+    if let Some(file) = strip {
+        replay.strip(8).save_png(file)?;
+        println!("{}", file.display());
     }
     Ok(ExitCode::SUCCESS)
 }
