@@ -10,6 +10,7 @@ deps:
 demo: deps
 	cargo build --release --workspace
 	./target/release/tether eval configs/tasks/three_clips_a.toml --selectors state_machine --trials 10 --seed 0 --out out/demo
+	./target/release/tether render configs/tasks/three_clips_a.toml --seed 0 --strip out/demo/episode.png --out out/demo/frames
 
 # Every test: the workspace's (unit, integration, doc; the end-to-end tests run the real
 # `tether` binary, which loads the plugins built next to it, so build them first), the test

@@ -5,8 +5,8 @@
 use tether_runtime::context::HostContext;
 use tether_runtime::outcome::EpisodeResult;
 use tether_runtime::perception::Perception;
-use tether_runtime::registry::Registry;
 use tether_runtime::record::{Proposal, Verdict};
+use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{run_episode, Hooks, Oracle};
 use tether_runtime::tap::{Tap, TapFrame};
 use tether_runtime::task::Task;

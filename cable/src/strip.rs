@@ -140,17 +140,26 @@ mod tests {
 
     #[test]
     fn tiles_carry_each_decisions_frame_and_a_coloured_label() {
-        let m = [moment("pickup", 10), moment("route", 200), moment("go_next", 90)];
+        let m = [
+            moment("pickup", 10),
+            moment("route", 200),
+            moment("go_next", 90),
+        ];
         let img = strip(&m, &[0], 2);
         assert_eq!(img.width, 2 * (TILE + GAP) + GAP);
         assert_eq!(img.height, 2 * (LABEL + TILE + GAP) + GAP);
-        let px = |x: usize, y: usize| &img.data[3 * (y * img.width + x)..3 * (y * img.width + x) + 3];
+        let px =
+            |x: usize, y: usize| &img.data[3 * (y * img.width + x)..3 * (y * img.width + x) + 3];
         // The second tile's frame is the route frame's grey, its label band route's colour
         // (away from the text).
         assert_eq!(px(GAP + TILE + GAP + 60, GAP + LABEL + 60), [200, 200, 200]);
-        assert_eq!(px(GAP + TILE + GAP + TILE - 2, GAP + LABEL - 2), colour("route"));
+        assert_eq!(
+            px(GAP + TILE + GAP + TILE - 2, GAP + LABEL - 2),
+            colour("route")
+        );
         // The label has text in it: some white pixels.
-        let white = (GAP..GAP + LABEL).any(|y| (GAP..GAP + TILE).any(|x| px(x, y) == [255, 255, 255]));
+        let white =
+            (GAP..GAP + LABEL).any(|y| (GAP..GAP + TILE).any(|x| px(x, y) == [255, 255, 255]));
         assert!(white);
     }
 }

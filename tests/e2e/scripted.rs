@@ -102,6 +102,8 @@ fn render_at_shows_any_moment_of_the_episode_tether_run_runs() {
         "4",
         "--at",
         "0,6",
+        "--strip",
+        dir.path().join("episode.png").to_str().expect("utf8"),
         "--out",
         dir.path().to_str().expect("utf8"),
     ]);
@@ -122,6 +124,11 @@ fn render_at_shows_any_moment_of_the_episode_tether_run_runs() {
             assert_ne!(start, later, "{name}: the arm moved in 6 s");
         }
     }
+    // The picture of the whole episode: one labelled tile per decision.
+    let strip = std::fs::read(dir.path().join("episode.png")).expect("episode.png");
+    assert_eq!(&strip[1..4], b"PNG");
+    let decisions = run["primitives"].as_array().map_or(0, |p| p.len());
+    assert!(decisions >= 4, "{run}");
     // A moment after the end is refused with the episode's length.
     let late = tether(&[
         "render",
