@@ -90,3 +90,27 @@ def test_a_stopped_selector_run_resumes_to_the_uninterrupted_weights(tmp_path, t
     a = torch.load(tmp_path / "w" / "selector_head.pt", weights_only=False)["state_dict"]
     b = torch.load(tmp_path / "r" / "selector_head.pt", weights_only=False)["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_cached_augmented_features_give_the_same_head_as_encoding_them_again(tmp_path, tiny_encoder):
+    """K RandAugment variants per image are encoded once and kept: a second run on the same
+    data reads them and ends with the weights of the run that computed them."""
+    data = write_selector_dataset(tmp_path / "s", episodes=3, decisions=4)
+    cfg = SELECTOR_TINY.with_overrides(steps=6, augment=True, augment_variants=2)
+    cache = tmp_path / "cache"
+    train_selector(data, tiny_encoder, tmp_path / "a", cfg, seed=3, threads=1, command="test", cache=cache)
+    files = list(cache.glob("*.npz"))
+    assert len(files) == 1
+    with np.load(files[0]) as f:
+        v = f["variants_side"]
+        assert v.shape[0] == 2 and not np.allclose(v[0], v[1]), "the variants are different augmentations"
+        assert not np.allclose(v[0], f["clean_side"])
+    train_selector(data, tiny_encoder, tmp_path / "b", cfg, seed=3, threads=1, command="test", cache=cache)
+    uncached = tmp_path / "c"
+    train_selector(data, tiny_encoder, uncached, cfg, seed=3, threads=1, command="test", cache=None)
+    a, b, c = (torch.load(tmp_path / d / "selector_head.pt", weights_only=False)["state_dict"] for d in "abc")
+    for k in a:
+        assert torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]), k
+    # Another seed draws other variants: a cache entry of its own.
+    train_selector(data, tiny_encoder, tmp_path / "d", cfg, seed=4, threads=1, command="test", cache=cache)
+    assert len(list(cache.glob("*.npz"))) == 2

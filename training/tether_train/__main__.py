@@ -51,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     s.add_argument("--no-history", action="store_true", help="ablation: no primitive history input (the paper's Table V)")
     s.add_argument("--no-augment", action="store_true", help="no RandAugment before the frozen encoder")
+    s.add_argument("--augment-variants", type=int, metavar="K",
+                   help="RandAugment variants per image encoded once (0: fresh at every step, the paper; cpu config: 8)")
+    s.add_argument("--feature-cache", type=Path, metavar="DIR",
+                   help="where encoded features are kept between runs (default $XDG_CACHE_HOME/tether/selector-features)")
+    s.add_argument("--no-feature-cache", action="store_true", help="encode again and keep nothing")
     s.add_argument("--checkpoint-every", type=int, default=500, metavar="N", help="checkpoint every N steps (0: never)")
     s.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt if there is one")
     s.add_argument("--stop-after", type=int, metavar="STEP", help="end after this step, checkpointed and not exported")
@@ -91,14 +96,17 @@ def main(argv: list[str] | None = None) -> int:
         elif args.cmd == "selector":
             from .train_selector import train_selector
 
-            cfg = SELECTOR_CONFIGS[args.config].with_overrides(steps=args.steps)
+            from .train_selector import feature_cache_dir
+
+            cfg = SELECTOR_CONFIGS[args.config].with_overrides(steps=args.steps, augment_variants=args.augment_variants)
             if args.no_history:
                 cfg = cfg.with_overrides(history=False)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             train_selector(args.data, args.encoder, args.out, cfg, args.seed, threads=args.threads,
                            checkpoint_every=args.checkpoint_every or None, resume=args.resume,
-                           stop_after=args.stop_after)
+                           stop_after=args.stop_after,
+                           cache=None if args.no_feature_cache else (args.feature_cache or feature_cache_dir()))
         elif args.cmd == "parity-fixture":
             from .parity import write_fixture
 

@@ -88,6 +88,12 @@ class SelectorConfig:
     augment: bool = True
     randaugment_ops: int = 2
     randaugment_magnitude: int = 9
+    # 0: every training image through a fresh RandAugment at every step (the paper). K > 0:
+    # K RandAugment variants of every image, encoded once before training; each step draws one
+    # per image and camera. The encoder is frozen, so this is the same head on a fixed sample
+    # of K augmentations, and a step costs no encoder pass (1/4 of the work of a step at the
+    # cpu config's batch is RandAugment in Python, the rest the three encodes).
+    augment_variants: int = 0
     cameras: tuple[str, ...] = ("wrist45", "wrist225", "side")
     val_fraction: float = 0.1
     eval_every: int = 200
@@ -99,8 +105,9 @@ class SelectorConfig:
 
 # The paper's table; 30k steps from the authors' code.
 SELECTOR_PAPER = SelectorConfig(name="paper")
-# Two cores, well under an hour: the encoder is frozen, so a step is three forward passes.
-SELECTOR_CPU = SelectorConfig(name="cpu", steps=3000, lr=1e-3)
+# Two cores, well under an hour: the paper's optimiser and steps on features of 8 cached
+# RandAugment variants per image (`augment_variants`), so only the encodes cost time.
+SELECTOR_CPU = SelectorConfig(name="cpu", augment_variants=8)
 SELECTOR_TINY = SelectorConfig(name="tiny", hidden=16, z_dim=4, batch=8, steps=4, eval_every=2)
 
 SELECTOR_CONFIGS = {c.name: c for c in (SELECTOR_PAPER, SELECTOR_CPU, SELECTOR_TINY)}

@@ -221,16 +221,18 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
 
 
 def weight_args(argv: list[str]) -> list[str]:
-    """The command line without the options that do not change the weights (checkpointing)."""
+    """The command line without the options that do not change the weights (checkpointing, the
+    feature cache)."""
     out, skip = [], False
+    valued = ("--checkpoint-every", "--stop-after", "--feature-cache")
     for a in argv:
         if skip:
             skip = False
-        elif a == "--resume":
+        elif a in ("--resume", "--no-feature-cache"):
             continue
-        elif a in ("--checkpoint-every", "--stop-after"):
+        elif a in valued:
             skip = True
-        elif not a.startswith(("--checkpoint-every=", "--stop-after=")):
+        elif not a.startswith(tuple(v + "=" for v in valued)):
             out.append(a)
     return out
 

@@ -168,24 +168,86 @@ def split(data: SelectorData, seed: int, fraction: float):
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
-class Batcher:
-    """Training batches: images through RandAugment (when on) and the frozen encoder."""
+def feature_cache_dir() -> Path:
+    """Where encoded features are kept between runs (`$XDG_CACHE_HOME/tether/selector-features`)."""
+    import os
 
-    def __init__(self, data: SelectorData, encoder: FrozenEncoder, cfg: SelectorConfig, rng: np.random.Generator):
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "tether" / "selector-features"
+
+
+class Batcher:
+    """Training batches: images through RandAugment (when on) and the frozen encoder.
+
+    The features of every unaugmented image are encoded once (validation reads them); with
+    `augment_variants` K > 0 so are K RandAugment variants of every image, and a training step
+    draws among them instead of running the encoder. Both are kept on disk under `cache` keyed
+    by the dataset, the encoder, the augmentation and the seed, so a second run on the same data
+    (the no-history ablation) encodes nothing."""
+
+    def __init__(self, data: SelectorData, encoder: FrozenEncoder, cfg: SelectorConfig, rng: np.random.Generator,
+                 seed: int = 0, data_key: str = "", cache: Path | None = None):
         self.data, self.encoder, self.cfg, self.rng = data, encoder, cfg, rng
         self.augment = None
         if cfg.augment:
             from torchvision.transforms import v2
 
             self.augment = v2.RandAugment(num_ops=cfg.randaugment_ops, magnitude=cfg.randaugment_magnitude)
+        k = cfg.augment_variants if self.augment is not None else 0
+        spec = {"dataset": data_key, "rows": len(data), "encoder": encoder.meta["sha256"], "cameras": list(cfg.cameras),
+                "variants": k, "ops": cfg.randaugment_ops, "magnitude": cfg.randaugment_magnitude, "seed": seed}
+        name = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
+        path = (cache / f"{name}.npz") if cache is not None else None
+        if path is not None and path.is_file():
+            with np.load(path) as f:
+                self.clean = {c: f[f"clean_{c}"] for c in cfg.cameras}
+                self.variants = {c: f[f"variants_{c}"] for c in cfg.cameras} if k else None
+            log.info("features of %d rows x %d cameras (%d augmented variants) from %s", len(data), len(cfg.cameras), k,
+                     path)
+            return
+        t0 = time.time()
+        self.clean = {c: self._encode(data.images[c], augment=False) for c in cfg.cameras}
+        self.variants = None
+        if k:
+            # A generator of its own: the run's torch state is then the same whether the
+            # variants were computed or read from the cache.
+            with torch.random.fork_rng():
+                torch.manual_seed(seed + 7919)
+                self.variants = {}
+                for c in cfg.cameras:
+                    self.variants[c] = np.stack([self._encode(data.images[c], augment=True) for _ in range(k)])
+                    log.info("encoded %d augmented variants of camera %s (%.0f s)", k, c, time.time() - t0)
+        log.info("encoded %d rows x %d cameras, %d augmented variants each, in %.0f s", len(data), len(cfg.cameras), k,
+                 time.time() - t0)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            arrays = {f"clean_{c}": v for c, v in self.clean.items()}
+            if self.variants:
+                arrays.update({f"variants_{c}": v for c, v in self.variants.items()})
+            np.savez(tmp, **arrays)
+            tmp.replace(path)
+            log.info("features cached in %s", path)
+
+    def _encode(self, images: np.ndarray, augment: bool, chunk: int = 256) -> np.ndarray:
+        out = []
+        for s in range(0, len(images), chunk):
+            x = torch.from_numpy(images[s : s + chunk]).permute(0, 3, 1, 2).contiguous()
+            if augment:
+                x = torch.stack([self.augment(im) for im in x])
+            out.append(self.encoder(x).numpy())
+        return np.concatenate(out).astype(np.float32)
 
     def features(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
+        if not augment or self.augment is None:
+            return [torch.from_numpy(self.clean[c][rows]) for c in self.cfg.cameras]
+        if self.variants is not None:
+            k = self.cfg.augment_variants
+            return [torch.from_numpy(self.variants[c][self.rng.integers(0, k, len(rows)), rows]) for c in self.cfg.cameras]
         batches = []
         for cam in self.cfg.cameras:
             x = torch.from_numpy(self.data.images[cam][rows]).permute(0, 3, 1, 2).contiguous()
-            if augment and self.augment is not None:
-                x = torch.stack([self.augment(im) for im in x])
-            batches.append(x)
+            batches.append(torch.stack([self.augment(im) for im in x]))
         # One encoder call for every camera, as the host batches them.
         return list(self.encoder(torch.cat(batches, dim=0)).split(len(rows), dim=0))
 
@@ -232,7 +294,7 @@ def evaluate(head: SelectorHead, batcher: Batcher, rows: np.ndarray, n_classes: 
 
 def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorConfig, seed: int,
                    threads: int | None = None, command: str | None = None, checkpoint_every: int | None = None,
-                   resume: bool = False, stop_after: int | None = None) -> dict:
+                   resume: bool = False, stop_after: int | None = None, cache: Path | None = None) -> dict:
     """Trains the selector head on a frozen encoder; exports `selector_head.onnx` with its
     manifest and writes the training report. Checkpoints as `train_route` does."""
     if threads:
@@ -247,7 +309,8 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     n_classes = len(data.vocabulary)
     train_rows, val_rows = split(data, seed, cfg.val_fraction)
     rng = np.random.default_rng(seed)
-    batcher = Batcher(data, encoder, cfg, rng)
+    data_key = checkpoint.fingerprint(data_dir, {}, 0, 0, None)["dataset"]
+    batcher = Batcher(data, encoder, cfg, rng, seed=seed, data_key=data_key, cache=cache)
     head = SelectorHead(encoder.out_dim, len(cfg.cameras), n_classes, cfg)
     opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
