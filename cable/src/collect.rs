@@ -17,18 +17,35 @@ use crate::single_clip::{start_backend, task_for, CordMode, Look};
 /// The paper's mix: about 800 insertion and 600 recovery demonstrations.
 pub const RECOVERY_FRACTION: f64 = 600.0 / 1400.0;
 
-/// Why collection stopped.
+/// Why a collection (of route demonstrations or of high-level episodes) stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
-    /// The dataset could not be written.
+    /// A dataset could not be written.
     #[error(transparent)]
     Dataset(#[from] tether_dataset::DatasetError),
     /// A scene could not be set up.
     #[error(transparent)]
     Setup(#[from] crate::single_clip::ProtocolError),
+    /// The template task or a sampled layout is not a valid task.
+    #[error(transparent)]
+    Task(#[from] tether_runtime::task::TaskError),
+    /// An episode could not run or be recorded.
+    #[error("episode seed {seed}: {message}")]
+    Episode {
+        /// The episode's seed.
+        seed: u64,
+        /// What went wrong.
+        message: String,
+    },
     /// The demonstrator keeps failing.
-    #[error("only {written} of {wanted} demonstrations succeeded in {attempts} attempts; the demonstrator or the scene is broken")]
+    #[error(
+        "only {written} of {wanted} {what} succeeded in {attempts} attempts; {suspects} broken"
+    )]
     TooManyFailures {
+        /// What is collected ("demonstrations", "episodes").
+        what: &'static str,
+        /// What may be broken.
+        suspects: &'static str,
         /// Written so far.
         written: usize,
         /// Asked for.
@@ -210,6 +227,8 @@ pub fn collect_route(
     while writer.episodes() < episodes {
         if attempt >= max_attempts {
             return Err(CollectError::TooManyFailures {
+                what: "demonstrations",
+                suspects: "the demonstrator or the scene is",
                 written: writer.episodes(),
                 wanted: episodes,
                 attempts: attempt,

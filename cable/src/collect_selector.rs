@@ -32,6 +32,7 @@ use tether_runtime::tap::{Tap, TapFrame, TapLog};
 use tether_runtime::task::Task;
 use tether_skill_api::{GripperCommand, Image};
 
+use crate::collect::CollectError;
 pub use crate::collect::Output;
 use crate::expert::{Expert, Roles};
 use crate::sim_backend::SimHardware;
@@ -47,35 +48,6 @@ pub const HISTORY: usize = tether_runtime::scheduler::HISTORY_LEN;
 
 /// Frames before each decision relabelled with its label (the paper: 3-5).
 pub const RELABEL: std::ops::RangeInclusive<usize> = 3..=5;
-
-/// Why collection stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum CollectError {
-    /// A dataset could not be written.
-    #[error(transparent)]
-    Dataset(#[from] tether_dataset::DatasetError),
-    /// The template task or a sampled layout is not a valid task.
-    #[error(transparent)]
-    Task(#[from] tether_runtime::task::TaskError),
-    /// An episode could not run or be recorded.
-    #[error("episode seed {seed}: {message}")]
-    Episode {
-        /// The episode's seed.
-        seed: u64,
-        /// What went wrong.
-        message: String,
-    },
-    /// The expert keeps failing.
-    #[error("only {written} of {wanted} episodes succeeded in {attempts} attempts; the expert, the route model or the scene is broken")]
-    TooManyFailures {
-        /// Written so far.
-        written: usize,
-        /// Asked for.
-        wanted: usize,
-        /// Attempts made.
-        attempts: usize,
-    },
-}
 
 /// What a collection run did.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -625,6 +597,8 @@ pub fn collect_selector(
     while report.episodes < options.episodes {
         if report.attempts >= max_attempts {
             return Err(CollectError::TooManyFailures {
+                what: "episodes",
+                suspects: "the expert, the route model or the scene is",
                 written: report.episodes,
                 wanted: options.episodes,
                 attempts: report.attempts,

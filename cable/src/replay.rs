@@ -117,11 +117,7 @@ pub fn replay(
     if let Some(p) = perception {
         ctx = ctx.with_perception(p.clone());
     }
-    let config = if selector == task.file.selector.name {
-        task.file.selector.config.clone()
-    } else {
-        toml::Table::new()
-    };
+    let config = task.selector_config(selector);
     let mut watch = Watch::default();
     let result = run_episode(
         registry,

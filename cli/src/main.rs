@@ -897,13 +897,8 @@ fn run(
     if let Some(p) = task_models(&task, models)? {
         ctx = ctx.with_perception(p);
     }
-    let (name, config) = match selector {
-        Some(s) if s != task.file.selector.name => (s.to_string(), toml::Table::new()),
-        _ => (
-            task.file.selector.name.clone(),
-            task.file.selector.config.clone(),
-        ),
-    };
+    let name = selector.unwrap_or(&task.file.selector.name).to_string();
+    let config = task.selector_config(&name);
     let recorder = record
         .map(tether_runtime::record::Recorder::start)
         .transpose()?;

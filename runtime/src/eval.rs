@@ -98,11 +98,7 @@ pub fn run_trial(
     if let Some(p) = setup.perception {
         ctx = ctx.with_perception(p.clone());
     }
-    let config = if selector == task.file.selector.name {
-        task.file.selector.config.clone()
-    } else {
-        toml::Table::new()
-    };
+    let config = task.selector_config(selector);
     Ok(run_episode(
         registry,
         task,

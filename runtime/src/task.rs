@@ -293,6 +293,16 @@ pub struct Task {
 }
 
 impl Task {
+    /// The table the selector `name` is built with: the task's `[selector.config]` when `name`
+    /// is the task's own selector, else empty (the selector's defaults).
+    pub fn selector_config(&self, name: &str) -> toml::Table {
+        if name == self.file.selector.name {
+            self.file.selector.config.clone()
+        } else {
+            toml::Table::new()
+        }
+    }
+
     /// Reads and checks a task file of the work cell `cell`.
     pub fn load(path: &Path, cell: &'static dyn WorkCell) -> Result<Self, TaskError> {
         let text = std::fs::read_to_string(path).map_err(|source| TaskError::Read {

@@ -100,6 +100,38 @@ def episode_files(root: Path, info: dict) -> list[tuple[int, Path]]:
     return out
 
 
+def episode_tables(root: Path, info: dict, need: list[str], max_episodes: int | None = None):
+    """(episode index, data file, table) of every complete episode (at most `max_episodes`),
+    after checking that the metadata declares and every file holds the columns `need`."""
+    for c in need:
+        if c not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature {c!r} "
+                               f"(it has {', '.join(sorted(info['features']))})")
+    files = episode_files(root, info)
+    if max_episodes is not None:
+        files = files[:max_episodes]
+    for ep, path in files:
+        if not path.is_file():
+            raise DatasetError(f"{path}: data file of episode {ep} is missing")
+        t = pq.read_table(path)
+        missing = [c for c in need if c not in t.column_names]
+        if missing:
+            raise DatasetError(f"{path}: missing column(s) {', '.join(missing)}")
+        yield ep, path, t
+
+
+def split_episodes(episode: np.ndarray, seed: int, fraction: float):
+    """Training and held-out row indices, holding out whole episodes (neighbouring rows of one
+    episode are near-duplicates): `fraction` of them, at least one when there are two."""
+    eps = np.unique(episode)
+    rng = np.random.default_rng(seed)
+    rng.shuffle(eps)
+    n_val = max(1, int(round(len(eps) * fraction))) if len(eps) > 1 else 0
+    val = set(eps[:n_val].tolist())
+    is_val = np.array([e in val for e in episode])
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
 def _decode(cell, path: Path, column: str) -> np.ndarray:
     data = cell["bytes"] if isinstance(cell, dict) else cell
     if data is None:
@@ -117,22 +149,11 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
     scale = tuple(info.get("tether", {}).get("action_scale", DEFAULT_ACTION_SCALE))
     image_cols = [f"observation.images.{c}" for c in cameras]
     need = image_cols + ["observation.z", "action", "train", "recovery", "episode_index"]
-    for c in need:
-        if c not in info["features"]:
-            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature {c!r} "
-                               f"(it has {', '.join(sorted(info['features']))})")
     images = {c: [] for c in cameras}
     zs, actions, eps, recs = [], [], [], []
-    files = episode_files(root, info)
-    if max_episodes is not None:
-        files = files[:max_episodes]
-    for ep, path in files:
-        if not path.is_file():
-            raise DatasetError(f"{path}: data file of episode {ep} is missing")
-        t = pq.read_table(path)
-        missing = [c for c in need if c not in t.column_names]
-        if missing:
-            raise DatasetError(f"{path}: missing column(s) {', '.join(missing)}")
+    episodes = 0
+    for _, path, t in episode_tables(root, info, need, max_episodes):
+        episodes += 1
         train = np.asarray(t.column("train").to_pylist(), dtype=bool)
         rec = np.asarray(t.column("recovery").to_pylist(), dtype=bool)
         if not recovery:
@@ -160,5 +181,5 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
         recovery=np.concatenate(recs),
         action_scale=scale,
         root=root,
-        episodes=len(files),
+        episodes=episodes,
     )

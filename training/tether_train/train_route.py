@@ -16,7 +16,7 @@ import torch
 
 from . import checkpoint
 from .config import RouteConfig
-from .data import RouteData, action_scale_from_stats, load_route
+from .data import RouteData, action_scale_from_stats, load_route, split_episodes
 from .export import export_route
 from .models import RoutePolicy, tanh_gaussian_log_prob, tanh_gaussian_log_prob_per_dim
 
@@ -116,17 +116,6 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
 LOW_Z = 0.02
 
 
-def split(data: RouteData, seed: int, val_fraction: float = 0.05):
-    """Held-out episodes (not steps: neighbouring steps are near-duplicates)."""
-    eps = np.unique(data.episode)
-    rng = np.random.default_rng(seed)
-    rng.shuffle(eps)
-    n_val = max(1, int(round(len(eps) * val_fraction))) if len(eps) > 1 else 0
-    val_eps = set(eps[:n_val].tolist())
-    is_val = np.array([e in val_eps for e in data.episode])
-    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
-
-
 def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads: int | None = None,
                 command: str | None = None, max_episodes: int | None = None, checkpoint_every: int | None = None,
                 resume: bool = False, stop_after: int | None = None) -> dict:
@@ -150,7 +139,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     clipped = (np.abs(data.action) >= np.asarray(scale, dtype=np.float32)).mean(axis=0)
     log.info("action scale %s (%s); labels at or past it: %s", [round(v, 4) for v in scale], cfg.action_norm,
              [f"{v:.1%}" for v in clipped])
-    train_rows, val_rows = split(data, seed)
+    train_rows, val_rows = split_episodes(data.episode, seed, 0.05)
     rng = np.random.default_rng(seed)
     batcher = Batcher(data, train_rows, cfg, rng, scale)
     h, w = next(iter(data.images.values())).shape[1:3]

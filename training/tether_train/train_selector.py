@@ -19,7 +19,7 @@ from torch import nn
 
 from . import checkpoint
 from .config import SelectorConfig
-from .data import DatasetError, _decode, episode_files, read_info
+from .data import DatasetError, _decode, episode_tables, read_info, split_episodes
 from .export import _export, write_manifest
 from .train_route import seed_everything, weight_args
 
@@ -56,22 +56,11 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> Sel
                            f"selector`: tether.kind 'selector_decisions' with a vocabulary)")
     image_cols = [f"observation.images.{c}" for c in cameras]
     need = image_cols + ["observation.z", "observation.history", "action", "relabelled", "episode_index"]
-    for c in need:
-        if c not in info["features"]:
-            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature {c!r} "
-                               f"(it has {', '.join(sorted(info['features']))})")
     images = {c: [] for c in cameras}
-    cols = {k: [] for k in ("observation.z", "observation.history", "action", "relabelled", "episode_index")}
-    files = episode_files(root, info)
-    for ep, path in files:
-        if not path.is_file():
-            raise DatasetError(f"{path}: data file of episode {ep} is missing")
-        import pyarrow.parquet as pq
-
-        t = pq.read_table(path)
-        missing = [c for c in need if c not in t.column_names]
-        if missing:
-            raise DatasetError(f"{path}: missing column(s) {', '.join(missing)}")
+    cols = {k: [] for k in need[len(image_cols):]}
+    episodes = 0
+    for _, path, t in episode_tables(root, info, need):
+        episodes += 1
         for cam, col in zip(cameras, image_cols):
             images[cam].extend(_decode(cell, path, col) for cell in t.column(col).to_pylist())
         for k in cols:
@@ -92,7 +81,7 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> Sel
         relabelled=np.asarray(cols["relabelled"], dtype=bool),
         episode=np.asarray(cols["episode_index"], dtype=np.int64),
         vocabulary=list(vocabulary),
-        episodes=len(files),
+        episodes=episodes,
     )
 
 
@@ -155,17 +144,6 @@ class FrozenEncoder:
             raise DatasetError(f"images are {tuple(images.shape[2:])}, the encoder takes {self.size}")
         x = (images.numpy().astype(np.float32) * self.scale - self.mean) / self.std
         return torch.from_numpy(self.session.run(None, {"image": x})[0])
-
-
-def split(data: SelectorData, seed: int, fraction: float):
-    """Held-out episodes (rows of one episode are near-duplicates)."""
-    eps = np.unique(data.episode)
-    rng = np.random.default_rng(seed)
-    rng.shuffle(eps)
-    n_val = max(1, int(round(len(eps) * fraction))) if len(eps) > 1 else 0
-    val = set(eps[:n_val].tolist())
-    is_val = np.array([e in val for e in data.episode])
-    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
 def feature_cache_dir() -> Path:
@@ -307,7 +285,7 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     log.info("loaded %d rows (%d decisions) from %d episodes in %.1f s", len(data), int((~data.relabelled).sum()),
              data.episodes, time.time() - t0)
     n_classes = len(data.vocabulary)
-    train_rows, val_rows = split(data, seed, cfg.val_fraction)
+    train_rows, val_rows = split_episodes(data.episode, seed, cfg.val_fraction)
     rng = np.random.default_rng(seed)
     data_key = checkpoint.fingerprint(data_dir, {}, 0, 0, None)["dataset"]
     batcher = Batcher(data, encoder, cfg, rng, seed=seed, data_key=data_key, cache=cache)
