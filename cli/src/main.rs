@@ -33,6 +33,9 @@ enum Command {
     Check {
         /// The task file (TOML).
         task: PathBuf,
+        /// Models directory to check with the task (default: the task's `models`).
+        #[arg(long)]
+        models: Option<PathBuf>,
     },
     /// Runs one episode of a task in the simulator.
     Run {
@@ -264,7 +267,7 @@ fn main() -> ExitCode {
     }
     let result = match &cli.command {
         Command::Plugins => return plugins(&cli.plugin_dir),
-        Command::Check { task } => check(&cli.plugin_dir, task),
+        Command::Check { task, models } => check(&cli.plugin_dir, task, models.as_deref()),
         Command::Run {
             task,
             selector,
@@ -442,12 +445,20 @@ fn load_models(dir: &Path) -> anyhow::Result<Perception> {
     Ok(p)
 }
 
-/// The models of a task: `--models` first, then the task file's `models`.
-fn task_models(task: &Task, flag: Option<&Path>) -> anyhow::Result<Option<Perception>> {
-    match flag.map(Path::to_path_buf).or_else(|| task.models_dir()) {
-        Some(dir) => Ok(Some(load_models(&dir)?)),
-        None => Ok(None),
-    }
+/// The models of a task: `--models` first, then the task file's `models`; refused when a
+/// selector head names a primitive no loaded plugin provides.
+fn task_models(
+    registry: &Registry,
+    task: &Task,
+    flag: Option<&Path>,
+) -> anyhow::Result<Option<Perception>> {
+    let Some(dir) = flag.map(Path::to_path_buf).or_else(|| task.models_dir()) else {
+        return Ok(None);
+    };
+    let p = load_models(&dir)?;
+    let problems = tether_runtime::scheduler::check_models(registry, &p);
+    anyhow::ensure!(problems.is_empty(), "{}", problems.join("\n"));
+    Ok(Some(p))
 }
 
 fn progress(total: u64, what: &str) -> indicatif::ProgressBar {
@@ -514,7 +525,7 @@ fn collect_selector(
             "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
         );
     }
-    let perception = task_models(&template, models)?;
+    let perception = task_models(&registry, &template, models)?;
     let bar = progress(options.episodes as u64, "episodes");
     let report = tether_cable::collect_selector::collect_selector(
         &registry,
@@ -722,7 +733,7 @@ fn eval(
         .sum();
     let bar = progress(total, "trials");
     for (task, sels) in &groups {
-        let perception = task_models(task, models)?;
+        let perception = task_models(&registry, task, models)?;
         rows.extend(evaluate(
             &registry,
             std::slice::from_ref(task),
@@ -784,7 +795,7 @@ fn render_at(
     for p in &registry.problems {
         tracing::warn!("{p}");
     }
-    let perception = task_models(&task, models)?;
+    let perception = task_models(&registry, &task, models)?;
     let selector = selector.unwrap_or(&task.file.selector.name).to_string();
     let replay =
         tether_cable::replay::replay(&registry, &task, &selector, seed, perception.as_ref())
@@ -834,19 +845,30 @@ fn sample(clips: usize, seed: u64, ood: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn check(dirs: &[PathBuf], path: &std::path::Path) -> anyhow::Result<ExitCode> {
+fn check(
+    dirs: &[PathBuf],
+    path: &std::path::Path,
+    models: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
     let task = tether_cable::cell::load(path)?;
     tether_cable::cell::scene(&task, 0)?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
     }
-    let problems = tether_runtime::scheduler::check_plugins(
+    let mut problems = tether_runtime::scheduler::check_plugins(
         &registry,
         &task,
         &task.file.selector.name,
         &task.file.selector.config,
     );
+    let perception = match task_models(&registry, &task, models) {
+        Ok(p) => p,
+        Err(e) => {
+            problems.push(format!("{e:#}"));
+            None
+        }
+    };
     if !problems.is_empty() {
         for p in &problems {
             eprintln!("error: {p}");
@@ -873,6 +895,12 @@ fn check(dirs: &[PathBuf], path: &std::path::Path) -> anyhow::Result<ExitCode> {
         f.selector.name,
         f.primitives.len()
     );
+    if let Some(p) = perception {
+        println!(
+            "  models: {} (every head's cameras encoded, every selector vocabulary loaded)",
+            p.store().names().join(", ")
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -894,7 +922,7 @@ fn run(
         tracing::warn!("{p}");
     }
     let mut ctx = tether_runtime::backends::context(&task, seed, backend)?;
-    if let Some(p) = task_models(&task, models)? {
+    if let Some(p) = task_models(&registry, &task, models)? {
         ctx = ctx.with_perception(p);
     }
     let name = selector.unwrap_or(&task.file.selector.name).to_string();

@@ -178,6 +178,44 @@ fn check_features(store: &ModelStore) -> Result<(), InferenceError> {
             }
         }
     }
+    check_trained_encoders(store)
+}
+
+/// Checks that every selector head that records the encoder it was trained on (the SHA-256 of
+/// its graph) reads that encoder: features of another encoder mean nothing to it.
+fn check_trained_encoders(store: &ModelStore) -> Result<(), InferenceError> {
+    use sha2::Digest;
+    for head in store.heads() {
+        let (Some(spec), Some(sel)) =
+            (head.manifest.head.as_ref(), head.manifest.selector.as_ref())
+        else {
+            continue;
+        };
+        if sel.encoder_sha256.is_empty() {
+            continue;
+        }
+        for i in 0..spec.cameras.len() {
+            let name = spec.encoder.for_camera(i).unwrap_or_default();
+            let Ok(enc) = store.get(name) else { continue };
+            let bytes = std::fs::read(&enc.model_path).map_err(|e| InferenceError::Manifest {
+                path: enc.model_path.clone(),
+                reason: format!("cannot read the encoder graph: {e}"),
+            })?;
+            let got = format!("{:x}", sha2::Sha256::digest(&bytes));
+            if got != sel.encoder_sha256 {
+                return Err(InferenceError::Manifest {
+                    path: head.manifest_path.clone(),
+                    reason: format!(
+                        "this selector head was trained on the features of an encoder with SHA-256 {}, \
+                         but {} is {got}; retrain the head on this encoder (`python -m tether_train \
+                         selector --encoder DIR`) or put it beside the encoder it was trained with",
+                        sel.encoder_sha256,
+                        enc.model_path.display()
+                    ),
+                });
+            }
+        }
+    }
     Ok(())
 }
 

@@ -228,6 +228,32 @@ pub fn check_plugins(
     problems
 }
 
+/// Checks the loaded models against the loaded plugins: every primitive a selector head's
+/// vocabulary names must be provided by a plugin (the head would choose it).
+pub fn check_models(
+    registry: &Registry,
+    perception: &crate::perception::Perception,
+) -> Vec<String> {
+    let mut problems = Vec::new();
+    for head in perception.store().heads() {
+        let Some(sel) = head.manifest.selector.as_ref() else {
+            continue;
+        };
+        for name in &sel.vocabulary {
+            if !registry.primitives.contains_key(name) {
+                problems.push(format!(
+                    "{}: model {:?}: [selector] vocabulary names the primitive {name:?}, which no loaded \
+                     plugin provides; `tether plugins` lists what is (add its plugin directory with \
+                     --plugin-dir, or use a head trained on these primitives)",
+                    head.manifest_path.display(),
+                    head.name()
+                ));
+            }
+        }
+    }
+    problems
+}
+
 /// The watchdog deadline of a task's plugin calls.
 pub fn deadline_of(task: &Task) -> Duration {
     Duration::from_secs_f64(task.file.watchdog.deadline)

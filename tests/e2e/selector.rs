@@ -267,6 +267,7 @@ fn collect_train_and_run_the_learned_hierarchy() {
             "{f} missing from the models directory"
         );
     }
+    check_refuses_models_that_do_not_fit(&models, tmp.path());
     // The host loads the directory (both heads, one encoder for the three cameras) and the
     // learned selector drives a whole episode with the learned route.
     let task = root().join("configs/tasks/one_clip_a.toml");
@@ -297,5 +298,82 @@ fn collect_train_and_run_the_learned_hierarchy() {
             ["pickup", "route", "perturb", "go_next"].contains(&name),
             "{name} from {record}"
         );
+    }
+}
+
+/// Copies a models directory with one manifest's text changed.
+fn models_with(from: &Path, to: &Path, file: &str, edit: impl Fn(&str) -> String) {
+    std::fs::create_dir_all(to).expect("mkdir");
+    for e in std::fs::read_dir(from).expect("read models") {
+        let p = e.expect("entry").path();
+        let name = p
+            .file_name()
+            .expect("name")
+            .to_str()
+            .expect("utf8")
+            .to_string();
+        if name == file {
+            let text = std::fs::read_to_string(&p).expect("read manifest");
+            let changed = edit(&text);
+            assert_ne!(changed, text, "the edit of {file} changed nothing");
+            std::fs::write(to.join(&name), changed).expect("write");
+        } else if p.is_file() {
+            std::fs::copy(&p, to.join(&name)).expect("copy");
+        }
+    }
+}
+
+/// `tether check` with a models directory: a selector head whose vocabulary names a primitive
+/// no plugin provides, one whose cameras no encoder encodes, and one trained on another encoder
+/// are refused, each naming the manifest and what to do.
+fn check_refuses_models_that_do_not_fit(models: &Path, tmp: &Path) {
+    let task = root().join("configs/tasks/three_clips_a.toml");
+    let check = |dir: &Path| {
+        tether(&[
+            "check",
+            task.to_str().expect("utf8"),
+            "--models",
+            dir.to_str().expect("utf8"),
+        ])
+    };
+    let ok = check(models);
+    assert!(ok.status.success(), "{}", text(&ok).1);
+    assert!(text(&ok).0.contains("selector_head"), "{}", text(&ok).0);
+    let cases: [(&str, &str, fn(&str) -> String, &[&str]); 3] = [
+        (
+            "vocabulary",
+            "selector_head.toml",
+            |t| t.replace("\"perturb\"", "\"perturb_wide\""),
+            &["selector_head.toml", "perturb_wide", "tether plugins"],
+        ),
+        (
+            "cameras",
+            "encoder.toml",
+            |t| {
+                t.replace("\"side\",", "")
+                    .replace(", \"side\"", "")
+                    .replace("\"side\"", "")
+            },
+            &["selector_head.toml", "\"side\"", "encoder"],
+        ),
+        (
+            "encoder",
+            "selector_head.toml",
+            |t| {
+                let at = t.find("encoder_sha256 = \"").expect("sha in manifest") + 18;
+                format!("{}{}{}", &t[..at], "0".repeat(64), &t[at + 64..])
+            },
+            &["selector_head.toml", "SHA-256", "retrain the head"],
+        ),
+    ];
+    for (what, file, edit, want) in cases {
+        let dir = tmp.join(format!("models-{what}"));
+        models_with(models, &dir, file, edit);
+        let out = check(&dir);
+        let err = text(&out).1;
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{what}: {w:?} not in {err}");
+        }
     }
 }
