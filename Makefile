@@ -26,3 +26,4 @@ bench:
 	cargo bench -p tether-cable --bench scheduler
 	cargo build --release --workspace
 	./target/release/tether bench --models models/route
+	if [ -d models/selector ]; then ./target/release/tether bench --models models/selector --selectors learned,state_machine; fi

@@ -3,15 +3,22 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::time::Instant;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use tether_inference::{batch_frames, Frame, InferenceError, NamedTensor};
 use tether_sim::{ClipSpec, CordShape, Scene};
 use tether_skill_api::host::HostHardware;
 
+use crate::sim_backend::SimHardware;
 use crate::single_clip::{start_backend, task_for};
+use tether_runtime::context::HostContext;
 use tether_runtime::perception::{frame_views, Perception};
+use tether_runtime::registry::Registry;
 use tether_runtime::safety::{check_twist, gripper_to_base};
+use tether_runtime::scheduler::Calls;
+use tether_runtime::task::Task;
+use tether_skill_api::TaskInfo;
 
 fn median_ms(mut f: impl FnMut(), iters: u32) -> f64 {
     for _ in 0..3 {
@@ -222,5 +229,140 @@ pub fn route_tick(
         "  route tick (render {} + encode + head + safety): {tick:.2} ms (target < 20 ms)",
         cams.len()
     );
+    Ok(s)
+}
+
+/// One selector's decision latency, measured through the host as an episode makes it.
+struct DecisionTimes {
+    /// Median and 90th percentile of blackboard refresh + decide (ms).
+    median: f64,
+    p90: f64,
+    /// What it chose the last time (a sanity line: the head ran).
+    last: String,
+}
+
+/// Times `iters` decisions of the selector `name` on `task` (seed 0): every iteration moves
+/// the simulator's clock by one control tick (so the cameras show a new frame, untimed), then
+/// times the host's blackboard refresh (capture and encode every camera a loaded model needs)
+/// and the selector's `decide` through the plugin ABI on the plugin thread.
+fn time_decisions(
+    registry: &Registry,
+    task: &Task,
+    name: &str,
+    perception: Option<&Perception>,
+    iters: u32,
+) -> Result<DecisionTimes, String> {
+    let entry = registry
+        .selectors
+        .get(name)
+        .ok_or_else(|| format!("no selector {name:?} is loaded; `tether plugins` lists what is"))?
+        .entry;
+    let scene = crate::cell::scene(task, 0).map_err(|e| e.to_string())?;
+    let sim = tether_sim::Sim::new(scene, 0).map_err(|e| e.to_string())?;
+    let mut ctx = HostContext::new(
+        Box::new(SimHardware::new(sim, task.marker_colours())),
+        task,
+        0,
+    );
+    if let Some(p) = perception {
+        ctx = ctx.with_perception(p.clone());
+    }
+    let selector = entry
+        .create(&task.selector_config(name).to_string())
+        .map_err(|e| format!("selector {name}: {e}"))?;
+    let clips: Vec<_> = (0..HostHardware::clip_count(&ctx))
+        .filter_map(|i| HostHardware::clip(&ctx, i))
+        .collect();
+    let count = clips.len();
+    let info = TaskInfo {
+        name: task.name.clone(),
+        clips,
+    };
+    let selector = Arc::new(Mutex::new(selector));
+    let mut calls = Calls::start(Duration::from_secs(10)).map_err(|e| e.to_string())?;
+    let history: Vec<String> = vec!["pickup".into(), "route".into()];
+    let mut times = Vec::new();
+    let mut last = String::new();
+    for i in 0..iters + 3 {
+        // Untimed: a new frame, and a fresh episode (a selector's per-clip budget would
+        // otherwise end its decisions with go_next before the head runs).
+        let now = ctx.now();
+        ctx.wait_until(now + 0.01);
+        tether_runtime::watchdog::lock(&selector)
+            .reset(&info)
+            .map_err(|e| format!("selector {name} reset: {e}"))?;
+        let t = Instant::now();
+        ctx.refresh_perception().map_err(|e| e.to_string())?;
+        let z = HostHardware::tcp_pose(&ctx).position[2];
+        let (s, h) = (selector.clone(), history.clone());
+        let d = calls
+            .call(&mut ctx, move |hw| {
+                tether_runtime::watchdog::lock(&s).decide(0, count, &h, z, hw)
+            })
+            .map_err(|e| format!("selector {name}: {e}"))?
+            .map_err(|e| format!("selector {name}: {e}"))?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        // The first few warm the caches and the plugin thread.
+        if i >= 3 {
+            times.push(ms);
+        }
+        last = format!("{d:?}");
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    Ok(DecisionTimes {
+        median: times[times.len() / 2],
+        p90: times[(times.len() * 9 / 10).min(times.len() - 1)],
+        last,
+    })
+}
+
+/// Decision latency of each selector in `selectors` on `task` with the models in `dir`, side by
+/// side in one run; returns the printed report.
+pub fn selector_decisions(
+    registry: &Registry,
+    task: &Task,
+    selectors: &[String],
+    dir: &Path,
+    iters: u32,
+    threads: usize,
+) -> Result<String, String> {
+    let perception = Perception::load(dir, threads).map_err(|e| e.to_string())?;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "selector decisions on {} (seed 0), models {}, {threads} threads, {iters} decisions each \
+         (blackboard refresh: capture + encode of {}; then decide through the plugin ABI)",
+        task.name,
+        dir.display(),
+        perception
+            .store()
+            .encoders()
+            .flat_map(|e| e.manifest.image.iter().flat_map(|i| i.cameras.clone()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let mut first: Option<f64> = None;
+    for name in selectors {
+        let t = time_decisions(registry, task, name, Some(&perception), iters)?;
+        let ratio = match first {
+            Some(f) => format!("   {:.2}x the first", t.median / f),
+            None => String::new(),
+        };
+        first.get_or_insert(t.median);
+        let _ = writeln!(
+            s,
+            "  {name:<16} median {:7.2} ms   p90 {:7.2} ms{ratio}   (last: {})",
+            t.median, t.p90, t.last
+        );
+    }
+    // Without models the state machine's decision needs no blackboard at all.
+    for name in selectors.iter().filter(|n| n.as_str() == "state_machine") {
+        let t = time_decisions(registry, task, name, None, iters)?;
+        let _ = writeln!(
+            s,
+            "  {name:<16} median {:7.2} ms   p90 {:7.2} ms   without models (nothing to encode)",
+            t.median, t.p90
+        );
+    }
     Ok(s)
 }

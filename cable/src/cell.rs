@@ -125,6 +125,46 @@ pub fn parse(path: &Path, text: &str) -> Result<Task, TaskError> {
     Task::parse(path, text, &CABLE_ROUTING)
 }
 
+/// The task `host`'s host tables (limits, budgets, models, selector, primitives, ...) with the
+/// work cell's tables (clips, cord, cameras, look) and the description of `layout_text`: the
+/// same layout run under another host setup. Relative paths (models) resolve as in `host`;
+/// `name` names the task.
+pub fn with_layout(host: &Path, layout_text: &str, name: &str) -> Result<Task, TaskError> {
+    let read = std::fs::read_to_string(host).map_err(|source| TaskError::Read {
+        path: host.to_path_buf(),
+        source,
+    })?;
+    let parse = |text: &str| -> Result<toml::Table, TaskError> {
+        toml::from_str(text).map_err(|e| TaskError::Parse {
+            path: host.to_path_buf(),
+            line: 1,
+            column: 1,
+            message: e.to_string(),
+        })
+    };
+    let host_keys = tether_runtime::task::host_keys();
+    let is_layout = |k: &str| k == "description" || !host_keys.iter().any(|h| h == k);
+    let mut table = parse(&read)?;
+    table.retain(|k, _| !is_layout(k));
+    for (k, v) in parse(layout_text)? {
+        if is_layout(&k) {
+            table.insert(k, v);
+        }
+    }
+    let text = toml::to_string(&table).map_err(|e| TaskError::Invalid {
+        path: host.to_path_buf(),
+        at: None,
+        message: e.to_string(),
+    })?;
+    let mut task = parse_task(host, &text)?;
+    task.name = name.to_string();
+    Ok(task)
+}
+
+fn parse_task(path: &Path, text: &str) -> Result<Task, TaskError> {
+    Task::parse(path, text, &CABLE_ROUTING)
+}
+
 /// The cell's tables of `task`, read and checked.
 pub fn tables(task: &Task) -> Result<CellTables, TaskError> {
     read_tables(&task.file.cell).map_err(|p| {
@@ -373,6 +413,30 @@ mod tests {
     use tether_runtime::task::{Task, TaskError};
 
     use super::*;
+
+    #[test]
+    fn a_layout_runs_under_another_tasks_host_tables() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");
+        let layout = load(&dir.join("one_clip_b.toml")).expect("layout");
+        let host = load(&dir.join("three_clips_a.toml")).expect("host");
+        let t = with_layout(&dir.join("three_clips_a.toml"), &layout.text, &layout.name)
+            .expect("combined");
+        assert_eq!(t.name, "one_clip_b");
+        assert_eq!(t.file.description, layout.file.description);
+        assert_eq!(tables(&t).expect("cell").clips.len(), 1);
+        assert_eq!(t.targets, layout.targets, "the layout's clips");
+        assert_eq!(
+            t.file.selector, host.file.selector,
+            "the host's selector table"
+        );
+        assert_eq!(t.file.primitives, host.file.primitives);
+        assert_eq!(
+            t.models_dir(),
+            host.models_dir(),
+            "models resolve as in the host file"
+        );
+        assert_eq!(t.file.limits, host.file.limits);
+    }
 
     fn shipped() -> Vec<(String, String)> {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");

@@ -29,7 +29,7 @@ use tether_runtime::record::{Proposal, Verdict};
 use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{run_episode, Hooks, Oracle};
 use tether_runtime::tap::{Tap, TapFrame, TapLog};
-use tether_runtime::task::Task;
+use tether_runtime::task::{Task, TaskError};
 use tether_skill_api::{GripperCommand, Image};
 
 use crate::collect::CollectError;
@@ -346,43 +346,20 @@ pub struct Options {
 
 /// The task of one episode: the template with `n` clips sampled from the paper's distribution.
 pub fn episode_task(template: &Path, n: usize, layout_seed: u64) -> Result<Task, CollectError> {
-    use tether_runtime::task::TaskError;
-    let read = |path: &Path| {
-        std::fs::read_to_string(path).map_err(|source| TaskError::Read {
-            path: path.to_path_buf(),
-            source,
-        })
-    };
-    let parse = |path: &Path, text: &str| -> Result<toml::Table, TaskError> {
-        toml::from_str(text).map_err(|e| TaskError::Parse {
-            path: path.to_path_buf(),
-            line: 1,
-            column: 1,
-            message: e.to_string(),
-        })
-    };
-    let mut table = parse(template, &read(template)?)?;
-    let sampled_text =
+    let sampled =
         crate::cell::sample_task(n, layout_seed, false).map_err(|e| TaskError::Invalid {
             path: template.to_path_buf(),
             at: None,
             message: format!("sampled layout: {e}"),
         })?;
-    let sampled = parse(template, &sampled_text)?;
-    for key in ["clips", "description"] {
-        if let Some(v) = sampled.get(key) {
-            table.insert(key.to_string(), v.clone());
-        }
-    }
+    let name = template
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut task = crate::cell::with_layout(template, &sampled, &name)?;
     // The episode is judged by the simulator; whatever the template says, it runs there.
-    table.remove("backend");
-    let text = toml::to_string(&table).map_err(|e| TaskError::Invalid {
-        path: template.to_path_buf(),
-        at: None,
-        message: e.to_string(),
-    })?;
-    // Parsed with the template's path: relative paths in it (models) resolve as there.
-    crate::cell::parse(template, &text).map_err(CollectError::from)
+    task.file.backend = Default::default();
+    Ok(task)
 }
 
 /// The result of one expert episode with its recording.

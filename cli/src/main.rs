@@ -116,6 +116,11 @@ enum Command {
         /// Hardware backend (default: each task's `[backend]`, else `sim`).
         #[arg(long)]
         backend: Option<String>,
+        /// Run every task's layout (its clips, cord and description) under the host tables of
+        /// this task file instead of its own (limits, budgets, models, selector and primitive
+        /// tables): e.g. the paper's setup of the default task on every layout.
+        #[arg(long, value_name = "TASK")]
+        host_tables: Option<PathBuf>,
     },
     /// Writes the four camera views of a task's episode: its start (after the cord has
     /// settled), or with --at any moment of the episode replayed from its seed.
@@ -159,6 +164,12 @@ enum Command {
         /// ONNX Runtime intra-op threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// Also time these selectors' decisions side by side (e.g. learned,state_machine).
+        #[arg(long, value_delimiter = ',')]
+        selectors: Vec<String>,
+        /// The task the selectors decide on.
+        #[arg(long, default_value = "configs/tasks/three_clips_a.toml")]
+        task: PathBuf,
     },
     /// Prints a task file with a clip layout sampled from the paper's distribution.
     SampleTask {
@@ -350,10 +361,12 @@ fn main() -> ExitCode {
             out,
             models,
             backend,
+            host_tables,
             ..
         } => eval(
             &cli.plugin_dir,
             tasks,
+            host_tables.as_deref(),
             selectors,
             *trials,
             *seed,
@@ -420,7 +433,9 @@ fn main() -> ExitCode {
             models,
             iters,
             threads,
-        } => bench(models, *iters, *threads),
+            selectors,
+            task,
+        } => bench(&cli.plugin_dir, models, *iters, *threads, selectors, task),
     };
     match result {
         Ok(code) => code,
@@ -689,9 +704,25 @@ fn single_clip(
     Ok(ExitCode::SUCCESS)
 }
 
-fn bench(models: &Path, iters: u32, threads: usize) -> anyhow::Result<ExitCode> {
+fn bench(
+    dirs: &[PathBuf],
+    models: &Path,
+    iters: u32,
+    threads: usize,
+    selectors: &[String],
+    task: &Path,
+) -> anyhow::Result<ExitCode> {
     let report = tether_cable::bench::route_tick(models, iters, threads)?;
     print!("{report}");
+    if !selectors.is_empty() {
+        let task = tether_cable::cell::load(task)?;
+        let registry = Registry::discover(dirs);
+        let report = tether_cable::bench::selector_decisions(
+            &registry, &task, selectors, models, iters, threads,
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        print!("{report}");
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -699,6 +730,7 @@ fn bench(models: &Path, iters: u32, threads: usize) -> anyhow::Result<ExitCode> 
 fn eval(
     dirs: &[PathBuf],
     paths: &[PathBuf],
+    host_tables: Option<&Path>,
     selectors: &[String],
     trials: u32,
     seed: u64,
@@ -707,10 +739,14 @@ fn eval(
     backend: Option<&str>,
 ) -> anyhow::Result<ExitCode> {
     use tether_runtime::eval::{evaluate, summarise, table, write_records};
-    let tasks = paths
-        .iter()
-        .map(|p| tether_cable::cell::load(p))
-        .collect::<Result<Vec<_>, _>>()?;
+    let load = |p: &PathBuf| -> anyhow::Result<Task> {
+        let layout = tether_cable::cell::load(p)?;
+        Ok(match host_tables {
+            Some(host) => tether_cable::cell::with_layout(host, &layout.text, &layout.name)?,
+            None => layout,
+        })
+    };
+    let tasks = paths.iter().map(load).collect::<anyhow::Result<Vec<_>>>()?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");

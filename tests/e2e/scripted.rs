@@ -147,3 +147,36 @@ fn render_at_shows_any_moment_of_the_episode_tether_run_runs() {
         text(&late).1
     );
 }
+
+#[test]
+fn eval_runs_a_layout_under_another_tasks_host_tables() {
+    // one_clip_a's own tables route with route_scripted; under the default task's tables the
+    // state machine routes its clip with the learned route, and the rows still name one_clip_a.
+    let tmp = tempfile::tempdir().expect("temp");
+    let out = tether(&[
+        "eval",
+        root()
+            .join("configs/tasks/one_clip_a.toml")
+            .to_str()
+            .expect("utf8"),
+        "--host-tables",
+        root()
+            .join("configs/tasks/three_clips_a.toml")
+            .to_str()
+            .expect("utf8"),
+        "--selectors",
+        "state_machine",
+        "--trials",
+        "1",
+        "--out",
+        tmp.path().to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let trials = std::fs::read_to_string(tmp.path().join("trials.csv")).expect("trials");
+    let row = trials.lines().nth(1).expect("one trial");
+    assert!(row.starts_with("one_clip_a,state_machine,"), "{trials}");
+    assert!(
+        row.contains(" route") && !row.contains("route_scripted"),
+        "{trials}"
+    );
+}
