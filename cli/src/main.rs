@@ -101,7 +101,8 @@ enum Command {
         /// cameras at their nominal mounts.
         #[arg(long, value_enum, default_value_t = LookArg::Randomised, requires = "single_clip")]
         look: LookArg,
-        /// Selectors to compare, comma-separated (default: each task's own).
+        /// Selectors to compare, comma-separated (default: each task's own); `expert` is the
+        /// simulated expert of `tether collect selector` overriding the task's selector.
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
         /// Trials per task and selector.
@@ -747,6 +748,15 @@ fn eval(
         })
     };
     let tasks = paths.iter().map(load).collect::<anyhow::Result<Vec<_>>>()?;
+    // The simulated expert (the one `tether collect selector` records) may be named as a
+    // selector: the upper bound its demonstrations allow.
+    let make_expert = || -> Box<dyn tether_runtime::scheduler::Oracle> {
+        Box::new(tether_cable::expert::Expert::new(Default::default()))
+    };
+    let operators = [tether_runtime::eval::Operator {
+        name: "expert",
+        make: &make_expert,
+    }];
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
@@ -777,6 +787,7 @@ fn eval(
             trials,
             seed,
             tether_runtime::eval::Setup {
+                operators: &operators,
                 perception: perception.as_ref(),
                 backend,
                 classify: Some(tether_cable::verdict::classify),

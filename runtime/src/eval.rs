@@ -75,9 +75,22 @@ pub enum EvalError {
     },
 }
 
+/// An in-process operator evaluated as if it were a selector (e.g. a simulated expert that
+/// reads the truth): its trials run the task's own selector and put every proposal to a fresh
+/// operator from `make`; its rows carry `name`.
+#[derive(Clone, Copy)]
+pub struct Operator<'a> {
+    /// The name `--selectors` uses and the rows carry.
+    pub name: &'a str,
+    /// A fresh operator for one trial.
+    pub make: &'a (dyn Fn() -> Box<dyn crate::scheduler::Oracle> + Sync),
+}
+
 /// What every trial of an evaluation runs with.
 #[derive(Clone, Copy, Default)]
 pub struct Setup<'a> {
+    /// Operators that may be named in place of a selector.
+    pub operators: &'a [Operator<'a>],
     /// Models (ONNX + manifests), if any.
     pub perception: Option<&'a Perception>,
     /// The backend by name; each task's `[backend]` when `None`.
@@ -98,19 +111,30 @@ pub fn run_trial(
     if let Some(p) = setup.perception {
         ctx = ctx.with_perception(p.clone());
     }
-    let config = task.selector_config(selector);
-    Ok(run_episode(
+    let operator = setup.operators.iter().find(|o| o.name == selector);
+    let mut oracle = operator.map(|o| (o.make)());
+    let own = &task.file.selector.name;
+    let name = if operator.is_some() { own } else { selector };
+    let config = task.selector_config(name);
+    let mut result = run_episode(
         registry,
         task,
-        selector,
+        name,
         &config,
         seed,
         &mut ctx,
         &mut crate::scheduler::Hooks {
             classify: setup.classify,
+            oracle: oracle
+                .as_mut()
+                .map(|b| &mut **b as &mut dyn crate::scheduler::Oracle),
             ..Default::default()
         },
-    )?)
+    )?;
+    if let Some(o) = operator {
+        result.selector = o.name.to_string();
+    }
+    Ok(result)
 }
 
 /// Runs `trials` seeded trials (seeds `seed`, `seed + 1`, ...: the same for every selector, so
