@@ -149,7 +149,7 @@ fn render_at_shows_any_moment_of_the_episode_tether_run_runs() {
 }
 
 #[test]
-fn eval_runs_a_layout_under_another_tasks_host_tables() {
+fn eval_runs_a_layout_under_another_tasks_host_tables_and_the_expert() {
     // one_clip_a's own tables route with route_scripted; under the default task's tables the
     // state machine routes its clip with the learned route, and the rows still name one_clip_a.
     let tmp = tempfile::tempdir().expect("temp");
@@ -165,7 +165,7 @@ fn eval_runs_a_layout_under_another_tasks_host_tables() {
             .to_str()
             .expect("utf8"),
         "--selectors",
-        "state_machine",
+        "state_machine,expert",
         "--trials",
         "1",
         "--out",
@@ -179,4 +179,9 @@ fn eval_runs_a_layout_under_another_tasks_host_tables() {
         row.contains(" route") && !row.contains("route_scripted"),
         "{trials}"
     );
+    // The simulated expert is evaluated like a selector; it never moves on with its clip
+    // unrouted.
+    let expert = trials.lines().nth(2).expect("the expert's trial");
+    assert!(expert.starts_with("one_clip_a,expert,"), "{trials}");
+    assert!(!expert.contains("go_next_unrouted"), "{trials}");
 }
