@@ -739,7 +739,9 @@ fn eval(
     models: Option<&Path>,
     backend: Option<&str>,
 ) -> anyhow::Result<ExitCode> {
-    use tether_runtime::eval::{evaluate, summarise, table, write_records};
+    use tether_runtime::eval::{
+        evaluate, summarise, summarise_by_clips, table, table_by_clips, write_records,
+    };
     let load = |p: &PathBuf| -> anyhow::Result<Task> {
         let layout = tether_cable::cell::load(p)?;
         Ok(match host_tables {
@@ -801,6 +803,19 @@ fn eval(
     bar.finish_and_clear();
     let summary = summarise(&rows);
     print!("{}", table(&summary));
+    let by_clips = summarise_by_clips(&rows);
+    if by_clips.len() < summary.len() {
+        print!(
+            "\nby clip count (all tasks with that many clips)\n{}",
+            table_by_clips(&by_clips)
+        );
+        for r in by_clips.iter().filter(|r| !r.failures.is_empty()) {
+            println!(
+                "  {} clip(s), {}: failures {} (at {})",
+                r.clips, r.selector, r.failures, r.failed_at
+            );
+        }
+    }
     write_records(out, &rows)?;
     println!("records: {}", out.display());
     Ok(ExitCode::SUCCESS)

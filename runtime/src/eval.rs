@@ -35,6 +35,8 @@ pub struct TrialRow {
     pub primitives: String,
     /// Fingerprint of the final state (bit-exact replays give the same), or empty.
     pub state_digest: String,
+    /// Number of clips (stages) of the task.
+    pub clips: usize,
 }
 
 /// Successes per task and selector, as written to `summary.csv`.
@@ -48,6 +50,26 @@ pub struct SummaryRow {
     pub successes: u32,
     /// Trials run.
     pub trials: u32,
+}
+
+/// Successes per clip count and selector over every task with that many clips, with how the
+/// failures ended, as written to `by_clips.csv` (the paper's tables are by clip count).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClipsRow {
+    /// Number of clips.
+    pub clips: usize,
+    /// Selector name.
+    pub selector: String,
+    /// Successful trials.
+    pub successes: u32,
+    /// Trials run.
+    pub trials: u32,
+    /// Tasks pooled.
+    pub tasks: u32,
+    /// Failures by class (`class count`, `; `-separated, most frequent first).
+    pub failures: String,
+    /// Failures by the clip at which they failed (`clip count`, `; `-separated).
+    pub failed_at: String,
 }
 
 /// Why an evaluation stopped.
@@ -175,6 +197,7 @@ pub fn evaluate(
                         .map(|p| p.name.as_str())
                         .collect::<Vec<_>>()
                         .join(" "),
+                    clips: r.routed.len(),
                 };
                 on_trial(&row);
                 rows.push(row);
@@ -203,6 +226,91 @@ pub fn summarise(rows: &[TrialRow]) -> Vec<SummaryRow> {
                 trials: 1,
             }),
         }
+    }
+    out
+}
+
+/// Successes per (clip count, selector), in order of clip count then first-seen selector.
+pub fn summarise_by_clips(rows: &[TrialRow]) -> Vec<ClipsRow> {
+    use std::collections::BTreeMap;
+    let mut selectors: Vec<&str> = Vec::new();
+    for r in rows {
+        if !selectors.contains(&r.selector.as_str()) {
+            selectors.push(&r.selector);
+        }
+    }
+    let mut counts: Vec<usize> = rows.iter().map(|r| r.clips).collect();
+    counts.sort_unstable();
+    counts.dedup();
+    let joined = |m: BTreeMap<String, u32>, by_count: bool| {
+        let mut v: Vec<(String, u32)> = m.into_iter().collect();
+        if by_count {
+            v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        }
+        v.iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    let mut out = Vec::new();
+    for &clips in &counts {
+        for sel in &selectors {
+            let of: Vec<&TrialRow> = rows
+                .iter()
+                .filter(|r| r.clips == clips && r.selector == *sel)
+                .collect();
+            if of.is_empty() {
+                continue;
+            }
+            let mut tasks: Vec<&str> = of.iter().map(|r| r.task.as_str()).collect();
+            tasks.sort_unstable();
+            tasks.dedup();
+            let mut classes: BTreeMap<String, u32> = BTreeMap::new();
+            let mut at: BTreeMap<String, u32> = BTreeMap::new();
+            for r in of.iter().filter(|r| !r.success) {
+                *classes.entry(r.failure_class.clone()).or_default() += 1;
+                if let Some(c) = r.failed_clip {
+                    *at.entry(format!("clip {c}")).or_default() += 1;
+                }
+            }
+            out.push(ClipsRow {
+                clips,
+                selector: sel.to_string(),
+                successes: of.iter().filter(|r| r.success).count() as u32,
+                trials: of.len() as u32,
+                tasks: tasks.len() as u32,
+                failures: joined(classes, true),
+                failed_at: joined(at, false),
+            });
+        }
+    }
+    out
+}
+
+/// The by-clip-count table as text: one row per clip count, one column per selector.
+pub fn table_by_clips(rows: &[ClipsRow]) -> String {
+    let mut selectors: Vec<&str> = Vec::new();
+    for r in rows {
+        if !selectors.contains(&r.selector.as_str()) {
+            selectors.push(&r.selector);
+        }
+    }
+    let mut out = format!("{:<20}", "clips");
+    for s in &selectors {
+        out += &format!(" {s:>16}");
+    }
+    out.push('\n');
+    let mut counts: Vec<usize> = rows.iter().map(|r| r.clips).collect();
+    counts.dedup();
+    for c in counts {
+        out += &format!("{:<20}", c);
+        for s in &selectors {
+            match rows.iter().find(|r| r.clips == c && r.selector == *s) {
+                Some(r) => out += &format!(" {:>16}", format!("{}/{}", r.successes, r.trials)),
+                None => out += &format!(" {:>16}", "-"),
+            }
+        }
+        out.push('\n');
     }
     out
 }
@@ -250,7 +358,7 @@ pub fn table(summary: &[SummaryRow]) -> String {
     out
 }
 
-/// Writes `summary.csv`, `trials.csv`, `summary.json` and `trials.json` into `dir`.
+/// Writes `summary.csv`, `by_clips.csv`, `trials.csv` and their JSON twins into `dir`.
 pub fn write_records(dir: &Path, rows: &[TrialRow]) -> Result<(), EvalError> {
     let err = |path: &Path, e: &dyn std::fmt::Display| EvalError::Write {
         path: path.to_path_buf(),
@@ -269,8 +377,12 @@ pub fn write_records(dir: &Path, rows: &[TrialRow]) -> Result<(), EvalError> {
     csv_file(&p, &summary).map_err(|e| err(&p, &e))?;
     let p = dir.join("trials.csv");
     csv_file(&p, rows).map_err(|e| err(&p, &e))?;
+    let by_clips = summarise_by_clips(rows);
+    let p = dir.join("by_clips.csv");
+    csv_file(&p, &by_clips).map_err(|e| err(&p, &e))?;
     for (name, value) in [
         ("summary.json", serde_json::to_value(&summary)),
+        ("by_clips.json", serde_json::to_value(&by_clips)),
         ("trials.json", serde_json::to_value(rows)),
     ] {
         let p = dir.join(name);
@@ -279,4 +391,51 @@ pub fn write_records(dir: &Path, rows: &[TrialRow]) -> Result<(), EvalError> {
         std::fs::write(&p, text).map_err(|e| err(&p, &e))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(task: &str, selector: &str, clips: usize, fail: Option<(&str, usize)>) -> TrialRow {
+        TrialRow {
+            task: task.into(),
+            selector: selector.into(),
+            seed: 0,
+            success: fail.is_none(),
+            failure_class: fail.map(|f| f.0.to_string()).unwrap_or_default(),
+            failed_clip: fail.map(|f| f.1),
+            failed_plugin: String::new(),
+            routed: String::new(),
+            primitives: String::new(),
+            state_digest: String::new(),
+            clips,
+        }
+    }
+
+    #[test]
+    fn pools_tasks_by_clip_count_with_their_failures() {
+        let rows = vec![
+            row("three_a", "learned", 3, None),
+            row("three_b", "learned", 3, Some(("go_next_unrouted", 1))),
+            row("three_b", "learned", 3, Some(("go_next_unrouted", 2))),
+            row("three_a", "state_machine", 3, Some(("pickup_missed", 0))),
+            row("one_a", "learned", 1, None),
+        ];
+        let by = summarise_by_clips(&rows);
+        assert_eq!(by.len(), 3);
+        assert_eq!((by[0].clips, by[0].selector.as_str()), (1, "learned"));
+        let l3 = &by[1];
+        assert_eq!((l3.clips, l3.successes, l3.trials, l3.tasks), (3, 1, 3, 2));
+        assert_eq!(l3.failures, "go_next_unrouted 2");
+        assert_eq!(l3.failed_at, "clip 1 1; clip 2 1");
+        assert_eq!(by[2].failures, "pickup_missed 1");
+        let t = table_by_clips(&by);
+        assert!(
+            t.lines()
+                .nth(2)
+                .is_some_and(|l| l.contains("1/3") && l.contains("0/1")),
+            "{t}"
+        );
+    }
 }
