@@ -5,12 +5,14 @@
 deps:
 	./scripts/install-deps.sh
 
-# Main job: evaluate the paper's state machine on the default 3-clip layout in the simulator,
-# 10 seeded trials, and print the success table (records in out/demo/).
+# Main job: the learned hierarchy (the selector head of models/selector over the learned route)
+# against the paper's state machine (with the same learned route) on the default 3-clip layout
+# in the simulator, 10 seeded trials each; prints the success table (records in out/demo/) and
+# draws the learned hierarchy's first episode, every decision labelled (out/demo/episode.png).
 demo: deps
 	cargo build --release --workspace
-	./target/release/tether eval configs/tasks/three_clips_a.toml --selectors state_machine --trials 10 --seed 0 --out out/demo
-	./target/release/tether render configs/tasks/three_clips_a.toml --seed 0 --strip out/demo/episode.png --out out/demo/frames
+	./target/release/tether eval configs/tasks/three_clips_a.toml --selectors learned,state_machine --models models/selector --trials 10 --seed 0 --out out/demo
+	./target/release/tether render configs/tasks/three_clips_a.toml --seed 0 --selector learned --models models/selector --strip out/demo/episode.png --out out/demo/frames
 
 # Every test: the workspace's (unit, integration, doc; the end-to-end tests run the real
 # `tether` binary, which loads the plugins built next to it, so build them first), the test
