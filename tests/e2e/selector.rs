@@ -323,6 +323,15 @@ fn models_with(from: &Path, to: &Path, file: &str, edit: impl Fn(&str) -> String
     }
 }
 
+/// A doctored models directory: what is wrong, the manifest edited, the edit, what the
+/// refusal must say.
+type Doctored = (
+    &'static str,
+    &'static str,
+    fn(&str) -> String,
+    &'static [&'static str],
+);
+
 /// `tether check` with a models directory: a selector head whose vocabulary names a primitive
 /// no plugin provides, one whose cameras no encoder encodes, and one trained on another encoder
 /// are refused, each naming the manifest and what to do.
@@ -339,7 +348,7 @@ fn check_refuses_models_that_do_not_fit(models: &Path, tmp: &Path) {
     let ok = check(models);
     assert!(ok.status.success(), "{}", text(&ok).1);
     assert!(text(&ok).0.contains("selector_head"), "{}", text(&ok).0);
-    let cases: [(&str, &str, fn(&str) -> String, &[&str]); 3] = [
+    let cases: [Doctored; 3] = [
         (
             "vocabulary",
             "selector_head.toml",
