@@ -230,15 +230,21 @@ pub fn summarise(rows: &[TrialRow]) -> Vec<SummaryRow> {
     out
 }
 
+/// The distinct values of `items` in the order they first appear.
+fn first_seen<'a>(items: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut out: Vec<&str> = Vec::new();
+    for it in items {
+        if !out.contains(&it) {
+            out.push(it);
+        }
+    }
+    out
+}
+
 /// Successes per (clip count, selector), in order of clip count then first-seen selector.
 pub fn summarise_by_clips(rows: &[TrialRow]) -> Vec<ClipsRow> {
     use std::collections::BTreeMap;
-    let mut selectors: Vec<&str> = Vec::new();
-    for r in rows {
-        if !selectors.contains(&r.selector.as_str()) {
-            selectors.push(&r.selector);
-        }
-    }
+    let selectors = first_seen(rows.iter().map(|r| r.selector.as_str()));
     let mut counts: Vec<usize> = rows.iter().map(|r| r.clips).collect();
     counts.sort_unstable();
     counts.dedup();
@@ -289,12 +295,7 @@ pub fn summarise_by_clips(rows: &[TrialRow]) -> Vec<ClipsRow> {
 
 /// The by-clip-count table as text: one row per clip count, one column per selector.
 pub fn table_by_clips(rows: &[ClipsRow]) -> String {
-    let mut selectors: Vec<&str> = Vec::new();
-    for r in rows {
-        if !selectors.contains(&r.selector.as_str()) {
-            selectors.push(&r.selector);
-        }
-    }
+    let selectors = first_seen(rows.iter().map(|r| r.selector.as_str()));
     let mut out = format!("{:<20}", "clips");
     for s in &selectors {
         out += &format!(" {s:>16}");
@@ -317,16 +318,8 @@ pub fn table_by_clips(rows: &[ClipsRow]) -> String {
 
 /// The success table as text: one row per task, one column per selector.
 pub fn table(summary: &[SummaryRow]) -> String {
-    let mut selectors: Vec<&str> = Vec::new();
-    let mut tasks: Vec<&str> = Vec::new();
-    for s in summary {
-        if !selectors.contains(&s.selector.as_str()) {
-            selectors.push(&s.selector);
-        }
-        if !tasks.contains(&s.task.as_str()) {
-            tasks.push(&s.task);
-        }
-    }
+    let selectors = first_seen(summary.iter().map(|s| s.selector.as_str()));
+    let tasks = first_seen(summary.iter().map(|s| s.task.as_str()));
     let mut out = format!("{:<20}", "task");
     for s in &selectors {
         out += &format!(" {s:>16}");

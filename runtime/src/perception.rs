@@ -194,8 +194,13 @@ fn check_trained_encoders(store: &ModelStore) -> Result<(), InferenceError> {
         if sel.encoder_sha256.is_empty() {
             continue;
         }
-        for i in 0..spec.cameras.len() {
-            let name = spec.encoder.for_camera(i).unwrap_or_default();
+        // One hash per encoder the head reads, however many cameras it reads through it.
+        let mut names: Vec<&str> = (0..spec.cameras.len())
+            .map(|i| spec.encoder.for_camera(i).unwrap_or_default())
+            .collect();
+        names.sort_unstable();
+        names.dedup();
+        for name in names {
             let Ok(enc) = store.get(name) else { continue };
             let bytes = std::fs::read(&enc.model_path).map_err(|e| InferenceError::Manifest {
                 path: enc.model_path.clone(),
