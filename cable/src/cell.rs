@@ -85,6 +85,45 @@ pub struct CellTables {
     /// How episodes look.
     #[serde(default, skip_serializing_if = "AppearanceEntry::is_default")]
     pub appearance: AppearanceEntry,
+    /// The simulator's settings, where a task changes the defaults.
+    #[serde(default, skip_serializing_if = "SimulatorEntry::is_default")]
+    pub simulator: SimulatorEntry,
+}
+
+/// The simulator's settings of a task (`[simulator]`).
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SimulatorEntry {
+    /// The physics substep in milliseconds (default: the simulator's, chosen by the
+    /// convergence measurements of docs/experiments.md); halve it to check that a result is
+    /// physics.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub substep_ms: Option<f64>,
+}
+
+impl SimulatorEntry {
+    fn is_default(&self) -> bool {
+        self == &Self::default()
+    }
+}
+
+/// Sets `task`'s simulator substep (ms), as a `[simulator]` table in the file would.
+pub fn set_substep_ms(task: &mut Task, ms: f64) {
+    let mut t = toml::Table::new();
+    t.insert("substep_ms".into(), toml::Value::Float(ms));
+    match task
+        .file
+        .cell
+        .get_mut("simulator")
+        .and_then(|v| v.as_table_mut())
+    {
+        Some(existing) => existing.extend(t),
+        None => {
+            task.file
+                .cell
+                .insert("simulator".into(), toml::Value::Table(t));
+        }
+    }
 }
 
 /// How a task's episodes look.
@@ -134,6 +173,18 @@ pub fn with_layout(host: &Path, layout_text: &str, name: &str) -> Result<Task, T
         path: host.to_path_buf(),
         source,
     })?;
+    with_layout_text(host, &read, layout_text, name)
+}
+
+/// The same with the host tables given as text (`host` names them in errors and anchors
+/// relative paths).
+pub fn with_layout_text(
+    host: &Path,
+    host_text: &str,
+    layout_text: &str,
+    name: &str,
+) -> Result<Task, TaskError> {
+    let read = host_text;
     let parse = |text: &str| -> Result<toml::Table, TaskError> {
         toml::from_str(text).map_err(|e| TaskError::Parse {
             path: host.to_path_buf(),
@@ -144,7 +195,7 @@ pub fn with_layout(host: &Path, layout_text: &str, name: &str) -> Result<Task, T
     };
     let host_keys = tether_runtime::task::host_keys();
     let is_layout = |k: &str| k == "description" || !host_keys.iter().any(|h| h == k);
-    let mut table = parse(&read)?;
+    let mut table = parse(read)?;
     table.retain(|k, _| !is_layout(k));
     for (k, v) in parse(layout_text)? {
         if is_layout(&k) {
@@ -185,6 +236,9 @@ fn read_tables(cell: &toml::Table) -> Result<CellTables, Vec<Problem>> {
             .unwrap_or_default(),
         cameras: validate::table(cell, "cameras").map_err(one)?,
         appearance: validate::table(cell, "appearance")
+            .map_err(one)?
+            .unwrap_or_default(),
+        simulator: validate::table(cell, "simulator")
             .map_err(one)?
             .unwrap_or_default(),
         clips,
@@ -243,6 +297,9 @@ fn check(t: &CellTables) -> Vec<Problem> {
             })
         }
     });
+    if let Some(ms) = t.simulator.substep_ms {
+        c.name("simulator", |c| c.num("substep_ms", ms, 0.001..=1.0, "ms"));
+    }
     if let Some(rig) = &t.cameras {
         c.name("cameras", |c| {
             for (name, cam) in [
@@ -271,7 +328,7 @@ impl WorkCell for CableRouting {
     }
 
     fn tables(&self) -> &'static [&'static str] {
-        &["clips", "cord", "cameras", "appearance"]
+        &["clips", "cord", "cameras", "appearance", "simulator"]
     }
 
     fn read(&self, task: &Task) -> Result<Vec<ClipEstimate>, Vec<Problem>> {
@@ -313,8 +370,24 @@ impl WorkCell for CableRouting {
     }
 }
 
-/// The simulator scene for one episode of `task`: its clips, the cord laid flat from `seed`.
+/// The simulator scene for one episode of `task`: its clips, the cord laid flat from `seed`,
+/// the look its `[appearance]` table asks for.
 pub fn scene(task: &Task, seed: u64) -> Result<Scene, TaskError> {
+    let look = if tables(task)?.appearance.randomised() {
+        crate::single_clip::Look::Randomised
+    } else {
+        crate::single_clip::Look::Nominal
+    };
+    scene_with_look(task, seed, look)
+}
+
+/// The same scene with the look `look`, whatever the task's `[appearance]` table says (for
+/// collections, whose look is an option of their own).
+pub fn scene_with_look(
+    task: &Task,
+    seed: u64,
+    look: crate::single_clip::Look,
+) -> Result<Scene, TaskError> {
     let t = tables(task)?;
     let clips = t
         .clips
@@ -345,8 +418,9 @@ pub fn scene(task: &Task, seed: u64) -> Result<Scene, TaskError> {
     for (m, c) in scene.cord.markers.iter_mut().zip(&t.clips) {
         m.colour = c.marker.rgb().unwrap_or(m.colour);
     }
-    if t.appearance.randomised() {
-        crate::single_clip::Look::Randomised.apply(&mut scene, seed);
+    look.apply(&mut scene, seed);
+    if let Some(ms) = t.simulator.substep_ms {
+        scene.solver.substep = ms * 1e-3;
     }
     scene.validate().map_err(|e| invalid(e.to_string()))?;
     Ok(scene)
@@ -389,6 +463,7 @@ pub fn sample_task(n: usize, seed: u64, ood: bool) -> Result<String, toml::ser::
         cord: CordEntry::default(),
         cameras: None,
         appearance: AppearanceEntry::default(),
+        simulator: SimulatorEntry::default(),
     };
     // Description and clips first, as in the shipped files; then the host's defaults.
     let head = toml::to_string(&toml::Table::from_iter([(
@@ -413,6 +488,23 @@ mod tests {
     use tether_runtime::task::{Task, TaskError};
 
     use super::*;
+
+    /// `tether eval --substep-ms` and a `[simulator]` table give the episode's simulation
+    /// that substep, and a bad one is refused naming the key.
+    #[test]
+    fn the_substep_of_a_task_reaches_its_simulation() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");
+        let mut t = load(&dir.join("one_clip_a.toml")).expect("task");
+        let default = scene(&t, 3).expect("scene").solver.substep;
+        set_substep_ms(&mut t, default * 1e3 / 2.0);
+        let halved = scene(&t, 3).expect("scene");
+        assert_eq!(halved.solver.substep, default / 2.0);
+        let sim = tether_sim::Sim::new(halved, 3).expect("sim");
+        assert_eq!(sim.substep(), default / 2.0);
+        set_substep_ms(&mut t, 5.0);
+        let e = tables(&t).expect_err("5 ms is refused").to_string();
+        assert!(e.contains("simulator.substep_ms"), "{e}");
+    }
 
     #[test]
     fn a_layout_runs_under_another_tasks_host_tables() {

@@ -2,7 +2,7 @@
 //! written as a dataset (LeRobot v3 layout). Failed demonstrations are filtered out, as the
 //! paper's operator did.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -11,8 +11,14 @@ use serde_json::json;
 use tether_dataset::{DatasetWriter, EpisodeSummary, Feature, FeatureKind, Value};
 use tether_sim::{CordShape, Scene};
 
+use tether_runtime::registry::Registry;
+use tether_skill_api::host::HostHardware;
+use tether_skill_api::Pose;
+
 use crate::demonstrator::{demonstrate, Demo, DemoKind, ACTION_SCALE, CAMERAS};
+use crate::expert::Roles;
 use crate::single_clip::{start_backend, task_for, CordMode, Look};
+use crate::stage::{StageError, Stager};
 
 /// The paper's mix: about 800 insertion and 600 recovery demonstrations.
 pub const RECOVERY_FRACTION: f64 = 600.0 / 1400.0;
@@ -66,7 +72,105 @@ pub struct CollectReport {
     pub insertion: (usize, usize),
     /// Recovery demonstrations attempted and kept.
     pub recovery: (usize, usize),
+    /// Demonstrations attempted and kept per clip index (layout scenes; one entry otherwise).
+    pub by_clip: Vec<(usize, usize)>,
+    /// Layout scenes dropped before the demonstration because staging them failed (a pickup,
+    /// an insertion into an earlier clip or a go_next did not do its job).
+    pub staging_missed: usize,
 }
+
+/// Where route demonstrations are recorded.
+#[derive(Clone, Copy)]
+pub enum Scenes<'a> {
+    /// One clip from the middle region, the cord's fixed end 40 cm to its left, the cord
+    /// grasped about 6 cm beyond the clip and carried into the route start box.
+    SingleClip,
+    /// The paper's: each clip of `clips`-clip layouts from its distribution in turn (drawn per
+    /// demonstration), the clips before it routed and the cord picked up at its marker and
+    /// carried to the route start by the real `pickup`, as the route primitive meets it in an
+    /// episode ([`crate::stage`]).
+    Layouts {
+        /// Where the pickup and go_next plugins come from.
+        registry: &'a Registry,
+        /// The task file whose host tables every scene uses; by default [`DEFAULT_HOST`].
+        template: Option<&'a Path>,
+        /// Clips per layout.
+        clips: usize,
+    },
+}
+
+impl Scenes<'_> {
+    /// Its name in the dataset metadata.
+    pub fn name(&self) -> String {
+        match self {
+            Scenes::SingleClip => "single_clip".into(),
+            Scenes::Layouts { clips, .. } => format!("layouts_{clips}_clips"),
+        }
+    }
+}
+
+/// How a route collection draws its demonstrations.
+#[derive(Clone, Copy)]
+pub struct RouteOptions<'a> {
+    /// Successful demonstrations wanted.
+    pub episodes: usize,
+    /// Seed of the first attempt.
+    pub seed: u64,
+    /// Share of recovery demonstrations.
+    pub recovery_fraction: f64,
+    /// How the cord is laid (single-clip scenes; layouts lay it as episodes do).
+    pub cord: CordMode,
+    /// How the scenes look.
+    pub look: Look,
+    /// Where the demonstrations are recorded.
+    pub scenes: Scenes<'a>,
+}
+
+impl RouteOptions<'_> {
+    /// The command that reproduces the collection.
+    fn command(&self) -> String {
+        let mut c = format!(
+            "tether collect route --episodes {} --seed {}",
+            self.episodes, self.seed
+        );
+        if self.recovery_fraction != RECOVERY_FRACTION {
+            c += &format!(" --recovery-fraction {}", self.recovery_fraction);
+        }
+        if self.cord == CordMode::Fixed {
+            c += " --fixed-cord";
+        }
+        if self.look != Look::Randomised {
+            c += &format!(" --look {}", self.look.name());
+        }
+        match self.scenes {
+            Scenes::SingleClip => c += " --single-clip",
+            Scenes::Layouts {
+                template, clips, ..
+            } => {
+                if clips != 3 {
+                    c += &format!(" --clips {clips}");
+                }
+                if let Some(t) = template {
+                    c += &format!(" --task {}", t.display());
+                }
+            }
+        }
+        c
+    }
+}
+
+/// The host tables of layout scenes unless a task file is given: the host's defaults, and
+/// `pickup` carrying the cord to the route start as the default task's does.
+pub const DEFAULT_HOST: &str = r#"
+[selector]
+name = "state_machine"
+
+[primitives.pickup]
+carry_to_route_start = true
+"#;
+
+/// The name [`DEFAULT_HOST`] goes by in messages.
+pub const DEFAULT_HOST_NAME: &str = "<tether collect route defaults>";
 
 fn features(size: (u32, u32)) -> Vec<Feature> {
     let names = |n: &[&str]| n.iter().map(|s| s.to_string()).collect::<Vec<_>>();
@@ -87,6 +191,8 @@ fn features(size: (u32, u32)) -> Vec<Feature> {
         FeatureKind::Vector(names(&["x", "y", "z", "yaw"])),
     ));
     f.push(Feature::new("observation.z", FeatureKind::Float));
+    f.push(Feature::new("observation.clip_index", FeatureKind::Int));
+    f.push(Feature::new("observation.clip_count", FeatureKind::Int));
     f.push(Feature::new(
         "action",
         FeatureKind::Vector(names(&["vx", "vy", "vz", "wz"])),
@@ -97,7 +203,7 @@ fn features(size: (u32, u32)) -> Vec<Feature> {
     f
 }
 
-fn rows(demo: &Demo) -> Vec<Vec<Value>> {
+fn rows(demo: &Demo, clip: usize, clips: usize) -> Vec<Vec<Value>> {
     let n = demo.steps.len();
     demo.steps
         .iter()
@@ -114,6 +220,8 @@ fn rows(demo: &Demo) -> Vec<Vec<Value>> {
                 .collect();
             row.push(Value::Vector(s.tcp.iter().map(|x| *x as f32).collect()));
             row.push(Value::Float(s.tcp[2] as f32));
+            row.push(Value::Int(clip as i64));
+            row.push(Value::Int(clips as i64));
             row.push(Value::Vector(s.action.iter().map(|x| *x as f32).collect()));
             row.push(Value::Bool(s.train));
             row.push(Value::Bool(demo.kind == DemoKind::Recovery));
@@ -135,7 +243,8 @@ pub enum Output {
 
 impl CollectReport {
     fn progress(&self, attempts: usize) -> serde_json::Value {
-        json!({"attempts": attempts, "insertion": self.insertion, "recovery": self.recovery})
+        json!({"attempts": attempts, "insertion": self.insertion, "recovery": self.recovery,
+               "by_clip": self.by_clip, "staging_missed": self.staging_missed})
     }
 
     fn from_progress(p: &serde_json::Value) -> Option<(Self, usize)> {
@@ -143,28 +252,40 @@ impl CollectReport {
             let v = p.get(k)?.as_array()?;
             Some((v.first()?.as_u64()? as usize, v.get(1)?.as_u64()? as usize))
         };
+        let by_clip = match p.get("by_clip") {
+            Some(v) => serde_json::from_value(v.clone()).ok()?,
+            None => Vec::new(),
+        };
         let report = Self {
             insertion: pair("insertion")?,
             recovery: pair("recovery")?,
+            by_clip,
+            staging_missed: p
+                .get("staging_missed")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(0) as usize,
             ..Self::default()
         };
         Some((report, p.get("attempts")?.as_u64()? as usize))
     }
 }
 
-/// Collects `episodes` successful demonstrations into the dataset at `out`, from `seed`;
+/// Collects `options.episodes` successful demonstrations into the dataset at `out`;
 /// `on_attempt` is called after each attempt with the report so far.
-#[allow(clippy::too_many_arguments)] // the collection's options, each a flag of `tether collect`
 pub fn collect_route(
     out: &Path,
     output: Output,
-    episodes: usize,
-    seed: u64,
-    recovery_fraction: f64,
-    cord: CordMode,
-    look: Look,
+    options: &RouteOptions<'_>,
     mut on_attempt: impl FnMut(&CollectReport),
 ) -> Result<CollectReport, CollectError> {
+    let RouteOptions {
+        episodes,
+        seed,
+        recovery_fraction,
+        cord,
+        look,
+        scenes,
+    } = *options;
     let probe = Scene::single_clip(
         tether_sim::ClipSpec {
             x: 0.0,
@@ -182,18 +303,10 @@ pub fn collect_route(
         "action_scale": ACTION_SCALE,
         "cameras": CAMERAS,
         "seed": seed,
-        "command": format!(
-            "tether collect route --episodes {episodes} --seed {seed}{}{}{}",
-            if recovery_fraction == RECOVERY_FRACTION {
-                String::new()
-            } else {
-                format!(" --recovery-fraction {recovery_fraction}")
-            },
-            if cord == CordMode::Fixed { " --fixed-cord" } else { "" },
-            if look == Look::Randomised { String::new() } else { format!(" --look {}", look.name()) }
-        ),
+        "command": options.command(),
         "cord": cord,
         "look": look,
+        "scenes": scenes.name(),
         "demonstrator": "cable/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
     });
     let open = match output {
@@ -221,6 +334,29 @@ pub fn collect_route(
             .into())
         }
     };
+    let clips = match scenes {
+        Scenes::SingleClip => 1,
+        Scenes::Layouts { clips, .. } => clips.max(1),
+    };
+    report.by_clip.resize(clips, (0, 0));
+    let (host_path, host_text) = match scenes {
+        Scenes::Layouts {
+            template: Some(t), ..
+        } => (
+            t.to_path_buf(),
+            std::fs::read_to_string(t).map_err(|source| tether_runtime::task::TaskError::Read {
+                path: t.to_path_buf(),
+                source,
+            })?,
+        ),
+        _ => (PathBuf::from(DEFAULT_HOST_NAME), DEFAULT_HOST.to_string()),
+    };
+    // Demonstrations of the attempt to resume at that were written before the stop.
+    let mut written_of_attempt = writer
+        .progress()
+        .get("written_of_attempt")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0) as usize;
     report.episodes = writer.episodes();
     report.frames = writer.frames();
     let max_attempts = episodes * 10 + 20;
@@ -235,56 +371,208 @@ pub fn collect_route(
             });
         }
         let trial_seed = seed.wrapping_mul(0x9e37_79b9).wrapping_add(attempt as u64);
-        attempt += 1;
         let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
-        let kind = if rng.gen_bool(recovery_fraction.clamp(0.0, 1.0)) {
-            DemoKind::Recovery
-        } else {
-            DemoKind::Insertion
-        };
-        let shape = if rng.gen_bool(0.5) {
-            CordShape::Easy
-        } else {
-            CordShape::Hard
-        };
-        let clip = Scene::sample_single_clip_pose(&mut rng);
-        let lay = cord.lay(&mut rng);
-        let mut scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
-        look.apply(&mut scene, trial_seed);
-        let mut start = crate::single_clip::sample_route_start(&scene, 0, &mut rng);
-        start.yaw += rng.gen_range(-0.2..0.2);
-        let task =
-            task_for(&clip, toml::Table::new()).map_err(crate::single_clip::ProtocolError::from)?;
-        let _span = tracing::info_span!("demonstration", attempt, kind = kind.name()).entered();
-        let mut backend = match start_backend(scene, &task, trial_seed, start, None) {
-            Ok(b) => b,
-            Err(e) => {
-                tracing::warn!(error = %e, "demonstration setup failed; skipped");
-                continue;
+        let _span = tracing::info_span!("demonstration", attempt).entered();
+        let tried = match scenes {
+            Scenes::SingleClip => {
+                single_clip_attempt(cord, look, trial_seed, &mut rng, recovery_fraction)?
+            }
+            Scenes::Layouts {
+                registry, clips, ..
+            } => {
+                let host = (host_path.as_path(), host_text.as_str());
+                layout_attempt(
+                    registry,
+                    host,
+                    clips,
+                    look,
+                    trial_seed,
+                    &mut rng,
+                    recovery_fraction,
+                )?
             }
         };
-        let demo = demonstrate(&mut backend, kind, &mut rng);
-        let tally = match kind {
-            DemoKind::Insertion => &mut report.insertion,
-            DemoKind::Recovery => &mut report.recovery,
-        };
-        tally.0 += 1;
-        if demo.success && !demo.steps.is_empty() {
-            tally.1 += 1;
-            writer.set_progress(report.progress(attempt));
+        // The tallies before this attempt: what a write in its middle records, so that a
+        // resume, which runs the attempt again, counts it once.
+        let before = report.clone();
+        report.staging_missed += usize::from(tried.missed);
+        for (clip, demo) in &tried.demos {
+            let tally = match demo.kind {
+                DemoKind::Insertion => &mut report.insertion,
+                DemoKind::Recovery => &mut report.recovery,
+            };
+            tally.0 += 1;
+            report.by_clip[*clip].0 += 1;
+            if demo.success && !demo.steps.is_empty() {
+                tally.1 += 1;
+                report.by_clip[*clip].1 += 1;
+            }
+        }
+        let kept: Vec<&(usize, Demo)> = tried
+            .demos
+            .iter()
+            .filter(|(_, d)| d.success && !d.steps.is_empty())
+            .collect();
+        for (j, (clip, demo)) in kept.iter().enumerate() {
+            if j < written_of_attempt {
+                continue;
+            }
+            if writer.episodes() >= episodes {
+                break;
+            }
+            // After the attempt's last demonstration a resume goes on with the next attempt;
+            // after any other (the collection may end there, to be extended later) it runs
+            // this one again and writes what follows.
+            let progress = if j + 1 == kept.len() {
+                report.progress(attempt + 1)
+            } else {
+                let mut p = before.progress(attempt);
+                p["written_of_attempt"] = json!(j + 1);
+                p
+            };
+            writer.set_progress(progress);
             writer.write_episode(
                 0,
-                &rows(&demo),
+                &rows(demo, *clip, clips),
                 EpisodeSummary {
-                    kind: kind.name().into(),
+                    kind: demo.kind.name().into(),
                     success: true,
-                    attempt: (attempt - 1) as u64,
+                    attempt: attempt as u64,
                 },
             )?;
         }
+        written_of_attempt = 0;
+        attempt += 1;
         report.episodes = writer.episodes();
         report.frames = writer.frames();
         on_attempt(&report);
     }
     Ok(report)
+}
+
+/// What one attempt tried: every demonstration made, with its clip, and whether setting
+/// its scene up failed before one could be made (or, in a layout, before the next clip).
+#[derive(Default)]
+struct Tried {
+    demos: Vec<(usize, Demo)>,
+    missed: bool,
+}
+
+/// The kind of the next demonstration.
+fn draw_kind(rng: &mut impl Rng, recovery_fraction: f64) -> DemoKind {
+    if rng.gen_bool(recovery_fraction.clamp(0.0, 1.0)) {
+        DemoKind::Recovery
+    } else {
+        DemoKind::Insertion
+    }
+}
+
+/// Turns the start's yaw by up to 0.2 rad either way, as a person's start varies.
+fn yaw_jitter(rng: &mut impl Rng) -> f64 {
+    rng.gen_range(-0.2..0.2)
+}
+
+/// One demonstration on a single-clip scene, the arm at a start drawn from the route start
+/// box.
+fn single_clip_attempt(
+    cord: CordMode,
+    look: Look,
+    trial_seed: u64,
+    rng: &mut ChaCha8Rng,
+    recovery_fraction: f64,
+) -> Result<Tried, CollectError> {
+    let kind = draw_kind(rng, recovery_fraction);
+    let shape = if rng.gen_bool(0.5) {
+        CordShape::Easy
+    } else {
+        CordShape::Hard
+    };
+    let clip = Scene::sample_single_clip_pose(rng);
+    let lay = cord.lay(rng);
+    let mut scene = Scene::single_clip_laid(clip.clone(), shape, &lay);
+    look.apply(&mut scene, trial_seed);
+    let mut start = crate::single_clip::sample_route_start(&scene, 0, rng);
+    start.yaw += yaw_jitter(rng);
+    let task =
+        task_for(&clip, toml::Table::new()).map_err(crate::single_clip::ProtocolError::from)?;
+    Ok(match start_backend(scene, &task, trial_seed, start, None) {
+        Ok(mut b) => Tried {
+            demos: vec![(0, demonstrate(&mut b, 0, kind, rng))],
+            missed: false,
+        },
+        Err(e) => {
+            tracing::warn!(error = %e, "demonstration setup failed; skipped");
+            Tried {
+                demos: Vec::new(),
+                missed: true,
+            }
+        }
+    })
+}
+
+/// Demonstrations on every clip of a layout sampled from the paper's distribution, in
+/// order, as an episode reaches them: at each clip the real `pickup` grasps the cord at the
+/// marker and carries it to the route start, the start's yaw is turned as
+/// [`single_clip_attempt`] turns it, the demonstrator inserts, and the real `go_next` moves
+/// on. The layout ends at the first failure.
+fn layout_attempt(
+    registry: &Registry,
+    host: (&Path, &str),
+    clips: usize,
+    look: Look,
+    trial_seed: u64,
+    rng: &mut ChaCha8Rng,
+    recovery_fraction: f64,
+) -> Result<Tried, CollectError> {
+    let (path, text) = host;
+    let task = crate::collect_selector::episode_task_from(path, text, clips, rng.gen())?;
+    let scene = crate::cell::scene_with_look(&task, trial_seed, look)?;
+    let fatal = |e: StageError| CollectError::Episode {
+        seed: trial_seed,
+        message: e.to_string(),
+    };
+    let mut stager =
+        Stager::new(registry, &task, scene, trial_seed, &Roles::default()).map_err(fatal)?;
+    let mut tried = Tried::default();
+    for clip in 0..clips {
+        let kind = draw_kind(rng, recovery_fraction);
+        let _span = tracing::info_span!("clip", index = clip, kind = kind.name()).entered();
+        match stager.pickup(clip) {
+            Ok(()) => {}
+            Err(StageError::Missed { what, .. }) => {
+                tracing::debug!(clip, what, "pickup missed; layout ends");
+                tried.missed = true;
+                break;
+            }
+            Err(e) => return Err(fatal(e)),
+        }
+        let tcp = stager.ctx.tcp_pose();
+        let turned = Pose::from_xyz_yaw(
+            tcp.position[0],
+            tcp.position[1],
+            tcp.position[2],
+            tcp.yaw() + yaw_jitter(rng),
+        );
+        if let Err(e) = stager.ctx.move_to(turned) {
+            tracing::debug!(error = %e, "start turn refused; layout ends");
+            tried.missed = true;
+            break;
+        }
+        let demo = demonstrate(&mut stager.ctx, clip, kind, rng);
+        let success = demo.success;
+        tried.demos.push((clip, demo));
+        if !success || clip + 1 == clips {
+            break;
+        }
+        match stager.go_next(clip) {
+            Ok(()) => {}
+            Err(StageError::Missed { what, .. }) => {
+                tracing::debug!(clip, what, "go_next missed; layout ends");
+                tried.missed = true;
+                break;
+            }
+            Err(e) => return Err(fatal(e)),
+        }
+    }
+    Ok(tried)
 }

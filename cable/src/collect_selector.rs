@@ -346,6 +346,21 @@ pub struct Options {
 
 /// The task of one episode: the template with `n` clips sampled from the paper's distribution.
 pub fn episode_task(template: &Path, n: usize, layout_seed: u64) -> Result<Task, CollectError> {
+    let text = std::fs::read_to_string(template).map_err(|source| TaskError::Read {
+        path: template.to_path_buf(),
+        source,
+    })?;
+    episode_task_from(template, &text, n, layout_seed)
+}
+
+/// The same with the template's text given (`template` names it in errors and anchors its
+/// relative paths).
+pub fn episode_task_from(
+    template: &Path,
+    text: &str,
+    n: usize,
+    layout_seed: u64,
+) -> Result<Task, CollectError> {
     let sampled =
         crate::cell::sample_task(n, layout_seed, false).map_err(|e| TaskError::Invalid {
             path: template.to_path_buf(),
@@ -356,7 +371,7 @@ pub fn episode_task(template: &Path, n: usize, layout_seed: u64) -> Result<Task,
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let mut task = crate::cell::with_layout(template, &sampled, &name)?;
+    let mut task = crate::cell::with_layout_text(template, text, &sampled, &name)?;
     // The episode is judged by the simulator; whatever the template says, it runs there.
     task.file.backend = Default::default();
     Ok(task)

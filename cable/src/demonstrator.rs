@@ -137,11 +137,20 @@ const WIGGLES: usize = 3;
 const AIM_GAIN: f64 = 1.0;
 const AIM_MAX: f64 = 0.03;
 
-/// Where the cord crosses the clip's slot line, sideways from the slot axis (m, clip frame):
-/// what the operator sees when the cord misses.
-fn cord_offset(backend: &HostContext) -> Option<f64> {
+/// What one demonstration works on and keeps.
+#[derive(Clone, Copy, Debug)]
+struct Session {
+    /// The clip inserted into (index in the scene).
+    clip: usize,
+    /// Whether each step's camera frames are kept (not when the insertion only sets a scene up).
+    images: bool,
+}
+
+/// Where the cord crosses clip `clip`'s slot line, sideways from the slot axis (m, clip
+/// frame): what the operator sees when the cord misses.
+fn cord_offset(backend: &HostContext, clip: usize) -> Option<f64> {
     let truth = sim(backend).truth();
-    let clip = truth.clips[0];
+    let clip = *truth.clips.get(clip)?;
     truth
         .cord
         .iter()
@@ -155,11 +164,14 @@ fn cord_offset(backend: &HostContext) -> Option<f64> {
 /// the step budget ran out or a command was refused.
 fn follow(
     backend: &mut HostContext,
+    session: Session,
     plan: &[Waypoint],
     steps: &mut Vec<DemoStep>,
     rng: &mut impl Rng,
 ) -> bool {
-    let clip = sim(backend).truth().clips[0];
+    let Some(&clip) = sim(backend).truth().clips.get(session.clip) else {
+        return false;
+    };
     let noise = Normal::new(0.0, 0.006).expect("positive sigma");
     let mut held = 0;
     let mut k = 0;
@@ -203,10 +215,14 @@ fn follow(
                 action[3],
             ]
         };
-        let images = CAMERAS
-            .iter()
-            .filter_map(|cam| backend.capture(cam).ok())
-            .collect();
+        let images = if session.images {
+            CAMERAS
+                .iter()
+                .filter_map(|cam| backend.capture(cam).ok())
+                .collect()
+        } else {
+            Vec::new()
+        };
         let pose = [tcp.position.x, tcp.position.y, tcp.position.z, tcp.yaw];
         let twist = Twist4 {
             vx: executed[0],
@@ -228,22 +244,52 @@ fn follow(
     true
 }
 
-/// Where the TCP is in the true clip frame (m).
-fn tcp_in_clip(backend: &HostContext) -> Vec3 {
-    let clip = sim(backend).truth().clips[0];
-    clip.to_local(&sim(backend).tcp_pose().position)
+/// Where the TCP is in the true frame of clip `clip` (m).
+fn tcp_in_clip(backend: &HostContext, clip: usize) -> Vec3 {
+    let tcp = sim(backend).tcp_pose().position;
+    sim(backend)
+        .truth()
+        .clips
+        .get(clip)
+        .map_or(tcp, |c| c.to_local(&tcp))
 }
 
-fn routed(backend: &HostContext) -> bool {
+fn routed(backend: &HostContext, clip: usize) -> bool {
     backend
         .judge()
-        .is_some_and(|r| r.first().copied().unwrap_or(false))
+        .is_some_and(|r| r.get(clip).copied().unwrap_or(false))
 }
 
-/// Runs one demonstration of `kind` from the backend's current pose. The demonstrator
-/// watches the cord: after each press it looks whether the cord is in, and if not, lifts,
-/// shifts sideways by where the cord crossed the slot, and tries again.
-pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng) -> Demo {
+/// Runs one demonstration of `kind` on clip `clip` from the backend's current pose, the
+/// cord in hand, recording every step with its camera frames. The demonstrator watches the
+/// cord: after each press it looks whether the cord is in, and if not, lifts, shifts sideways
+/// by where the cord crossed the slot, and tries again.
+pub fn demonstrate(
+    backend: &mut HostContext,
+    clip: usize,
+    kind: DemoKind,
+    rng: &mut impl Rng,
+) -> Demo {
+    run(backend, Session { clip, images: true }, kind, rng)
+}
+
+/// An insertion into clip `clip` as [`demonstrate`] makes it, without camera frames: for
+/// setting up a scene (the clips before the one demonstrated on). Whether the cord ended in.
+pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> bool {
+    run(
+        backend,
+        Session {
+            clip,
+            images: false,
+        },
+        DemoKind::Insertion,
+        rng,
+    )
+    .success
+}
+
+fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut impl Rng) -> Demo {
+    let clip = session.clip;
     let jitter = |rng: &mut dyn rand::RngCore, a: f64| rng.gen_range(-a..a);
     // A human does not hit the same point twice: per-demonstration offsets of a few mm.
     let (dx, mut aim, dx2) = (jitter(rng, 0.006), jitter(rng, 0.004), jitter(rng, 0.006));
@@ -269,7 +315,7 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
                 Waypoint::new(Vec3::new(0.04 + dx, aim, 0.013), false, 1),
             ]
         };
-        ok = follow(backend, &failure, &mut steps, rng);
+        ok = follow(backend, session, &failure, &mut steps, rng);
     }
     let mut success = false;
     for attempt in 0..TRIES {
@@ -281,9 +327,9 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
         let press_on = partial && attempt == 0;
         if !press_on && (attempt > 0 || kind == DemoKind::Recovery) {
             // Lift clear of the clip, then aim so that the cord crosses the slot.
-            let here = tcp_in_clip(backend);
+            let here = tcp_in_clip(backend, clip);
             let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), true, 0)];
-            ok = follow(backend, &lift, &mut steps, rng);
+            ok = follow(backend, session, &lift, &mut steps, rng);
             if !ok {
                 break;
             }
@@ -291,11 +337,11 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
         if !press_on {
             // Hover over the slot, look where the cord crosses it, and aim to pull it across.
             let hover = [Waypoint::new(Vec3::new(px, aim, 0.03), true, 0)];
-            ok = follow(backend, &hover, &mut steps, rng);
+            ok = follow(backend, session, &hover, &mut steps, rng);
             if !ok {
                 break;
             }
-            if let Some(off) = cord_offset(backend) {
+            if let Some(off) = cord_offset(backend, clip) {
                 aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
             }
         }
@@ -303,8 +349,8 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
             Waypoint::new(Vec3::new(px, aim, 0.003), true, 0).at_speed(PRESS_SPEED),
             Waypoint::new(Vec3::new(px + DRAW + dx2, aim, 0.003), true, 0),
         ];
-        ok = follow(backend, &insertion, &mut steps, rng);
-        if ok && routed(backend) {
+        ok = follow(backend, session, &insertion, &mut steps, rng);
+        if ok && routed(backend, clip) {
             success = true;
             break;
         }
@@ -317,12 +363,18 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
                     end.y + rng.gen_range(-0.006..0.006),
                     (end.z + rng.gen_range(-0.002..0.002)).max(0.001),
                 );
-                ok = follow(backend, &[Waypoint::new(w, true, 0)], &mut steps, rng);
-                if !ok || routed(backend) {
+                ok = follow(
+                    backend,
+                    session,
+                    &[Waypoint::new(w, true, 0)],
+                    &mut steps,
+                    rng,
+                );
+                if !ok || routed(backend, clip) {
                     break;
                 }
             }
-            if ok && routed(backend) {
+            if ok && routed(backend, clip) {
                 success = true;
                 break;
             }
@@ -333,7 +385,8 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
         // way of saying "done", and the only place the demonstrations hold still.
         ok = follow(
             backend,
-            &[Waypoint::new(tcp_in_clip(backend), true, HOLD_IN)],
+            session,
+            &[Waypoint::new(tcp_in_clip(backend, clip), true, HOLD_IN)],
             &mut steps,
             rng,
         );
@@ -341,7 +394,7 @@ pub fn demonstrate(backend: &mut HostContext, kind: DemoKind, rng: &mut impl Rng
     backend.stop_arm();
     let settled = backend.now() + 0.5;
     backend.wait_until(settled);
-    let success = ok && success && routed(backend);
+    let success = ok && success && routed(backend, clip);
     Demo {
         kind,
         steps,
@@ -356,7 +409,7 @@ fn wrap(a: f64) -> f64 {
 /// The cord's sideways offset where it crosses the clip's slot line (m, clip frame), for
 /// diagnostics.
 pub fn cord_offset_at_clip(backend: &HostContext) -> Option<f64> {
-    cord_offset(backend)
+    cord_offset(backend, 0)
 }
 
 #[cfg(test)]
@@ -399,7 +452,7 @@ mod tests {
         .enumerate()
         {
             let (mut backend, mut rng) = demo_start(40 + i as u64);
-            let demo = demonstrate(&mut backend, kind, &mut rng);
+            let demo = demonstrate(&mut backend, 0, kind, &mut rng);
             let still: Vec<bool> = demo
                 .steps
                 .iter()
@@ -437,7 +490,7 @@ mod tests {
         for i in 0..6u64 {
             let (mut backend, mut rng) = demo_start(70 + i);
             let frame = sim(&backend).truth().clips[0];
-            let demo = demonstrate(&mut backend, DemoKind::Insertion, &mut rng);
+            let demo = demonstrate(&mut backend, 0, DemoKind::Insertion, &mut rng);
             if !demo.success {
                 continue;
             }

@@ -15,5 +15,6 @@ pub mod expert;
 pub mod replay;
 pub mod sim_backend;
 pub mod single_clip;
+pub mod stage;
 pub mod strip;
 pub mod verdict;

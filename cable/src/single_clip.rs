@@ -125,6 +125,7 @@ pub fn task_for(clip: &ClipSpec, primitives: toml::Table) -> Result<Task, TaskEr
         cameras: None,
         // The protocol builds its scenes itself and gives them their look (`Look`).
         appearance: Default::default(),
+        simulator: Default::default(),
     };
     let path = Path::new("<single-clip protocol>");
     let invalid = |e: toml::ser::Error| TaskError::Invalid {

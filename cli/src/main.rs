@@ -92,9 +92,9 @@ enum Command {
         /// instead of anew each trial.
         #[arg(long, requires = "single_clip")]
         fixed_cord: bool,
-        /// With --single-clip: the simulator's substep in milliseconds instead of the default
-        /// (to check that outcomes do not depend on it).
-        #[arg(long, requires = "single_clip")]
+        /// The simulator's substep in milliseconds instead of the default (or of the tasks'
+        /// `[simulator]` tables): to check that outcomes do not depend on it.
+        #[arg(long)]
         substep_ms: Option<f64>,
         /// With --single-clip: how the trials look: drawn anew per trial (light, colours,
         /// sensor noise, camera mounts), the simulator's nominal look, or drawn with the
@@ -215,6 +215,19 @@ enum CollectWhat {
         /// their nominal mounts.
         #[arg(long, value_enum, default_value_t = LookArg::Randomised)]
         look: LookArg,
+        /// Record on single-clip scenes (one clip, the cord's fixed end 40 cm away, grasped
+        /// near the clip) instead of the paper's: each clip of sampled layouts in turn, the
+        /// clips before it routed and the cord picked up at its marker by the real primitives.
+        #[arg(long)]
+        single_clip: bool,
+        /// Clips per sampled layout.
+        #[arg(long, default_value_t = 3, conflicts_with = "single_clip")]
+        clips: usize,
+        /// Task file whose host tables (limits, primitive tables) the layout scenes use; its
+        /// clips are replaced by each scene's sampled layout. Default: the host's defaults,
+        /// with `pickup` carrying the cord to the route start.
+        #[arg(long, conflicts_with = "single_clip")]
+        task: Option<PathBuf>,
     },
     /// High-level demonstrations: a simulated expert that sees the truth triggers one
     /// primitive at a time on layouts of the paper's distribution; writes OUT/selector (one
@@ -363,11 +376,12 @@ fn main() -> ExitCode {
             models,
             backend,
             host_tables,
+            substep_ms,
             ..
         } => eval(
             &cli.plugin_dir,
             tasks,
-            host_tables.as_deref(),
+            (host_tables.as_deref(), *substep_ms),
             selectors,
             *trials,
             *seed,
@@ -385,18 +399,26 @@ fn main() -> ExitCode {
                     recovery_fraction,
                     fixed_cord,
                     look,
+                    single_clip,
+                    clips,
+                    task,
                 },
         } => collect(
-            *episodes,
+            &cli.plugin_dir,
+            RouteArgs {
+                episodes: *episodes,
+                seed: *seed,
+                recovery_fraction: *recovery_fraction,
+                cord: cord_mode(*fixed_cord),
+                look: (*look).into(),
+                layouts: (!*single_clip).then_some((task.as_deref(), *clips)),
+            },
             out,
             if *resume {
                 tether_cable::collect::Output::Resume
             } else {
                 tether_cable::collect::Output::New
             },
-            *seed,
-            *recovery_fraction,
-            (cord_mode(*fixed_cord), (*look).into()),
         ),
         Command::Collect {
             what:
@@ -573,49 +595,102 @@ fn collect_selector(
     Ok(ExitCode::SUCCESS)
 }
 
-fn collect(
+/// `tether collect route`'s options.
+struct RouteArgs<'a> {
     episodes: usize,
-    out: &Path,
-    output: tether_cable::collect::Output,
     seed: u64,
     recovery_fraction: f64,
-    (cord, look): (
-        tether_cable::single_clip::CordMode,
-        tether_cable::single_clip::Look,
-    ),
+    cord: tether_cable::single_clip::CordMode,
+    look: tether_cable::single_clip::Look,
+    /// The template task (if not the defaults) and clip count of layout scenes; `None` for
+    /// single-clip scenes.
+    layouts: Option<(Option<&'a Path>, usize)>,
+}
+
+fn collect(
+    dirs: &[PathBuf],
+    args: RouteArgs<'_>,
+    out: &Path,
+    output: tether_cable::collect::Output,
 ) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    anyhow::ensure!(
-        (0.0..=1.0).contains(&recovery_fraction),
-        "--recovery-fraction {recovery_fraction}: must be between 0 and 1"
-    );
-    let bar = progress(episodes as u64, "demonstrations");
-    let report = tether_cable::collect::collect_route(
-        out,
-        output,
+    use tether_cable::collect::{RouteOptions, Scenes};
+    let RouteArgs {
         episodes,
         seed,
         recovery_fraction,
         cord,
         look,
-        |r| {
-            bar.set_position(r.episodes as u64);
-            bar.set_message(format!(
-                "kept: insertion {}/{}, recovery {}/{}",
-                r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
-            ));
-        },
-    )?;
+        layouts,
+    } = args;
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&recovery_fraction),
+        "--recovery-fraction {recovery_fraction}: must be between 0 and 1"
+    );
+    let registry = Registry::discover(dirs);
+    let scenes = match layouts {
+        None => Scenes::SingleClip,
+        Some((template, clips)) => {
+            anyhow::ensure!(
+                (1..=tether_cable::cell::MAX_CLIPS).contains(&clips),
+                "--clips {clips}: use 1 to {}",
+                tether_cable::cell::MAX_CLIPS
+            );
+            anyhow::ensure!(
+                cord == tether_cable::single_clip::CordMode::Laid,
+                "--fixed-cord is for --single-clip scenes; layouts lay the cord as episodes do"
+            );
+            // The template must be a valid task, and the primitives staging runs must exist.
+            if let Some(t) = template {
+                tether_cable::cell::load(t)?;
+            }
+            for name in ["pickup", "go_next"] {
+                anyhow::ensure!(
+                    registry.primitives.contains_key(name),
+                    "staging layout scenes needs the `{name}` primitive, which no loaded plugin provides; `tether plugins` lists them (or use --single-clip)"
+                );
+            }
+            Scenes::Layouts {
+                registry: &registry,
+                template,
+                clips,
+            }
+        }
+    };
+    let bar = progress(episodes as u64, "demonstrations");
+    let options = RouteOptions {
+        episodes,
+        seed,
+        recovery_fraction,
+        cord,
+        look,
+        scenes,
+    };
+    let report = tether_cable::collect::collect_route(out, output, &options, |r| {
+        bar.set_position(r.episodes as u64);
+        bar.set_message(format!(
+            "kept: insertion {}/{}, recovery {}/{}",
+            r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
+        ));
+    })?;
     bar.finish_and_clear();
+    let by_clip: Vec<String> = report
+        .by_clip
+        .iter()
+        .enumerate()
+        .map(|(i, (tried, kept))| format!("clip {i} {kept}/{tried}"))
+        .collect();
     println!(
-        "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out)",
+        "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out); by clip: {}; scenes not staged: {}",
         out.display(),
         report.episodes,
         report.frames,
         report.insertion.1,
         report.insertion.0,
         report.recovery.1,
-        report.recovery.0
+        report.recovery.0,
+        by_clip.join(", "),
+        report.staging_missed
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -731,7 +806,7 @@ fn bench(
 fn eval(
     dirs: &[PathBuf],
     paths: &[PathBuf],
-    host_tables: Option<&Path>,
+    (host_tables, substep_ms): (Option<&Path>, Option<f64>),
     selectors: &[String],
     trials: u32,
     seed: u64,
@@ -744,10 +819,16 @@ fn eval(
     };
     let load = |p: &PathBuf| -> anyhow::Result<Task> {
         let layout = tether_cable::cell::load(p)?;
-        Ok(match host_tables {
+        let mut task = match host_tables {
             Some(host) => tether_cable::cell::with_layout(host, &layout.text, &layout.name)?,
             None => layout,
-        })
+        };
+        if let Some(ms) = substep_ms {
+            tether_cable::cell::set_substep_ms(&mut task, ms);
+            // Checked as the file's own table would be.
+            tether_cable::cell::tables(&task)?;
+        }
+        Ok(task)
     };
     let tasks = paths.iter().map(load).collect::<anyhow::Result<Vec<_>>>()?;
     // The simulated expert (the one `tether collect selector` records) may be named as a

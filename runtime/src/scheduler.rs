@@ -259,15 +259,23 @@ pub fn deadline_of(task: &Task) -> Duration {
     Duration::from_secs_f64(task.file.watchdog.deadline)
 }
 
-/// Creates the primitive `name` from its table in `task` on the worker.
-fn create_primitive(
+/// Creates the primitive `name` from its table in `task` on the worker (for drivers that run
+/// primitives outside an episode, with [`run_primitive`]).
+pub fn create_primitive(
     registry: &Registry,
     task: &Task,
     name: &str,
     calls: &mut Calls,
     ctx: &mut HostContext,
 ) -> Result<Shared<PrimitiveHandle>, RunError> {
-    let entry = registry.primitives[name].entry;
+    let entry = registry
+        .primitives
+        .get(name)
+        .ok_or_else(|| RunError::Plugin {
+            name: name.to_string(),
+            reason: "no loaded plugin provides it; `tether plugins` lists them".into(),
+        })?
+        .entry;
     let config = task
         .file
         .primitives

@@ -135,6 +135,17 @@ fn a_killed_collection_keeps_its_episodes_and_resumes_into_the_uninterrupted_dat
         );
     }
     lerobot_reads(&data, 6, "route the cable into the clip");
+
+    // A collection that ends in the middle of a layout's demonstrations (seed 9: episodes 2-4
+    // come from the fourth layout), extended later, is the uninterrupted one too.
+    let part = tmp.path().join("part");
+    assert!(collect(&part, 3, false).status.success());
+    let out = collect(&part, 6, true);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert!(
+        files(&part) == b,
+        "extended from 3 to 6 episodes, it differs from one run of 6"
+    );
 }
 
 /// Killed in its first moments, a collection leaves no directory, or one that resumes: never
@@ -198,4 +209,88 @@ print(json.dumps({"episodes": ds.num_episodes, "frames": ds.num_frames, "len": l
     assert_eq!(seen["len"], seen["frames"], "{seen}");
     assert_eq!(seen["task"], task, "{seen}");
     assert_eq!(seen["last"], task, "{seen}");
+}
+
+/// What the dataset at `dir` says about its scenes: the clip index and count columns'
+/// values, and the collection's metadata.
+fn scenes_of(dir: &Path) -> serde_json::Value {
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq
+from pathlib import Path
+root = Path(sys.argv[1])
+idx, cnt = set(), set()
+for p in sorted((root / "data").glob("*/*.parquet")):
+    t = pq.read_table(p, columns=["observation.clip_index", "observation.clip_count"])
+    idx |= set(t.column("observation.clip_index").to_pylist())
+    cnt |= set(t.column("observation.clip_count").to_pylist())
+meta = json.loads((root / "meta" / "info.json").read_text())["tether"]
+print(json.dumps({"clip_index": sorted(idx), "clip_count": sorted(cnt),
+                  "scenes": meta["scenes"], "command": meta["command"]}))
+"#;
+    let out = python(&["-c", script, dir.to_str().expect("utf8")]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    serde_json::from_str(text(&out).0.trim()).expect("json")
+}
+
+/// By default the demonstrations come from every clip of sampled three-clip layouts, the
+/// clips before routed by the real primitives (the paper's 1442 were recorded on each of its
+/// three clips); `--single-clip` records on the single-clip scenes. Each row says its clip.
+#[test]
+fn route_demonstrations_come_from_every_clip_of_a_layout() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("layouts");
+    let out = collect(&data, 8, false);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let (stdout, _) = text(&out);
+    assert!(stdout.contains("by clip: clip 0 "), "{stdout}");
+    let seen = scenes_of(&data);
+    assert_eq!(seen["scenes"], "layouts_3_clips", "{seen}");
+    assert_eq!(seen["clip_count"], serde_json::json!([3]), "{seen}");
+    let later = seen["clip_index"]
+        .as_array()
+        .expect("indices")
+        .iter()
+        .filter(|i| i.as_u64().unwrap_or(0) > 0)
+        .count();
+    assert!(later > 0, "no demonstration beyond the first clip: {seen}");
+    assert_eq!(
+        seen["command"],
+        "tether collect route --episodes 8 --seed 9"
+    );
+
+    let single = tmp.path().join("single");
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "2",
+        "--seed",
+        "9",
+        "--single-clip",
+        "--out",
+        single.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let seen = scenes_of(&single);
+    assert_eq!(seen["scenes"], "single_clip", "{seen}");
+    assert_eq!(seen["clip_index"], serde_json::json!([0]), "{seen}");
+    assert_eq!(seen["clip_count"], serde_json::json!([1]), "{seen}");
+    assert_eq!(
+        seen["command"],
+        "tether collect route --episodes 2 --seed 9 --single-clip"
+    );
+
+    // Options that only single-clip scenes have are refused for layouts, naming the flag.
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "2",
+        "--fixed-cord",
+        "--out",
+        tmp.path().join("fixed").to_str().expect("utf8"),
+    ]);
+    assert!(!out.status.success());
+    assert!(text(&out).1.contains("--fixed-cord"), "{}", text(&out).1);
 }

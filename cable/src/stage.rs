@@ -1,0 +1,143 @@
+//! A clip of a multi-clip layout as the route primitive meets it in an episode: the clips
+//! before it routed, the cord grasped at the clip's marker by `pickup` and carried to the
+//! route start. The paper recorded its route demonstrations this way, on each of its three
+//! clips; `tether collect route` works its layouts through here.
+
+use rand::Rng;
+use tether_runtime::context::HostContext;
+use tether_runtime::registry::Registry;
+use tether_runtime::scheduler::{create_primitive, deadline_of, run_primitive, Calls, RunError};
+use tether_runtime::task::Task;
+use tether_runtime::watchdog::Shared;
+use tether_sim::Scene;
+use tether_skill_api::host::PrimitiveHandle;
+
+use crate::demonstrator;
+use crate::expert::Roles;
+use crate::sim_backend::SimHardware;
+
+/// Why a clip could not be staged.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// A pickup, an insertion or a go_next on the way did not do its job: this scene is
+    /// dropped, another one drawn.
+    #[error("clip {clip}: {what}")]
+    Missed {
+        /// The clip it happened at.
+        clip: usize,
+        /// What did not work.
+        what: String,
+    },
+    /// The primitives could not be set up (a plugin missing, a table refused).
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// The simulator refused the scene.
+    #[error(transparent)]
+    Sim(#[from] tether_sim::SimError),
+}
+
+/// A layout being worked clip after clip with the task's `pickup` and `go_next`, run as an
+/// episode runs them; the insertions are the caller's.
+pub struct Stager {
+    /// The host context over the layout's simulation.
+    pub ctx: HostContext,
+    calls: Calls,
+    pickup: (String, Shared<PrimitiveHandle>),
+    go_next: (String, Shared<PrimitiveHandle>),
+    ticks: u32,
+}
+
+impl Stager {
+    /// A simulation of `scene` (the scene of `task`) from `seed`, at clip 0, nothing in hand,
+    /// with `roles`' pickup and go_next built from `task`'s tables.
+    pub fn new(
+        registry: &Registry,
+        task: &Task,
+        scene: Scene,
+        seed: u64,
+        roles: &Roles,
+    ) -> Result<Self, StageError> {
+        let sim = tether_sim::Sim::new(scene, seed)?;
+        let mut ctx = HostContext::new(
+            Box::new(SimHardware::new(sim, task.marker_colours())),
+            task,
+            seed,
+        );
+        let mut calls = Calls::start(deadline_of(task)).map_err(|e| RunError::Plugin {
+            name: roles.pickup.clone(),
+            reason: format!("cannot start the plugin thread: {e}"),
+        })?;
+        let pickup = create_primitive(registry, task, &roles.pickup, &mut calls, &mut ctx)?;
+        let go_next = create_primitive(registry, task, &roles.go_next, &mut calls, &mut ctx)?;
+        ctx.set_current_clip(0);
+        Ok(Self {
+            ctx,
+            calls,
+            pickup: (roles.pickup.clone(), pickup),
+            go_next: (roles.go_next.clone(), go_next),
+            ticks: task.file.budgets.ticks_per_primitive,
+        })
+    }
+
+    /// Grasps the cord at clip `clip`'s marker (and carries it where the task's pickup table
+    /// says); missed unless it succeeds with the cord in hand.
+    pub fn pickup(&mut self, clip: usize) -> Result<(), StageError> {
+        self.ctx.set_current_clip(clip);
+        let (name, p) = &self.pickup;
+        let (_, outcome) = run_primitive(p, name, self.ticks, &mut self.ctx, &mut self.calls, None);
+        if outcome.succeeded() && self.ctx.backend().holding() {
+            Ok(())
+        } else {
+            Err(StageError::Missed {
+                clip,
+                what: format!("{name}: {outcome}"),
+            })
+        }
+    }
+
+    /// Releases the cord and moves on from clip `clip`; missed unless it succeeds with every
+    /// clip up to `clip` still routed.
+    pub fn go_next(&mut self, clip: usize) -> Result<(), StageError> {
+        self.ctx.set_current_clip(clip);
+        let (name, p) = &self.go_next;
+        let (_, outcome) = run_primitive(p, name, self.ticks, &mut self.ctx, &mut self.calls, None);
+        let missed = |what: String| StageError::Missed { clip, what };
+        if !outcome.succeeded() {
+            return Err(missed(format!("{name}: {outcome}")));
+        }
+        let routed = self.ctx.judge().unwrap_or_default();
+        if let Some(lost) = (0..=clip).find(|&j| !routed.get(j).copied().unwrap_or(false)) {
+            return Err(missed(format!("clip {lost} came out")));
+        }
+        self.ctx.set_current_clip(clip + 1);
+        Ok(())
+    }
+}
+
+/// Brings a host context over `scene` (the scene of `task`) to clip `clip`: for every clip
+/// before it, `pickup`, an insertion by the demonstrator and `go_next`, each of which must do
+/// its job and leave every clip so far routed; then `pickup` at clip `clip`, the cord in
+/// hand.
+pub fn stage(
+    registry: &Registry,
+    task: &Task,
+    scene: Scene,
+    seed: u64,
+    clip: usize,
+    roles: &Roles,
+    rng: &mut impl Rng,
+) -> Result<HostContext, StageError> {
+    let mut s = Stager::new(registry, task, scene, seed, roles)?;
+    for i in 0..clip {
+        s.pickup(i)?;
+        if !demonstrator::insert(&mut s.ctx, i, rng) {
+            return Err(StageError::Missed {
+                clip: i,
+                what: "the demonstrator's insertion left the cord out".into(),
+            });
+        }
+        s.go_next(i)?;
+    }
+    s.pickup(clip)?;
+    Ok(s.ctx)
+}
