@@ -20,8 +20,9 @@ fn main() {
     let template = std::path::Path::new("configs/tasks/three_clips_a.toml");
     for seed in 0..n {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let task = tether_cable::collect_selector::episode_task(template, 3, rng.gen()).unwrap();
-        let scene = tether_cable::cell::scene(&task, seed).unwrap();
+        let task = tether_cable::collect_selector::episode_task(template, 3, rng.gen())
+            .expect("sampled task (run from the repository root)");
+        let scene = tether_cable::cell::scene(&task, seed).expect("scene");
         let markers: Vec<f64> = scene.cord.markers.iter().map(|m| m.s).collect();
         match tether_cable::stage::stage(
             &registry,
@@ -39,7 +40,7 @@ fn main() {
                     tether_cable::demonstrator::DemoKind::Insertion,
                     &mut rng,
                 );
-                let sim = sim_of(&ctx).unwrap();
+                let sim = sim_of(&ctx).expect("simulator");
                 let c = sim.truth().clips[k];
                 let near: Vec<String> = sim
                     .truth()

@@ -10,7 +10,6 @@ use tether_inference::{batch_frames, Frame, InferenceError, NamedTensor};
 use tether_sim::{ClipSpec, CordShape, Scene};
 use tether_skill_api::host::HostHardware;
 
-use crate::sim_backend::SimHardware;
 use crate::single_clip::{start_backend, task_for};
 use tether_runtime::context::HostContext;
 use tether_runtime::perception::{frame_views, Perception};
@@ -257,16 +256,8 @@ fn time_decisions(
         .get(name)
         .ok_or_else(|| format!("no selector {name:?} is loaded; `tether plugins` lists what is"))?
         .entry;
-    let scene = crate::cell::scene(task, 0).map_err(|e| e.to_string())?;
-    let sim = tether_sim::Sim::new(scene, 0).map_err(|e| e.to_string())?;
-    let mut ctx = HostContext::new(
-        Box::new(SimHardware::new(sim, task.marker_colours())),
-        task,
-        0,
-    );
-    if let Some(p) = perception {
-        ctx = ctx.with_perception(p.clone());
-    }
+    let mut ctx = HostContext::new(Box::new(crate::cell::sim_hardware(task, 0)?), task, 0);
+    ctx = ctx.with_perception(perception);
     let selector = entry
         .create(&task.selector_config(name).to_string())
         .map_err(|e| format!("selector {name}: {e}"))?;

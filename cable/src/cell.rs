@@ -362,12 +362,15 @@ impl WorkCell for CableRouting {
         task: &Task,
         seed: u64,
     ) -> Option<Result<Box<dyn Backend>, String>> {
-        (name == "sim").then(|| {
-            let scene = scene(task, seed).map_err(|e| e.to_string())?;
-            let sim = tether_sim::Sim::new(scene, seed).map_err(|e| e.to_string())?;
-            Ok(Box::new(SimHardware::new(sim, task.marker_colours())) as Box<dyn Backend>)
-        })
+        (name == "sim").then(|| Ok(Box::new(sim_hardware(task, seed)?) as Box<dyn Backend>))
     }
+}
+
+/// The simulator backend of one episode of `task` from `seed` (its [`scene`], settled).
+pub fn sim_hardware(task: &Task, seed: u64) -> Result<SimHardware, String> {
+    let scene = scene(task, seed).map_err(|e| e.to_string())?;
+    let sim = tether_sim::Sim::new(scene, seed).map_err(|e| e.to_string())?;
+    Ok(SimHardware::new(sim, task.marker_colours()))
 }
 
 /// The simulator scene for one episode of `task`: its clips, the cord laid flat from `seed`,

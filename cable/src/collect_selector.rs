@@ -35,7 +35,6 @@ use tether_skill_api::{GripperCommand, Image};
 use crate::collect::CollectError;
 pub use crate::collect::Output;
 use crate::expert::{Expert, Roles};
-use crate::sim_backend::SimHardware;
 
 /// The cameras recorded (the paper's selector sees these three).
 pub const CAMERAS: [&str; 3] = ["wrist45", "wrist225", "side"];
@@ -398,15 +397,11 @@ pub fn record_episode(
     roles: &Roles,
 ) -> Result<Recorded, CollectError> {
     let episode = |message: String| CollectError::Episode { seed, message };
-    let scene = crate::cell::scene(task, seed)?;
-    let sim = tether_sim::Sim::new(scene, seed).map_err(|e| episode(e.to_string()))?;
-    let sim = SimHardware::new(sim, task.marker_colours());
+    let sim = crate::cell::sim_hardware(task, seed).map_err(episode)?;
     let cameras = CAMERAS.iter().map(|c| c.to_string()).collect();
     let (tap, log) = Tap::new(Box::new(sim), 1.0 / FPS as f64, cameras);
     let mut ctx = HostContext::new(Box::new(tap), task, seed);
-    if let Some(p) = perception {
-        ctx = ctx.with_perception(p.clone());
-    }
+    ctx = ctx.with_perception(perception);
     let mut recorder = Recorder::new(Expert::new(roles.clone()), log, seed);
     let config = task.file.selector.config.clone();
     let result = run_episode(
@@ -634,6 +629,7 @@ pub fn collect_selector(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim_backend::SimHardware;
     use rand::SeedableRng;
     use tether_runtime::backend::Backend;
     use tether_skill_api::Pose;

@@ -11,8 +11,6 @@ use tether_runtime::scheduler::{run_episode, Hooks, Oracle};
 use tether_runtime::tap::{Tap, TapFrame};
 use tether_runtime::task::Task;
 
-use crate::sim_backend::SimHardware;
-
 /// The frame rate of a replay (Hz).
 pub const FPS: f64 = 5.0;
 
@@ -105,18 +103,14 @@ pub fn replay(
     seed: u64,
     perception: Option<&Perception>,
 ) -> Result<Replay, String> {
-    let scene = crate::cell::scene(task, seed).map_err(|e| e.to_string())?;
-    let sim = tether_sim::Sim::new(scene, seed).map_err(|e| e.to_string())?;
-    let sim = SimHardware::new(sim, task.marker_colours());
+    let sim = crate::cell::sim_hardware(task, seed)?;
     let cameras: Vec<String> = tether_sim::CameraId::ALL
         .iter()
         .map(|c| c.name().to_string())
         .collect();
     let (tap, log) = Tap::new(Box::new(sim), 1.0 / FPS, cameras.clone());
     let mut ctx = HostContext::new(Box::new(tap), task, seed);
-    if let Some(p) = perception {
-        ctx = ctx.with_perception(p.clone());
-    }
+    ctx = ctx.with_perception(perception);
     let config = task.selector_config(selector);
     let mut watch = Watch::default();
     let result = run_episode(

@@ -159,9 +159,7 @@ pub fn start_backend(
         task,
         seed,
     );
-    if let Some(p) = perception {
-        backend = backend.with_perception(p.clone());
-    }
+    backend = backend.with_perception(perception);
     let pose = Pose::from_xyz_yaw(
         start.position.x,
         start.position.y,

@@ -1064,10 +1064,9 @@ fn run(
     for p in &registry.problems {
         tracing::warn!("{p}");
     }
-    let mut ctx = tether_runtime::backends::context(&task, seed, backend)?;
-    if let Some(p) = task_models(&registry, &task, models)? {
-        ctx = ctx.with_perception(p);
-    }
+    let perception = task_models(&registry, &task, models)?;
+    let mut ctx = tether_runtime::backends::context(&task, seed, backend)?
+        .with_perception(perception.as_ref());
     let name = selector.unwrap_or(&task.file.selector.name).to_string();
     let config = task.selector_config(&name);
     let recorder = record

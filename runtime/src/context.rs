@@ -90,9 +90,10 @@ impl HostContext {
         }
     }
 
-    /// The same context with models: the encoder fills the blackboard and plugins may `infer`.
-    pub fn with_perception(mut self, perception: Perception) -> Self {
-        self.perception = Some(perception.fork());
+    /// The same context with models, where there are any: the encoder fills the blackboard
+    /// and plugins may `infer`.
+    pub fn with_perception(mut self, perception: Option<&Perception>) -> Self {
+        self.perception = perception.map(Perception::fork);
         self
     }
 

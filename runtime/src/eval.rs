@@ -130,9 +130,7 @@ pub fn run_trial(
     setup: Setup<'_>,
 ) -> Result<EpisodeResult, EvalError> {
     let mut ctx = crate::backends::context(task, seed, setup.backend)?;
-    if let Some(p) = setup.perception {
-        ctx = ctx.with_perception(p.clone());
-    }
+    ctx = ctx.with_perception(setup.perception);
     let operator = setup.operators.iter().find(|o| o.name == selector);
     let mut oracle = operator.map(|o| (o.make)());
     let own = &task.file.selector.name;
