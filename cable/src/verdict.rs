@@ -57,6 +57,7 @@ mod tests {
                     reason: "no".into(),
                 }
             },
+            achieved: None,
         }
     }
 

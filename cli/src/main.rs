@@ -815,7 +815,8 @@ fn eval(
     backend: Option<&str>,
 ) -> anyhow::Result<ExitCode> {
     use tether_runtime::eval::{
-        evaluate, summarise, summarise_by_clips, table, table_by_clips, write_records,
+        evaluate, summarise, summarise_by_clips, summarise_primitives, table, table_by_clips,
+        table_primitives, write_records,
     };
     let load = |p: &PathBuf| -> anyhow::Result<Task> {
         let layout = tether_cable::cell::load(p)?;
@@ -896,6 +897,13 @@ fn eval(
                 r.clips, r.selector, r.failures, r.failed_at
             );
         }
+    }
+    let primitives = summarise_primitives(&rows);
+    if primitives.iter().any(|p| p.achieved > 0) {
+        print!(
+            "\nclip routed when the primitive ended (routed/runs), by the primitive before it on the clip\n{}",
+            table_primitives(&primitives)
+        );
     }
     write_records(out, &rows)?;
     println!("records: {}", out.display());

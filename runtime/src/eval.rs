@@ -37,6 +37,36 @@ pub struct TrialRow {
     pub state_digest: String,
     /// Number of clips (stages) of the task.
     pub clips: usize,
+    /// The clip each primitive worked on, space-separated (aligned with `primitives`).
+    pub primitive_clips: String,
+    /// Per primitive, whether its own outcome was success (`1` or `0`), space-separated
+    /// (aligned with `primitives`).
+    pub succeeded: String,
+    /// Per primitive, whether its clip was routed when it ended (`1`, `0`, or `-` without a
+    /// judge), space-separated (aligned with `primitives`).
+    pub achieved: String,
+}
+
+/// How often a primitive left its clip routed, per selector, primitive, the primitive before
+/// it on the same clip and clip index, as written to `primitives.csv`: where the primitives
+/// bound an episode (a route right after a pickup against a route retried, clip 0 against
+/// the later ones).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PrimitiveRow {
+    /// Selector name.
+    pub selector: String,
+    /// The primitive.
+    pub primitive: String,
+    /// The primitive run before it on the same clip (`start` for the clip's first).
+    pub after: String,
+    /// The clip index.
+    pub clip: usize,
+    /// Runs.
+    pub runs: u32,
+    /// Runs whose own outcome was success.
+    pub succeeded: u32,
+    /// Runs that ended with the clip routed (as the backend judges).
+    pub achieved: u32,
 }
 
 /// Successes per task and selector, as written to `summary.csv`.
@@ -196,6 +226,28 @@ pub fn evaluate(
                         .collect::<Vec<_>>()
                         .join(" "),
                     clips: r.routed.len(),
+                    primitive_clips: r
+                        .primitives
+                        .iter()
+                        .map(|p| p.clip.to_string())
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                    succeeded: r
+                        .primitives
+                        .iter()
+                        .map(|p| if p.outcome.succeeded() { "1" } else { "0" })
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                    achieved: r
+                        .primitives
+                        .iter()
+                        .map(|p| match p.achieved {
+                            Some(true) => "1",
+                            Some(false) => "0",
+                            None => "-",
+                        })
+                        .collect::<Vec<_>>()
+                        .join(" "),
                 };
                 on_trial(&row);
                 rows.push(row);
@@ -291,6 +343,102 @@ pub fn summarise_by_clips(rows: &[TrialRow]) -> Vec<ClipsRow> {
     out
 }
 
+/// Primitive runs per (selector, primitive, primitive before on the clip, clip), in order of
+/// first-seen selector, then primitive, then `after`, then clip; rows without a judge count
+/// no achievement.
+pub fn summarise_primitives(rows: &[TrialRow]) -> Vec<PrimitiveRow> {
+    let mut out: Vec<PrimitiveRow> = Vec::new();
+    for r in rows {
+        let names: Vec<&str> = r.primitives.split_whitespace().collect();
+        let clips: Vec<usize> = r
+            .primitive_clips
+            .split_whitespace()
+            .filter_map(|c| c.parse().ok())
+            .collect();
+        let achieved: Vec<&str> = r.achieved.split_whitespace().collect();
+        let succeeded: Vec<&str> = r.succeeded.split_whitespace().collect();
+        if clips.len() != names.len() {
+            continue;
+        }
+        for (i, (name, &clip)) in names.iter().zip(&clips).enumerate() {
+            let after = match i.checked_sub(1) {
+                Some(j) if clips[j] == clip => names[j],
+                _ => "start",
+            };
+            let row = match out.iter_mut().find(|p| {
+                p.selector == r.selector
+                    && p.primitive == *name
+                    && p.after == after
+                    && p.clip == clip
+            }) {
+                Some(p) => p,
+                None => {
+                    out.push(PrimitiveRow {
+                        selector: r.selector.clone(),
+                        primitive: name.to_string(),
+                        after: after.to_string(),
+                        clip,
+                        runs: 0,
+                        succeeded: 0,
+                        achieved: 0,
+                    });
+                    out.last_mut().expect("just pushed")
+                }
+            };
+            row.runs += 1;
+            row.succeeded += u32::from(succeeded.get(i) == Some(&"1"));
+            row.achieved += u32::from(achieved.get(i) == Some(&"1"));
+        }
+    }
+    let selectors: Vec<String> = first_seen(rows.iter().map(|r| r.selector.as_str()))
+        .into_iter()
+        .map(String::from)
+        .collect();
+    let rank = |s: &str| selectors.iter().position(|x| x == s).unwrap_or(usize::MAX);
+    out.sort_by(|a, b| {
+        (rank(&a.selector), &a.primitive, &a.after, a.clip).cmp(&(
+            rank(&b.selector),
+            &b.primitive,
+            &b.after,
+            b.clip,
+        ))
+    });
+    out
+}
+
+/// The per-primitive table as text: one row per selector, primitive and `after`, one column
+/// per clip (`achieved/runs`).
+pub fn table_primitives(rows: &[PrimitiveRow]) -> String {
+    let mut clips: Vec<usize> = rows.iter().map(|r| r.clip).collect();
+    clips.sort_unstable();
+    clips.dedup();
+    let mut out = format!("{:<16} {:<12} {:<14}", "selector", "primitive", "after");
+    for c in &clips {
+        out += &format!(" {:>9}", format!("clip {c}"));
+    }
+    out.push('\n');
+    let mut keys: Vec<(&str, &str, &str)> = Vec::new();
+    for r in rows {
+        let k = (r.selector.as_str(), r.primitive.as_str(), r.after.as_str());
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (sel, prim, after) in keys {
+        out += &format!("{sel:<16} {prim:<12} {after:<14}");
+        for c in &clips {
+            match rows.iter().find(|r| {
+                r.selector == sel && r.primitive == prim && r.after == after && r.clip == *c
+            }) {
+                Some(r) => out += &format!(" {:>9}", format!("{}/{}", r.achieved, r.runs)),
+                None => out += &format!(" {:>9}", "-"),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
 /// The by-clip-count table as text: one row per clip count, one column per selector.
 pub fn table_by_clips(rows: &[ClipsRow]) -> String {
     let selectors = first_seen(rows.iter().map(|r| r.selector.as_str()));
@@ -349,7 +497,8 @@ pub fn table(summary: &[SummaryRow]) -> String {
     out
 }
 
-/// Writes `summary.csv`, `by_clips.csv`, `trials.csv` and their JSON twins into `dir`.
+/// Writes `summary.csv`, `by_clips.csv`, `primitives.csv`, `trials.csv` and their JSON twins
+/// into `dir`.
 pub fn write_records(dir: &Path, rows: &[TrialRow]) -> Result<(), EvalError> {
     let err = |path: &Path, e: &dyn std::fmt::Display| EvalError::Write {
         path: path.to_path_buf(),
@@ -371,9 +520,13 @@ pub fn write_records(dir: &Path, rows: &[TrialRow]) -> Result<(), EvalError> {
     let by_clips = summarise_by_clips(rows);
     let p = dir.join("by_clips.csv");
     csv_file(&p, &by_clips).map_err(|e| err(&p, &e))?;
+    let primitives = summarise_primitives(rows);
+    let p = dir.join("primitives.csv");
+    csv_file(&p, &primitives).map_err(|e| err(&p, &e))?;
     for (name, value) in [
         ("summary.json", serde_json::to_value(&summary)),
         ("by_clips.json", serde_json::to_value(&by_clips)),
+        ("primitives.json", serde_json::to_value(&primitives)),
         ("trials.json", serde_json::to_value(rows)),
     ] {
         let p = dir.join(name);
@@ -401,7 +554,54 @@ mod tests {
             primitives: String::new(),
             state_digest: String::new(),
             clips,
+            primitive_clips: String::new(),
+            succeeded: String::new(),
+            achieved: String::new(),
         }
+    }
+
+    #[test]
+    fn counts_how_often_each_primitive_left_its_clip_routed() {
+        let mut a = row("two", "expert", 2, None);
+        a.primitives = "pickup route route pickup route go_next pickup route go_next".into();
+        a.primitive_clips = "0 0 0 0 0 0 1 1 1".into();
+        a.achieved = "0 0 0 0 1 1 0 1 1".into();
+        a.succeeded = "1 1 0 1 1 1 1 1 1".into();
+        let mut b = row("two", "expert", 2, Some(("budget", 1)));
+        b.primitives = "pickup route go_next pickup route".into();
+        b.primitive_clips = "0 0 0 1 1".into();
+        b.achieved = "0 1 1 0 0".into();
+        b.succeeded = "1 1 1 1 1".into();
+        let p = summarise_primitives(&[a, b]);
+        let get = |prim: &str, after: &str, clip: usize| {
+            p.iter()
+                .find(|r| r.primitive == prim && r.after == after && r.clip == clip)
+                .map(|r| (r.achieved, r.runs))
+        };
+        assert_eq!(get("route", "pickup", 0), Some((2, 3)));
+        assert_eq!(get("route", "route", 0), Some((0, 1)));
+        let claimed = p
+            .iter()
+            .find(|r| r.primitive == "route" && r.after == "pickup" && r.clip == 1)
+            .map(|r| r.succeeded);
+        assert_eq!(
+            claimed,
+            Some(2),
+            "a route that claimed success with the cord out counts"
+        );
+        assert_eq!(get("route", "pickup", 1), Some((1, 2)));
+        assert_eq!(get("pickup", "start", 1), Some((0, 2)));
+        assert_eq!(get("pickup", "route", 0), Some((0, 1)));
+        let t = table_primitives(&p);
+        let line = t
+            .lines()
+            .find(|l| {
+                l.split_whitespace()
+                    .take(3)
+                    .eq(["expert", "route", "pickup"])
+            })
+            .expect("a route-after-pickup row");
+        assert!(line.contains("2/3") && line.contains("1/2"), "{t}");
     }
 
     #[test]

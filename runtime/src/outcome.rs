@@ -123,6 +123,10 @@ pub struct PrimitiveRun {
     pub ticks: u32,
     /// How it ended.
     pub outcome: Outcome,
+    /// Whether its clip's stage was achieved when it ended, as the backend judges (none
+    /// without a judge).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub achieved: Option<bool>,
 }
 
 /// The record of one episode.

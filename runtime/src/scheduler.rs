@@ -470,6 +470,7 @@ pub fn run_episode(
                         clip,
                         ticks: 1,
                         outcome: outcome.clone(),
+                        achieved: ctx.judge().and_then(|r| r.get(clip).copied()),
                     });
                     if let Outcome::Error { message } = outcome {
                         return End::plugin(FailureClass::PluginError, selector_name, message);
@@ -540,6 +541,7 @@ pub fn run_episode(
                 clip,
                 ticks,
                 outcome: outcome.clone(),
+                achieved: ctx.judge().and_then(|r| r.get(clip).copied()),
             });
             emit(Event::Primitive {
                 name: name.clone(),

@@ -184,4 +184,23 @@ fn eval_runs_a_layout_under_another_tasks_host_tables_and_the_expert() {
     let expert = trials.lines().nth(2).expect("the expert's trial");
     assert!(expert.starts_with("one_clip_a,expert,"), "{trials}");
     assert!(!expert.contains("go_next_unrouted"), "{trials}");
+    // primitives.csv says how often each primitive left its clip routed: the expert's
+    // go_next always did (it moves on only then), and a route right after the pickup is counted.
+    let prims = std::fs::read_to_string(tmp.path().join("primitives.csv")).expect("primitives");
+    let rows: Vec<Vec<&str>> = prims
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let go_next: Vec<&Vec<&str>> = rows
+        .iter()
+        .filter(|r| r[0] == "expert" && r[1] == "go_next")
+        .collect();
+    assert!(!go_next.is_empty(), "{prims}");
+    assert!(go_next.iter().all(|r| r[4] == r[6]), "{prims}");
+    assert!(
+        rows.iter()
+            .any(|r| r[0] == "state_machine" && r[1] == "route" && r[2] == "pickup" && r[3] == "0"),
+        "{prims}"
+    );
 }
