@@ -534,17 +534,21 @@ fn layout_attempt(
     let mut stager =
         Stager::new(registry, &task, scene, trial_seed, &Roles::default()).map_err(fatal)?;
     let mut tried = Tried::default();
+    // A step that missed ends the layout (counted); one that could not run ends the collection.
+    let staged = |step: Result<(), StageError>, tried: &mut Tried| match step {
+        Ok(()) => Ok(true),
+        Err(StageError::Missed { clip, what }) => {
+            tracing::debug!(clip, what, "staging missed; layout ends");
+            tried.missed = true;
+            Ok(false)
+        }
+        Err(e) => Err(fatal(e)),
+    };
     for clip in 0..clips {
         let kind = draw_kind(rng, recovery_fraction);
         let _span = tracing::info_span!("clip", index = clip, kind = kind.name()).entered();
-        match stager.pickup(clip) {
-            Ok(()) => {}
-            Err(StageError::Missed { what, .. }) => {
-                tracing::debug!(clip, what, "pickup missed; layout ends");
-                tried.missed = true;
-                break;
-            }
-            Err(e) => return Err(fatal(e)),
+        if !staged(stager.pickup(clip), &mut tried)? {
+            break;
         }
         let tcp = stager.ctx.tcp_pose();
         let turned = Pose::from_xyz_yaw(
@@ -564,14 +568,8 @@ fn layout_attempt(
         if !success || clip + 1 == clips {
             break;
         }
-        match stager.go_next(clip) {
-            Ok(()) => {}
-            Err(StageError::Missed { what, .. }) => {
-                tracing::debug!(clip, what, "go_next missed; layout ends");
-                tried.missed = true;
-                break;
-            }
-            Err(e) => return Err(fatal(e)),
+        if !staged(stager.go_next(clip), &mut tried)? {
+            break;
         }
     }
     Ok(tried)
