@@ -26,11 +26,11 @@ fn main() {
         let scene = tether_cable::cell::scene(&task, seed).expect("scene");
         let markers: Vec<f64> = scene.cord.markers.iter().map(|m| m.s).collect();
         let mut s = Stager::new(&registry, &task, scene, seed, &Roles::default()).expect("stager");
-        for clip in 0..3 {
+        for (clip, &marker) in markers.iter().enumerate().take(3) {
             let sim = sim_of(&s.ctx).expect("simulator");
-            let m = sim.cable().point_at(markers[clip]);
+            let m = sim.cable().point_at(marker);
             let routed = sim.truth().routed;
-            let t = sim.cable().tangent_at(markers[clip]);
+            let t = sim.cable().tangent_at(marker);
             let c = sim.truth().clips[clip];
             let from_clip = c.to_local(&m);
             let r = s.pickup(clip);
