@@ -1,0 +1,105 @@
+//! Not a test: stages clip K of sampled 3-clip layouts as `tether collect route` does, lets the
+//! truth-seeing demonstrator insert, and prints the geometry beside the outcome: the angle
+//! between the line from the previous clip (or the fixed end) to this clip and this clip's
+//! slot axis, the same for the previous clip's axis (the cord leaves a routed clip along it),
+//! the TCP in this clip's frame when the insertion starts, and where the cord crosses the
+//! slot line when it ends.
+//! `cargo run --release -p tether-cable --example entry_probe -- K [n] [first_seed]`
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tether_cable::expert::Roles;
+use tether_cable::sim_backend::sim_of;
+use tether_runtime::registry::Registry;
+
+fn wrap_deg(a: f64) -> f64 {
+    let d = a.to_degrees();
+    (d + 180.0).rem_euclid(360.0) - 180.0
+}
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let k: usize = a.get(1).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let n: u64 = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(20);
+    let first: u64 = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let exe_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent()?.parent().map(|d| d.to_path_buf()));
+    let registry = Registry::discover(&exe_dir.into_iter().collect::<Vec<_>>());
+    let template = std::path::Path::new("configs/tasks/three_clips_a.toml");
+    println!("seed,clip,success,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed");
+    for seed in first..first + n {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let task = tether_cable::collect_selector::episode_task(template, 3, rng.gen())
+            .expect("sampled task (run from the repository root)");
+        let scene = tether_cable::cell::scene(&task, seed).expect("scene");
+        let anchor = scene.cord.shape.first().copied();
+        let mut ctx = match tether_cable::stage::stage(
+            &registry,
+            &task,
+            scene,
+            seed,
+            k,
+            &Roles::default(),
+            &mut rng,
+        ) {
+            Ok(ctx) => ctx,
+            Err(e) => {
+                eprintln!("seed {seed}: {e}");
+                continue;
+            }
+        };
+        let (clip, prev, tcp, slack) = {
+            let sim = sim_of(&ctx).expect("simulator");
+            let t = sim.truth();
+            let clip = t.clips[k];
+            let prev = if k == 0 {
+                anchor.map(|p| (p[0], p[1], None))
+            } else {
+                let p = t.clips[k - 1];
+                Some((p.position.x, p.position.y, Some(p.yaw)))
+            };
+            // Cord between the previous clip's crossing (or the fixed end) and the grasp, less
+            // the straight distance from there to the TCP.
+            let cable = sim.cable();
+            let from = if k == 0 {
+                0.0
+            } else {
+                let p = t.clips[k - 1].position;
+                cable
+                    .closest_point(&tether_sim::Vec3::new(p.x, p.y, 0.004))
+                    .0
+            };
+            let from_p = cable.point_at(from);
+            let slack = t.grasp.map_or(f64::NAN, |g| {
+                g.s - from - (sim.tcp_pose().position - from_p).norm()
+            });
+            (clip, prev, sim.tcp_pose(), slack)
+        };
+        let Some((px, py, pyaw)) = prev else { continue };
+        let line = (clip.position.y - py).atan2(clip.position.x - px);
+        let dist = ((clip.position.x - px).powi(2) + (clip.position.y - py).powi(2)).sqrt();
+        let local = clip.to_local(&tcp.position);
+        let success = tether_cable::demonstrator::insert(&mut ctx, k, &mut rng);
+        let sim = sim_of(&ctx).expect("simulator");
+        let t = sim.truth();
+        let cross = t
+            .cord
+            .iter()
+            .map(|p| clip.to_local(p))
+            .filter(|q| q.x.abs() < 0.01)
+            .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()));
+        println!(
+            "{seed},{k},{},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{:?}\"",
+            u8::from(success),
+            wrap_deg(line - clip.yaw),
+            pyaw.map_or("".to_string(), |y| format!("{:.1}", wrap_deg(line - y))),
+            local.x,
+            local.y,
+            wrap_deg(tcp.yaw - clip.yaw),
+            cross.map_or("".into(), |q| format!("{:.3}", q.y)),
+            cross.map_or("".into(), |q| format!("{:.3}", q.z)),
+            t.routed,
+        );
+    }
+}
