@@ -2,6 +2,7 @@
 //! written as a dataset (LeRobot v3 layout). Failed demonstrations are filtered out, as the
 //! paper's operator did.
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
@@ -15,6 +16,7 @@ use tether_runtime::registry::Registry;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
+use crate::attempts::in_order;
 use crate::demonstrator::{demonstrate, Demo, DemoKind, ACTION_SCALE, CAMERAS};
 use crate::expert::Roles;
 use crate::single_clip::{start_backend, task_for, CordMode, Look};
@@ -124,6 +126,8 @@ pub struct RouteOptions<'a> {
     pub look: Look,
     /// Where the demonstrations are recorded.
     pub scenes: Scenes<'a>,
+    /// Threads running attempts (at least 1); the dataset is the same for any number.
+    pub jobs: usize,
 }
 
 impl RouteOptions<'_> {
@@ -285,6 +289,7 @@ pub fn collect_route(
         cord,
         look,
         scenes,
+        jobs,
     } = *options;
     let probe = Scene::single_clip(
         tether_sim::ClipSpec {
@@ -323,7 +328,7 @@ pub fn collect_route(
     )?;
     // Attempts are seeded by their index, so a resumed run repeats exactly the attempts
     // after the last episode written.
-    let (mut report, mut attempt) = match CollectReport::from_progress(writer.progress()) {
+    let (mut report, attempt) = match CollectReport::from_progress(writer.progress()) {
         Some(p) => p,
         None if writer.episodes() == 0 => (CollectReport::default(), 0),
         None => {
@@ -360,7 +365,34 @@ pub fn collect_route(
     report.episodes = writer.episodes();
     report.frames = writer.frames();
     let max_attempts = episodes * 10 + 20;
-    while writer.episodes() < episodes {
+    if writer.episodes() >= episodes {
+        return Ok(report);
+    }
+    // Every attempt is a function of its index alone (its seed), so attempts can run ahead on
+    // other threads while this one writes them in order.
+    let work = |_: &mut (), attempt: usize| -> Result<Tried, CollectError> {
+        let trial_seed = seed.wrapping_mul(0x9e37_79b9).wrapping_add(attempt as u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
+        let _span = tracing::info_span!("demonstration", attempt).entered();
+        match scenes {
+            Scenes::SingleClip => {
+                single_clip_attempt(cord, look, trial_seed, &mut rng, recovery_fraction)
+            }
+            Scenes::Layouts {
+                registry, clips, ..
+            } => layout_attempt(
+                registry,
+                (host_path.as_path(), host_text.as_str()),
+                clips,
+                look,
+                trial_seed,
+                &mut rng,
+                recovery_fraction,
+            ),
+        }
+    };
+    let mut states = vec![(); jobs.max(1)];
+    in_order(attempt, &mut states, work, |attempt, tried| {
         if attempt >= max_attempts {
             return Err(CollectError::TooManyFailures {
                 what: "demonstrations",
@@ -370,28 +402,6 @@ pub fn collect_route(
                 attempts: attempt,
             });
         }
-        let trial_seed = seed.wrapping_mul(0x9e37_79b9).wrapping_add(attempt as u64);
-        let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
-        let _span = tracing::info_span!("demonstration", attempt).entered();
-        let tried = match scenes {
-            Scenes::SingleClip => {
-                single_clip_attempt(cord, look, trial_seed, &mut rng, recovery_fraction)?
-            }
-            Scenes::Layouts {
-                registry, clips, ..
-            } => {
-                let host = (host_path.as_path(), host_text.as_str());
-                layout_attempt(
-                    registry,
-                    host,
-                    clips,
-                    look,
-                    trial_seed,
-                    &mut rng,
-                    recovery_fraction,
-                )?
-            }
-        };
         // The tallies before this attempt: what a write in its middle records, so that a
         // resume, which runs the attempt again, counts it once.
         let before = report.clone();
@@ -442,11 +452,15 @@ pub fn collect_route(
             )?;
         }
         written_of_attempt = 0;
-        attempt += 1;
         report.episodes = writer.episodes();
         report.frames = writer.frames();
         on_attempt(&report);
-    }
+        Ok(if writer.episodes() >= episodes {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        })
+    })?;
     Ok(report)
 }
 

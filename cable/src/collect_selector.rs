@@ -15,6 +15,7 @@
 //! Episodes that do not end with every clip routed are dropped and counted by failure class.
 
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
@@ -32,6 +33,7 @@ use tether_runtime::tap::{Tap, TapFrame, TapLog};
 use tether_runtime::task::{Task, TaskError};
 use tether_skill_api::{GripperCommand, Image};
 
+use crate::attempts::in_order;
 use crate::collect::CollectError;
 pub use crate::collect::Output;
 use crate::expert::{Expert, Roles};
@@ -341,6 +343,8 @@ pub struct Options {
     pub template: PathBuf,
     /// The primitives the expert triggers.
     pub roles: Roles,
+    /// Threads running episodes (at least 1); the datasets are the same for any number.
+    pub jobs: usize,
 }
 
 /// The task of one episode: the template with `n` clips sampled from the paper's distribution.
@@ -472,7 +476,7 @@ fn summary(n: usize, attempt: usize) -> EpisodeSummary {
 /// writes); `on_attempt` is called after each attempt with the report so far.
 pub fn collect_selector(
     registry: &Registry,
-    perception: Option<&Perception>,
+    perceptions: &[Perception],
     out: &Path,
     options: &Options,
     output: Output,
@@ -560,7 +564,7 @@ pub fn collect_selector(
                 .last_attempt()
                 .ok_or_else(|| resume_error("flat lists no attempt".into()))?
                 as usize;
-            let (n, rec) = run_attempt(registry, perception, options, attempt)?;
+            let (n, rec) = run_attempt(registry, perceptions.first(), options, attempt)?;
             if !rec.result.success {
                 return Err(resume_error(format!(
                     "attempt {attempt} does not repeat as it ran (the code or the models changed?): collect anew"
@@ -581,19 +585,29 @@ pub fn collect_selector(
         }
     };
     let max_attempts = options.episodes * 10 + 20;
-    while report.episodes < options.episodes {
-        if report.attempts >= max_attempts {
+    if report.episodes >= options.episodes {
+        return Ok(report);
+    }
+    // Each worker thread runs its episodes with models of its own (the models' sessions are
+    // not shared between episodes running at once); attempts are seeded by their index, so
+    // the datasets do not depend on how many threads ran them.
+    let mut states: Vec<Option<&Perception>> = (0..options.jobs.max(1))
+        .map(|w| (!perceptions.is_empty()).then(|| &perceptions[w % perceptions.len()]))
+        .collect();
+    let work = |perception: &mut Option<&Perception>, attempt: usize| {
+        run_attempt(registry, *perception, options, attempt)
+    };
+    in_order(report.attempts, &mut states, work, |attempt, (n, rec)| {
+        if attempt >= max_attempts {
             return Err(CollectError::TooManyFailures {
                 what: "episodes",
                 suspects: "the expert, the route model or the scene is",
                 written: report.episodes,
                 wanted: options.episodes,
-                attempts: report.attempts,
+                attempts: attempt,
             });
         }
-        let attempt = report.attempts;
-        report.attempts += 1;
-        let (n, rec) = run_attempt(registry, perception, options, attempt)?;
+        report.attempts = attempt + 1;
         if !rec.result.success {
             let class = rec
                 .result
@@ -603,7 +617,7 @@ pub fn collect_selector(
             tracing::info!(attempt, class, "episode dropped");
             *report.dropped.entry(class).or_default() += 1;
             on_attempt(&report);
-            continue;
+            return Ok(ControlFlow::Continue(()));
         }
         let sel_rows = selector_rows(roles, n, &rec.decisions);
         let flat_rows = flat_rows(roles, &rec.frames, &rec.decisions);
@@ -622,7 +636,12 @@ pub fn collect_selector(
         selector.write_episode(0, &sel_rows, summary(n, attempt))?;
         report = next;
         on_attempt(&report);
-    }
+        Ok(if report.episodes >= options.episodes {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        })
+    })?;
     Ok(report)
 }
 

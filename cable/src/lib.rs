@@ -6,6 +6,7 @@
 //! benchmark scenes, and the failure classifier that says what a failed routing episode means.
 //! Nothing in `tether-runtime` depends on this crate.
 
+pub mod attempts;
 pub mod bench;
 pub mod cell;
 pub mod collect;

@@ -228,6 +228,10 @@ enum CollectWhat {
         /// with `pickup` carrying the cord to the route start.
         #[arg(long, conflicts_with = "single_clip")]
         task: Option<PathBuf>,
+        /// Threads running attempts at once (the dataset is the same for any number; each
+        /// thread loads its own copy of the models).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+        jobs: u16,
     },
     /// High-level demonstrations: a simulated expert that sees the truth triggers one
     /// primitive at a time on layouts of the paper's distribution; writes OUT/selector (one
@@ -260,6 +264,10 @@ enum CollectWhat {
         /// The primitive the expert routes with.
         #[arg(long, default_value = "route")]
         route: String,
+        /// Threads running attempts at once (the dataset is the same for any number; each
+        /// thread loads its own copy of the models).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+        jobs: u16,
     },
 }
 
@@ -402,6 +410,7 @@ fn main() -> ExitCode {
                     single_clip,
                     clips,
                     task,
+                    jobs,
                 },
         } => collect(
             &cli.plugin_dir,
@@ -412,6 +421,7 @@ fn main() -> ExitCode {
                 cord: cord_mode(*fixed_cord),
                 look: (*look).into(),
                 layouts: (!*single_clip).then_some((task.as_deref(), *clips)),
+                jobs: usize::from(*jobs),
             },
             out,
             if *resume {
@@ -431,6 +441,7 @@ fn main() -> ExitCode {
                     task,
                     models,
                     route,
+                    jobs,
                 },
         } => collect_selector(
             &cli.plugin_dir,
@@ -443,6 +454,7 @@ fn main() -> ExitCode {
                     route: route.clone(),
                     ..Default::default()
                 },
+                jobs: usize::from(*jobs),
             },
             out,
             if *resume {
@@ -563,11 +575,22 @@ fn collect_selector(
             "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
         );
     }
-    let perception = task_models(&registry, &template, models)?;
+    // One copy of the models per thread: episodes running at once do not share sessions.
+    let mut perceptions: Vec<Perception> = task_models(&registry, &template, models)?
+        .into_iter()
+        .collect();
+    if let Some(dir) = models
+        .map(Path::to_path_buf)
+        .or_else(|| template.models_dir())
+    {
+        while !perceptions.is_empty() && perceptions.len() < options.jobs {
+            perceptions.push(Perception::load(&dir, ORT_THREADS)?);
+        }
+    }
     let bar = progress(options.episodes as u64, "episodes");
     let report = tether_cable::collect_selector::collect_selector(
         &registry,
-        perception.as_ref(),
+        &perceptions,
         out,
         &options,
         output,
@@ -605,6 +628,8 @@ struct RouteArgs<'a> {
     /// The template task (if not the defaults) and clip count of layout scenes; `None` for
     /// single-clip scenes.
     layouts: Option<(Option<&'a Path>, usize)>,
+    /// Threads running attempts.
+    jobs: usize,
 }
 
 fn collect(
@@ -621,6 +646,7 @@ fn collect(
         cord,
         look,
         layouts,
+        jobs,
     } = args;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -665,6 +691,7 @@ fn collect(
         cord,
         look,
         scenes,
+        jobs,
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);

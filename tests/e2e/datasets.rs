@@ -52,8 +52,22 @@ fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 }
 
 fn collect(out: &Path, episodes: usize, resume: bool) -> Output {
-    let n = episodes.to_string();
-    let mut args = vec!["collect", "route", "--episodes", &n, "--seed", "9"];
+    collect_on(out, episodes, resume, 1)
+}
+
+/// `collect` with `jobs` threads.
+fn collect_on(out: &Path, episodes: usize, resume: bool, jobs: usize) -> Output {
+    let (n, j) = (episodes.to_string(), jobs.to_string());
+    let mut args = vec![
+        "collect",
+        "route",
+        "--episodes",
+        &n,
+        "--seed",
+        "9",
+        "--jobs",
+        &j,
+    ];
     if resume {
         args.push("--resume");
     }
@@ -137,14 +151,22 @@ fn a_killed_collection_keeps_its_episodes_and_resumes_into_the_uninterrupted_dat
     lerobot_reads(&data, 6, "route the cable into the clip");
 
     // A collection that ends in the middle of a layout's demonstrations (seed 9: episodes 2-4
-    // come from the fourth layout), extended later, is the uninterrupted one too.
+    // come from the fourth layout), extended later, is the uninterrupted one too; so is one
+    // whose attempts ran on two threads, from the start or in the extension.
     let part = tmp.path().join("part");
     assert!(collect(&part, 3, false).status.success());
-    let out = collect(&part, 6, true);
+    let out = collect_on(&part, 6, true, 2);
     assert!(out.status.success(), "{}", text(&out).1);
     assert!(
         files(&part) == b,
-        "extended from 3 to 6 episodes, it differs from one run of 6"
+        "extended from 3 to 6 episodes on two threads, it differs from one run of 6"
+    );
+    let threads = tmp.path().join("threads");
+    let out = collect_on(&threads, 6, false, 2);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert!(
+        files(&threads) == b,
+        "collected on two threads, it differs from one thread's"
     );
 }
 

@@ -43,6 +43,8 @@ fn episodes_in(dataset: &Path) -> u64 {
         .unwrap_or(0)
 }
 
+/// Killed mid-collection and resumed (on two threads), the datasets are those of one
+/// uninterrupted run on one thread.
 #[test]
 fn a_killed_collection_resumes_into_the_datasets_of_an_uninterrupted_one() {
     let tmp = tempfile::tempdir().expect("temp");
@@ -77,14 +79,16 @@ fn a_killed_collection_resumes_into_the_datasets_of_an_uninterrupted_one() {
         "{}",
         text(&refused).1
     );
-    let args = collect_args(&part, 3, 11, true);
+    // Resumed on two threads (each with its own models), it is the one-thread dataset still.
+    let mut args = collect_args(&part, 3, 11, true);
+    args.extend(["--jobs".into(), "2".into()]);
     let resumed = tether(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(resumed.status.success(), "{}", text(&resumed).1);
     for d in ["selector", "flat"] {
         assert!(
             tether_dataset::contents(&whole.join(d)).expect("read")
                 == tether_dataset::contents(&part.join(d)).expect("read"),
-            "{d}: the resumed dataset differs from the uninterrupted one"
+            "{d}: the dataset resumed on two threads differs from the uninterrupted one"
         );
     }
 }
