@@ -51,6 +51,9 @@ where
         for state in states.iter_mut() {
             let (tx, next, consumed, stop, work) = (tx.clone(), &next, &consumed, &stop, &work);
             scope.spawn(move || {
+                // A panicking attempt stops every worker, so the consumer is not left waiting
+                // for it; the scope then re-raises the panic on the caller's thread.
+                let _guard = StopOnPanic(stop);
                 while !stop.load(Ordering::Acquire) {
                     let i = next.load(Ordering::Acquire);
                     if i >= consumed.load(Ordering::Acquire) + window {
@@ -87,8 +90,8 @@ where
                 Ok((i, result)) => {
                     done.insert(i, result);
                 }
-                // Every worker ended without the attempt awaited: cannot happen while `stop` is
-                // unset, since workers end only when told to.
+                // Every worker ended without the attempt awaited: one panicked (the scope
+                // re-raises it below).
                 Err(_) => break Ok(()),
             }
         };
@@ -98,6 +101,17 @@ where
         drop(rx);
         outcome
     })
+}
+
+/// Sets its flag when dropped during a panic.
+struct StopOnPanic<'a>(&'a AtomicBool);
+
+impl Drop for StopOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.store(true, Ordering::Release);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -170,6 +184,27 @@ mod tests {
                 "jobs {jobs}"
             );
         }
+    }
+
+    /// A panicking attempt does not hang the run: the panic reaches the caller.
+    #[test]
+    fn a_panicking_attempt_reaches_the_caller() {
+        let r = std::panic::catch_unwind(|| {
+            let mut states = vec![(); 2];
+            in_order(
+                0,
+                &mut states,
+                |_, i| {
+                    if i == 1 {
+                        panic!("attempt {i} panicked");
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                    Ok::<_, ()>(i)
+                },
+                |_, _| Ok(ControlFlow::Continue(())),
+            )
+        });
+        assert!(r.is_err(), "the panic was swallowed");
     }
 
     /// Workers never run far ahead of the consumer: a consumer that stops at once leaves at
