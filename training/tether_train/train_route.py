@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from . import checkpoint
+from .augment import randaugment_each
 from .config import RouteConfig
 from .data import RouteData, action_scale_from_stats, load_route, split_episodes
 from .export import export_route
@@ -51,8 +52,7 @@ class Batcher:
         for cam in self.cfg.cameras:
             x = torch.from_numpy(self.data.images[cam][rows]).permute(0, 3, 1, 2).contiguous()  # uint8 NCHW
             if augment and self.augment is not None:
-                # A different draw of ops per image, as RandAugment means it.
-                x = torch.stack([self.augment(im) for im in x])
+                x = randaugment_each(self.augment, x)
             out.append(x.float() / 255.0)
         return out
 

@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from . import checkpoint
+from .augment import randaugment_each
 from .config import SelectorConfig
 from .data import DatasetError, _decode, episode_tables, read_info, split_episodes
 from .export import _export, write_manifest
@@ -212,7 +213,7 @@ class Batcher:
         for s in range(0, len(images), chunk):
             x = torch.from_numpy(images[s : s + chunk]).permute(0, 3, 1, 2).contiguous()
             if augment:
-                x = torch.stack([self.augment(im) for im in x])
+                x = randaugment_each(self.augment, x)
             out.append(self.encoder(x).numpy())
         return np.concatenate(out).astype(np.float32)
 
@@ -225,7 +226,7 @@ class Batcher:
         batches = []
         for cam in self.cfg.cameras:
             x = torch.from_numpy(self.data.images[cam][rows]).permute(0, 3, 1, 2).contiguous()
-            batches.append(torch.stack([self.augment(im) for im in x]))
+            batches.append(randaugment_each(self.augment, x))
         # One encoder call for every camera, as the host batches them.
         return list(self.encoder(torch.cat(batches, dim=0)).split(len(rows), dim=0))
 

@@ -1,0 +1,29 @@
+"""RandAugment over a batch, one draw of ops per image."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import torch
+
+
+@contextmanager
+def one_intra_op_thread():
+    """Runs the block with one intra-op thread and restores the count after."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+def randaugment_each(augment, x: torch.Tensor) -> torch.Tensor:
+    """`augment` applied to each image of the uint8 NCHW batch `x` on its own (a different draw of
+    ops per image, as RandAugment means it).
+
+    One image's ops are too small to gain from intra-op threads, and with two threads they lose
+    much whenever another process holds a core (see docs/experiments.md, "RandAugment's
+    threads"); the images are the same bytes with any thread count (tested)."""
+    with one_intra_op_thread():
+        return torch.stack([augment(im) for im in x])
