@@ -4,17 +4,53 @@
 //! slot axis, the same for the previous clip's axis (the cord leaves a routed clip along it),
 //! the TCP in this clip's frame when the insertion starts, and where the cord crosses the
 //! slot line when it ends.
-//! `cargo run --release -p tether-cable --example entry_probe -- K [n] [first_seed]`
+//! With MODELS, the insertion is the task's `route` primitive run on those models as an
+//! episode runs it (the same staged scenes: staging draws from the rng before the insertion),
+//! so the learned route and its teacher can be compared scene by scene.
+//! `cargo run --release -p tether-cable --example entry_probe -- K [n] [first_seed] [MODELS]`
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tether_cable::expert::Roles;
 use tether_cable::sim_backend::sim_of;
+use tether_cable::stage::{StageError, Stager};
+use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
+use tether_runtime::scheduler::{create_primitive, deadline_of, run_primitive, Calls};
 
 fn wrap_deg(a: f64) -> f64 {
     let d = a.to_degrees();
     (d + 180.0).rem_euclid(360.0) - 180.0
+}
+
+/// Clip `k` staged as `stage` does, but with one try of the `route` primitive on `perception`
+/// inserting each clip before it.
+fn stage_by(
+    registry: &Registry,
+    task: &tether_runtime::task::Task,
+    scene: tether_sim::Scene,
+    seed: u64,
+    k: usize,
+    perception: &Perception,
+) -> Result<tether_runtime::context::HostContext, StageError> {
+    let mut s = Stager::new(registry, task, scene, seed, &Roles::default())?;
+    s.ctx.set_perception(Some(perception));
+    let mut calls = Calls::start(deadline_of(task)).expect("plugin thread");
+    let route = create_primitive(registry, task, "route", &mut calls, &mut s.ctx)?;
+    let budget = task.file.budgets.ticks_per_primitive;
+    for i in 0..k {
+        s.pickup(i)?;
+        run_primitive(&route, "route", budget, &mut s.ctx, &mut calls, None);
+        if !sim_of(&s.ctx).expect("simulator").truth().routed[i] {
+            return Err(StageError::Missed {
+                clip: i,
+                what: "route left the cord out".into(),
+            });
+        }
+        s.go_next(i)?;
+    }
+    s.pickup(k)?;
+    Ok(s.ctx)
 }
 
 fn main() {
@@ -26,23 +62,46 @@ fn main() {
         .ok()
         .and_then(|p| p.parent()?.parent().map(|d| d.to_path_buf()));
     let registry = Registry::discover(&exe_dir.into_iter().collect::<Vec<_>>());
-    let template = std::path::Path::new("configs/tasks/three_clips_a.toml");
-    println!("seed,clip,success,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed");
+    let perception = a
+        .get(4)
+        .map(|m| Perception::load(std::path::Path::new(m), 1).expect("models"));
+    // TEMPLATE: another task file to take the tables from (a pickup variant, say).
+    let template = std::env::var("TEMPLATE").unwrap_or("configs/tasks/three_clips_a.toml".into());
+    let template = std::path::Path::new(&template);
+    // STAGE=route: the clips before K are inserted by `route` (one try each) instead of the
+    // demonstrator, as in an episode.
+    let stage_by_route = std::env::var("STAGE").is_ok_and(|s| s == "route");
+    // LAYOUT=FILE: that task's clips every seed (one of the Table IV layouts, say) under
+    // TEMPLATE's tables, instead of a layout sampled per seed.
+    let fixed_layout = std::env::var("LAYOUT")
+        .ok()
+        .map(|f| tether_cable::cell::load(std::path::Path::new(&f)).expect("layout file"));
+    println!("seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed");
     for seed in first..first + n {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let task = tether_cable::collect_selector::episode_task(template, 3, rng.gen())
-            .expect("sampled task (run from the repository root)");
+        let layout_seed: u64 = rng.gen();
+        let task = if let Some(layout) = &fixed_layout {
+            tether_cable::cell::with_layout(template, &layout.text, &layout.name)
+                .expect("layout under the template's tables")
+        } else {
+            tether_cable::collect_selector::episode_task(template, 3, layout_seed)
+                .expect("sampled task (run from the repository root)")
+        };
         let scene = tether_cable::cell::scene(&task, seed).expect("scene");
         let anchor = scene.cord.shape.first().copied();
-        let mut ctx = match tether_cable::stage::stage(
-            &registry,
-            &task,
-            scene,
-            seed,
-            k,
-            &Roles::default(),
-            &mut rng,
-        ) {
+        let staged = match (&perception, stage_by_route) {
+            (Some(p), true) => stage_by(&registry, &task, scene, seed, k, p),
+            _ => tether_cable::stage::stage(
+                &registry,
+                &task,
+                scene,
+                seed,
+                k,
+                &Roles::default(),
+                &mut rng,
+            ),
+        };
+        let mut ctx = match staged {
             Ok(ctx) => ctx,
             Err(e) => {
                 eprintln!("seed {seed}: {e}");
@@ -80,9 +139,25 @@ fn main() {
         let line = (clip.position.y - py).atan2(clip.position.x - px);
         let dist = ((clip.position.x - px).powi(2) + (clip.position.y - py).powi(2)).sqrt();
         let local = clip.to_local(&tcp.position);
-        let success = tether_cable::demonstrator::insert(&mut ctx, k, &mut rng);
+        let (outcome, ticks) = match &perception {
+            None => {
+                let ok = tether_cable::demonstrator::insert(&mut ctx, k, &mut rng);
+                (if ok { "demo_ok" } else { "demo_failed" }.to_string(), 0)
+            }
+            Some(p) => {
+                ctx = ctx.with_perception(Some(p));
+                let mut calls = Calls::start(deadline_of(&task)).expect("plugin thread");
+                let route = create_primitive(&registry, &task, "route", &mut calls, &mut ctx)
+                    .expect("route plugin");
+                let budget = task.file.budgets.ticks_per_primitive;
+                let (ticks, outcome) =
+                    run_primitive(&route, "route", budget, &mut ctx, &mut calls, None);
+                (format!("{outcome}").replace(',', ";"), ticks)
+            }
+        };
         let sim = sim_of(&ctx).expect("simulator");
         let t = sim.truth();
+        let success = t.routed[k];
         let cross = t
             .cord
             .iter()
@@ -90,7 +165,7 @@ fn main() {
             .filter(|q| q.x.abs() < 0.01)
             .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()));
         println!(
-            "{seed},{k},{},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{:?}\"",
+            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{:?}\"",
             u8::from(success),
             wrap_deg(line - clip.yaw),
             pyaw.map_or("".to_string(), |y| format!("{:.1}", wrap_deg(line - y))),

@@ -93,8 +93,13 @@ impl HostContext {
     /// The same context with models, where there are any: the encoder fills the blackboard
     /// and plugins may `infer`.
     pub fn with_perception(mut self, perception: Option<&Perception>) -> Self {
-        self.perception = perception.map(Perception::fork);
+        self.set_perception(perception);
         self
+    }
+
+    /// Gives this context models (or takes them away), as [`Self::with_perception`].
+    pub fn set_perception(&mut self, perception: Option<&Perception>) {
+        self.perception = perception.map(Perception::fork);
     }
 
     /// The backend.

@@ -8,7 +8,8 @@ use crate::{ClipEstimate, Hardware, Pose};
 /// `height` above the table, `size` long along the table's x, y and z axes (the paper's "10cm
 /// by 10cm by 2cm in the x, y, and z direction, centered 10cm above and 5cm in front of the
 /// clip"), fingers along the slot.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
 pub struct StartBox {
     /// Centre's distance beyond the clip along its slot (m).
     pub ahead: f64,

@@ -19,6 +19,8 @@ pub struct Config {
     /// the learned `route` follows: it never saw the cord shapes left over a marker. Off by
     /// default because it costs `route_scripted` (docs/experiments.md has both measurements).
     pub carry_to_route_start: bool,
+    /// The route start box it carries to (the paper's by default).
+    pub start_box: StartBox,
 }
 
 impl Default for Config {
@@ -27,6 +29,7 @@ impl Default for Config {
             grasp: GraspParams::default(),
             lift: 0.05,
             carry_to_route_start: false,
+            start_box: StartBox::default(),
         }
     }
 }
@@ -50,6 +53,17 @@ impl Primitive for Pickup {
             ))
             .at_key("lift"));
         }
+        let b = &config.start_box;
+        if !(0.0..=0.2).contains(&b.ahead)
+            || !(0.02..=0.3).contains(&b.height)
+            || b.size.iter().any(|s| !(0.0..=0.2).contains(s))
+        {
+            return Err(SkillError::config(format!(
+                "pickup: start_box {b:?} must lie 0-0.2 m ahead of the clip, 0.02-0.3 m high, \
+                 each edge 0-0.2 m"
+            ))
+            .at_key("start_box"));
+        }
         Ok(Self { config })
     }
 
@@ -59,7 +73,7 @@ impl Primitive for Pickup {
                 hw.move_to(Pose::from_xyz_yaw(at[0], at[1], self.config.lift, yaw))?;
                 if self.config.carry_to_route_start {
                     if let Some(clip) = hw.clip(hw.current_clip()) {
-                        let start = StartBox::default().sample(&clip, hw);
+                        let start = self.config.start_box.sample(&clip, hw);
                         hw.move_to(start)?;
                     }
                 }
@@ -96,5 +110,19 @@ mod tests {
             .err()
             .expect("1.5 m is refused");
         assert!(e.to_string().contains("pickup: lift 1.5"), "{e}");
+    }
+
+    #[test]
+    fn a_start_box_is_read_from_the_table_and_checked() {
+        let p =
+            build_primitive::<Pickup>("start_box = { ahead = 0.03, size = [0.02, 0.02, 0.01] }")
+                .expect("valid");
+        assert_eq!(p.config.start_box.ahead, 0.03);
+        assert_eq!(p.config.start_box.height, StartBox::default().height);
+        let e = build_primitive::<Pickup>("start_box = { size = [0.5, 0.1, 0.02] }")
+            .err()
+            .expect("a 50 cm edge is refused");
+        assert!(e.to_string().contains("start_box"), "{e}");
+        assert!(build_primitive::<Pickup>("start_box = { hight = 0.1 }").is_err());
     }
 }
