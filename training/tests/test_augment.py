@@ -11,12 +11,14 @@ def test_the_augmented_images_do_not_depend_on_the_thread_count_and_the_count_is
     x = torch.randint(0, 256, (16, 3, 128, 128), dtype=torch.uint8, generator=torch.Generator().manual_seed(3))
     before = torch.get_num_threads()
     outs = []
-    for threads in (2, 1):
-        torch.set_num_threads(threads)
-        torch.manual_seed(0)
-        outs.append(randaugment_each(aug, x))
-        assert torch.get_num_threads() == threads
-    torch.set_num_threads(before)
+    try:
+        for threads in (2, 1):
+            torch.set_num_threads(threads)
+            torch.manual_seed(0)
+            outs.append(randaugment_each(aug, x))
+            assert torch.get_num_threads() == threads
+    finally:
+        torch.set_num_threads(before)
     assert outs[0].dtype == torch.uint8 and outs[0].shape == x.shape
     assert not torch.equal(outs[0], x), "RandAugment changed nothing: the test compares nothing"
     assert torch.equal(outs[0], outs[1])

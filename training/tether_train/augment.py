@@ -18,6 +18,14 @@ def one_intra_op_thread():
         torch.set_num_threads(n)
 
 
+def randaugment(ops: int, magnitude: int):
+    """torchvision's RandAugment with `ops` ops a draw at `magnitude`: the one construction both
+    trainers use."""
+    from torchvision.transforms import v2
+
+    return v2.RandAugment(num_ops=ops, magnitude=magnitude)
+
+
 def randaugment_each(augment, x: torch.Tensor) -> torch.Tensor:
     """`augment` applied to each image of the uint8 NCHW batch `x` on its own (a different draw of
     ops per image, as RandAugment means it).

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from . import checkpoint
-from .augment import randaugment_each
+from .augment import randaugment, randaugment_each
 from .config import RouteConfig
 from .data import RouteData, action_scale_from_stats, load_route, split_episodes
 from .export import export_route
@@ -43,9 +43,7 @@ class Batcher:
         self.scale = np.asarray(scale, dtype=np.float32)
         self.augment = None
         if cfg.augment:
-            from torchvision.transforms import v2
-
-            self.augment = v2.RandAugment(num_ops=cfg.randaugment_ops, magnitude=cfg.randaugment_magnitude)
+            self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude)
 
     def images(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
         out = []

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from . import checkpoint
-from .augment import randaugment_each
+from .augment import randaugment, randaugment_each
 from .config import SelectorConfig
 from .data import DatasetError, _decode, episode_tables, read_info, split_episodes
 from .export import _export, write_manifest
@@ -169,9 +169,7 @@ class Batcher:
         self.data, self.encoder, self.cfg, self.rng = data, encoder, cfg, rng
         self.augment = None
         if cfg.augment:
-            from torchvision.transforms import v2
-
-            self.augment = v2.RandAugment(num_ops=cfg.randaugment_ops, magnitude=cfg.randaugment_magnitude)
+            self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude)
         k = cfg.augment_variants if self.augment is not None else 0
         spec = {"dataset": data_key, "rows": len(data), "encoder": encoder.meta["sha256"], "cameras": list(cfg.cameras),
                 "variants": k, "ops": cfg.randaugment_ops, "magnitude": cfg.randaugment_magnitude, "seed": seed}
