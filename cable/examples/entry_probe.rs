@@ -38,19 +38,14 @@ fn stage_by(
     let mut calls = Calls::start(deadline_of(task)).expect("plugin thread");
     let route = create_primitive(registry, task, "route", &mut calls, &mut s.ctx)?;
     let budget = task.file.budgets.ticks_per_primitive;
-    for i in 0..k {
-        s.pickup(i)?;
-        run_primitive(&route, "route", budget, &mut s.ctx, &mut calls, None);
-        if !sim_of(&s.ctx).expect("simulator").truth().routed[i] {
-            return Err(StageError::Missed {
-                clip: i,
-                what: "route left the cord out".into(),
-            });
-        }
-        s.go_next(i)?;
-    }
-    s.pickup(k)?;
-    Ok(s.ctx)
+    s.stage_with(
+        k,
+        |ctx, i| {
+            run_primitive(&route, "route", budget, ctx, &mut calls, None);
+            sim_of(ctx).expect("simulator").truth().routed[i]
+        },
+        "route left the cord out",
+    )
 }
 
 fn main() {

@@ -95,6 +95,28 @@ impl Stager {
         }
     }
 
+    /// Brings this context to clip `clip` as [`stage`] does, with `insert` (which says whether
+    /// it routed the cord) in place of the demonstrator; `what` says why a clip was missed.
+    pub fn stage_with(
+        mut self,
+        clip: usize,
+        mut insert: impl FnMut(&mut HostContext, usize) -> bool,
+        what: &str,
+    ) -> Result<HostContext, StageError> {
+        for i in 0..clip {
+            self.pickup(i)?;
+            if !insert(&mut self.ctx, i) {
+                return Err(StageError::Missed {
+                    clip: i,
+                    what: what.into(),
+                });
+            }
+            self.go_next(i)?;
+        }
+        self.pickup(clip)?;
+        Ok(self.ctx)
+    }
+
     /// Releases the cord and moves on from clip `clip`; missed unless it succeeds with every
     /// clip up to `clip` still routed.
     pub fn go_next(&mut self, clip: usize) -> Result<(), StageError> {
@@ -127,17 +149,10 @@ pub fn stage(
     roles: &Roles,
     rng: &mut impl Rng,
 ) -> Result<HostContext, StageError> {
-    let mut s = Stager::new(registry, task, scene, seed, roles)?;
-    for i in 0..clip {
-        s.pickup(i)?;
-        if !demonstrator::insert(&mut s.ctx, i, rng) {
-            return Err(StageError::Missed {
-                clip: i,
-                what: "the demonstrator's insertion left the cord out".into(),
-            });
-        }
-        s.go_next(i)?;
-    }
-    s.pickup(clip)?;
-    Ok(s.ctx)
+    let s = Stager::new(registry, task, scene, seed, roles)?;
+    s.stage_with(
+        clip,
+        |ctx, i| demonstrator::insert(ctx, i, rng),
+        "the demonstrator's insertion left the cord out",
+    )
 }
