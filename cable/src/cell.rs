@@ -332,6 +332,9 @@ impl WorkCell for CableRouting {
     }
 
     fn read(&self, task: &Task) -> Result<Vec<ClipEstimate>, Vec<Problem>> {
+        if task.file.backend.settings.contains_key(tether_franka::NAME) {
+            tether_franka::settings(task)?;
+        }
         let t = read_tables(&task.file.cell)?;
         Ok(t.clips
             .iter()
@@ -353,7 +356,7 @@ impl WorkCell for CableRouting {
     }
 
     fn backends(&self) -> &'static [&'static str] {
-        &["sim"]
+        &["sim", tether_franka::NAME]
     }
 
     fn open_backend(
@@ -362,7 +365,11 @@ impl WorkCell for CableRouting {
         task: &Task,
         seed: u64,
     ) -> Option<Result<Box<dyn Backend>, String>> {
-        (name == "sim").then(|| Ok(Box::new(sim_hardware(task, seed)?) as Box<dyn Backend>))
+        match name {
+            "sim" => Some(sim_hardware(task, seed).map(|b| Box::new(b) as Box<dyn Backend>)),
+            tether_franka::NAME => Some(tether_franka::open(task)),
+            _ => None,
+        }
     }
 }
 

@@ -62,6 +62,10 @@ enum Command {
         /// Hardware backend (default: the task's `[backend]`, else `sim`).
         #[arg(long)]
         backend: Option<String>,
+        /// The backend's server (`--backend franka --backend-url http://HOST:5000`): its
+        /// `[backend.NAME] url`.
+        #[arg(long)]
+        backend_url: Option<String>,
     },
     /// Records demonstrations in the simulator as a dataset (LeRobot v3 layout).
     Collect {
@@ -310,6 +314,7 @@ fn main() -> ExitCode {
             operator,
             models,
             backend,
+            backend_url,
         } => run(
             &cli.plugin_dir,
             task,
@@ -319,7 +324,7 @@ fn main() -> ExitCode {
             record.as_deref(),
             *operator,
             models.as_deref(),
-            backend.as_deref(),
+            (backend.as_deref(), backend_url.as_deref()),
         ),
         Command::SampleTask { clips, seed, ood } => sample(*clips, *seed, *ood),
         Command::Render {
@@ -1092,9 +1097,20 @@ fn run(
     record: Option<&std::path::Path>,
     operator: bool,
     models: Option<&Path>,
-    backend: Option<&str>,
+    (backend, backend_url): (Option<&str>, Option<&str>),
 ) -> anyhow::Result<ExitCode> {
-    let task = tether_cable::cell::load(path)?;
+    let mut task = tether_cable::cell::load(path)?;
+    if let Some(url) = backend_url {
+        let name = backend.unwrap_or(task.backend_name()).to_string();
+        task.file
+            .backend
+            .settings
+            .entry(name)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| anyhow::anyhow!("{}: [backend] is not a table", path.display()))?
+            .insert("url".into(), toml::Value::String(url.into()));
+    }
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");

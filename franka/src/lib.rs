@@ -13,3 +13,42 @@ pub mod frame;
 pub use backend::FrankaBackend;
 pub use client::{ClientError, RobotState, SerlClient};
 pub use config::FrankaConfig;
+
+use tether_runtime::backend::Backend;
+use tether_runtime::task::Task;
+use tether_runtime::validate::{self, Key, Problem};
+
+/// The backend's name in task files and on the command line.
+pub const NAME: &str = "franka";
+
+/// The settings of `task`'s `[backend.franka]` table (defaults where it has none), or the
+/// problems with it, at their key paths.
+pub fn settings(task: &Task) -> Result<FrankaConfig, Vec<Problem>> {
+    let at_table = |mut p: Problem| {
+        p.path.insert(0, Key::Name("backend".into()));
+        p
+    };
+    let cfg: FrankaConfig = validate::table(&task.file.backend.settings, NAME)
+        .map_err(|p| vec![at_table(p)])?
+        .unwrap_or_default();
+    cfg.check().map_err(|message| {
+        vec![Problem {
+            path: vec![Key::Name("backend".into()), Key::Name(NAME.into())],
+            message,
+        }]
+    })?;
+    Ok(cfg)
+}
+
+/// Opens the arm for `task`: its settings, then a connection to its server.
+pub fn open(task: &Task) -> Result<Box<dyn Backend>, String> {
+    let cfg = settings(task).map_err(|ps| {
+        ps.iter()
+            .map(|p| format!("{}: {}", p.key(), p.message))
+            .collect::<Vec<_>>()
+            .join("; ")
+    })?;
+    Ok(Box::new(
+        FrankaBackend::connect(cfg).map_err(|e| e.to_string())?,
+    ))
+}

@@ -124,14 +124,19 @@ pub struct Stages {
     pub advance_on: Option<Vec<String>>,
 }
 
-/// Which hardware backend runs the task.
+/// Which hardware backend runs the task, and the backends' own settings.
 #[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
+#[serde(default)]
 pub struct BackendEntry {
-    /// Backend name (`null`, or one of the work cell's: `sim` for cable routing); default the
-    /// cell's first; `--backend` overrides it.
+    /// Backend name (`null`, or one of the work cell's: `sim` and `franka` for cable
+    /// routing); default the cell's first; `--backend` overrides it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
+    /// Settings tables by backend name (`[backend.franka] url = "http://HOST:5000"`), read
+    /// by that backend when it opens; any other key is an error.
+    #[serde(flatten, skip_serializing_if = "toml::Table::is_empty")]
+    #[schemars(with = "BTreeMap<String, BTreeMap<String, serde_json::Value>>")]
+    pub settings: toml::Table,
 }
 
 /// Which selector runs, with its configuration.

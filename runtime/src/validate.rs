@@ -244,7 +244,21 @@ pub fn check(file: &TaskFile, cell: &dyn WorkCell) -> Vec<Problem> {
                 ))
             }
             _ => {}
-        })
+        });
+        // The flattened settings also catch misspelt keys of `[backend]` itself.
+        for (key, value) in &file.backend.settings {
+            c.name(key, |c| {
+                if !crate::backends::names(cell).contains(&key.as_str()) {
+                    c.fail(format!(
+                        "no backend {key:?} to take these settings (this host has {}; the \
+                         backend to run is `name`)",
+                        crate::backends::names(cell).join(", ")
+                    ))
+                } else if !value.is_table() {
+                    c.fail(format!("must be the settings table `[backend.{key}]`"))
+                }
+            })
+        }
     });
     c.problems
 }
@@ -368,6 +382,16 @@ mod tests {
         );
         let e = invalid(&format!("{ONE}[backend]\nname = \"franka9\"\n"));
         assert!(e.contains("backend.name") && e.contains("null"), "{e}");
+        let e = invalid(&format!("{ONE}[backend]\nnmae = \"null\"\n"));
+        assert!(
+            e.contains("backend.nmae") && e.contains("no backend"),
+            "{e}"
+        );
+        let e = invalid(&format!("{ONE}[backend]\nnull = 3\n"));
+        assert!(
+            e.contains("backend.null") && e.contains("settings table"),
+            "{e}"
+        );
     }
 
     #[test]

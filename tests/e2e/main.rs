@@ -3,6 +3,7 @@
 mod common;
 mod datasets;
 mod episodes;
+mod franka;
 mod learned;
 mod plugins;
 mod record;
