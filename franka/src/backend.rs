@@ -11,6 +11,7 @@ use tether_runtime::backend::Backend;
 use tether_skill_api::{CameraCalibration, GripperCommand, Image, Pose, SkillError};
 use tracing::{error, warn};
 
+use crate::camera::{Camera, CameraError};
 use crate::client::{ClientError, RobotState, SerlClient};
 use crate::config::FrankaConfig;
 
@@ -42,6 +43,7 @@ pub struct FrankaBackend {
     closed: bool,
     next_stream: f64,
     fault: Option<String>,
+    cameras: std::collections::BTreeMap<String, Camera>,
 }
 
 /// Why the backend could not be opened.
@@ -53,6 +55,9 @@ pub enum OpenError {
     /// The server did not answer as a SERL server does.
     #[error(transparent)]
     Server(#[from] ClientError),
+    /// A camera or its calibration.
+    #[error(transparent)]
+    Camera(#[from] CameraError),
 }
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -67,6 +72,11 @@ impl FrankaBackend {
     /// Connects to the server of `cfg` and reads the arm's state; the arm does not move.
     pub fn connect(cfg: FrankaConfig) -> Result<Self, OpenError> {
         cfg.check().map_err(OpenError::Config)?;
+        let cameras = cfg
+            .cameras
+            .iter()
+            .map(|(name, e)| Ok((name.clone(), Camera::open(name, e, &cfg.base_dir)?)))
+            .collect::<Result<_, CameraError>>()?;
         let client = SerlClient::new(&cfg.url, cfg.timeout);
         let state = client.state()?;
         let pose = cfg
@@ -90,6 +100,7 @@ impl FrankaBackend {
             closed: false,
             next_stream: 0.0,
             fault: None,
+            cameras,
         })
     }
 
@@ -108,7 +119,7 @@ impl FrankaBackend {
     }
 
     /// Latches `e`, drops the motion and asks the controller to hold the measured pose.
-    fn fail(&mut self, e: &ClientError) -> SkillError {
+    fn fail(&mut self, e: &dyn std::fmt::Display) -> SkillError {
         error!(error = %e, "franka: stopping the arm");
         if self.fault.is_none() {
             self.fault = Some(e.to_string());
@@ -119,6 +130,17 @@ impl FrankaBackend {
             warn!(error = %e2, "franka: the hold target did not reach the server either");
         }
         SkillError::hardware(format!("franka: {e}"))
+    }
+
+    fn no_camera(&self, camera: &str) -> SkillError {
+        SkillError::unavailable(format!(
+            "franka: no camera {camera:?}; [backend.franka.cameras] has {}",
+            if self.cameras.is_empty() {
+                "none".to_string()
+            } else {
+                self.cameras.keys().cloned().collect::<Vec<_>>().join(", ")
+            }
+        ))
     }
 
     fn refresh(&mut self) -> Result<(), ClientError> {
@@ -282,19 +304,28 @@ impl Backend for FrankaBackend {
     }
 
     fn cameras(&self) -> Vec<String> {
-        Vec::new()
+        self.cameras.keys().cloned().collect()
     }
 
     fn capture(&mut self, camera: &str) -> Result<Image, SkillError> {
-        Err(SkillError::unavailable(format!(
-            "franka: no camera {camera:?}: this backend has no cameras configured"
-        )))
+        let Some(cam) = self.cameras.get_mut(camera) else {
+            return Err(self.no_camera(camera));
+        };
+        match cam.capture() {
+            Ok(img) => Ok(img),
+            // A camera that stops is a fault: the policy must not act on what it cannot see.
+            Err(e) => Err(self.fail(&e)),
+        }
     }
 
     fn calibration(&self, camera: &str) -> Result<CameraCalibration, SkillError> {
-        Err(SkillError::unavailable(format!(
-            "franka: no camera {camera:?}: this backend has no cameras configured"
-        )))
+        let cam = self
+            .cameras
+            .get(camera)
+            .ok_or_else(|| self.no_camera(camera))?;
+        Ok(cam
+            .calibration
+            .at(cam.size, &self.pose, &self.cfg.task_frame))
     }
 
     fn stop(&mut self) {

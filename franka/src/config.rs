@@ -34,6 +34,14 @@ pub struct FrankaConfig {
     /// Where the task frame (the table's, in which clips and the workspace box are given) lies
     /// in the robot's base frame.
     pub task_frame: crate::frame::TaskFrame,
+    /// The cameras by name (`[backend.franka.cameras.top] source = 0, calibration =
+    /// "top.yml"`); the names the models and primitives ask for (`wrist45`, `wrist225`, `top`,
+    /// `side`).
+    pub cameras: std::collections::BTreeMap<String, crate::camera::CameraEntry>,
+    /// The directory relative paths are in (the task file's; not read from the table).
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub base_dir: std::path::PathBuf,
 }
 
 impl Default for FrankaConfig {
@@ -52,6 +60,8 @@ impl Default for FrankaConfig {
             max_deceleration: 1.0,
             clear_errors: true,
             task_frame: crate::frame::TaskFrame::default(),
+            cameras: Default::default(),
+            base_dir: std::path::PathBuf::from("."),
         }
     }
 }

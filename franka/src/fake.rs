@@ -263,3 +263,66 @@ fn answer(shared: &Mutex<Shared>, mut req: tiny_http::Request) {
     drop(s);
     respond(req, 200, text);
 }
+
+/// Test cameras: writes a `size` MJPG video of `frames` flat frames of colour `bgr` to `path`
+/// (OpenCV's own writer, so that the backend reads it back through `VideoCapture`).
+pub fn write_video(
+    path: &std::path::Path,
+    frames: usize,
+    size: [u32; 2],
+    bgr: [u8; 3],
+) -> opencv::Result<()> {
+    use opencv::core::{Mat, Scalar, Size, CV_8UC3};
+    use opencv::prelude::*;
+    use opencv::videoio::VideoWriter;
+    let (w, h) = (size[0] as i32, size[1] as i32);
+    let name = path.to_string_lossy();
+    let mut out = VideoWriter::new(
+        &name,
+        VideoWriter::fourcc('M', 'J', 'P', 'G')?,
+        5.0,
+        Size::new(w, h),
+        true,
+    )?;
+    if !out.is_opened()? {
+        return Err(opencv::Error::new(0, format!("cannot write {name}")));
+    }
+    let [b, g, r] = bgr.map(f64::from);
+    let m = Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::new(b, g, r, 0.0))?;
+    for _ in 0..frames {
+        out.write(&m)?;
+    }
+    out.release()
+}
+
+/// Test calibrations: writes an OpenCV FileStorage YAML calibration of a `size` pinhole camera
+/// with focal length `f` (pixels), centred, and the extrinsic `key` (`camera_to_base` or
+/// `camera_to_tcp`) as the row-major 4x4 `transform`.
+pub fn write_calibration(
+    path: &std::path::Path,
+    size: [u32; 2],
+    f: f64,
+    key: &str,
+    transform: [f64; 16],
+) -> std::io::Result<()> {
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let (cx, cy) = (
+        f64::from(size[0]) / 2.0 - 0.5,
+        f64::from(size[1]) / 2.0 - 0.5,
+    );
+    std::fs::write(
+        path,
+        format!(
+            "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {} ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ 0., 0., 0., 0., 0. ]\n{key}: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ {} ]\n",
+            size[0],
+            size[1],
+            list(&[f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0]),
+            list(&transform),
+        ),
+    )
+}

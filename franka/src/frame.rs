@@ -29,13 +29,19 @@ impl Default for TaskFrame {
     }
 }
 
-fn down() -> UnitQuaternion<f64> {
+/// The fingers-down turn between a task pose's frame and the Franka's TCP frame.
+pub fn down() -> UnitQuaternion<f64> {
     UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
 }
 
 impl TaskFrame {
     fn rotation(&self) -> UnitQuaternion<f64> {
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw_deg.to_radians())
+    }
+
+    /// The task frame in the base frame, as a transform.
+    pub fn task_to_base(&self) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::from_parts(Vector3::from(self.origin).into(), self.rotation())
     }
 
     /// The SERL `/pose` array `[x, y, z, qx, qy, qz, qw]` (base frame) of a task-frame pose.

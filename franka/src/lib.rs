@@ -5,6 +5,7 @@
 //! reads the arm's state back, and stops the arm on any fault it sees.
 
 pub mod backend;
+pub mod camera;
 pub mod client;
 pub mod config;
 pub mod fake;
@@ -28,8 +29,13 @@ pub fn settings(task: &Task) -> Result<FrankaConfig, Vec<Problem>> {
         p.path.insert(0, Key::Name("backend".into()));
         p
     };
-    let cfg: FrankaConfig = validate::table(&task.file.backend.settings, NAME)
+    let mut cfg: FrankaConfig = validate::table(&task.file.backend.settings, NAME)
         .map_err(|p| vec![at_table(p)])?
+        .unwrap_or_default();
+    cfg.base_dir = task
+        .path
+        .parent()
+        .map(|p| p.to_path_buf())
         .unwrap_or_default();
     cfg.check().map_err(|message| {
         vec![Problem {

@@ -1,4 +1,5 @@
-//! The Franka backend against a fake SERL server: the host's backend conformance suite, and
+//! The Franka backend against a fake SERL server: the host's backend conformance suite (its
+//! camera check is in `cameras.rs`, with cameras from a video file), and
 //! the faults that must stop the arm.
 
 use tether_franka::fake::{FakeSerl, Fault};

@@ -1,0 +1,186 @@
+//! The Franka backend's cameras: frames from a video file written here, calibrations from
+//! OpenCV FileStorage files, resizing, and a camera that stops delivering.
+
+use std::path::Path;
+
+use opencv::core::{Mat, Scalar, Size, CV_8UC3};
+use opencv::prelude::*;
+use opencv::videoio::VideoWriter;
+use tether_franka::camera::{CameraEntry, Source};
+use tether_franka::fake::FakeSerl;
+use tether_franka::frame::TaskFrame;
+use tether_franka::{FrankaBackend, FrankaConfig};
+use tether_runtime::backend::Backend;
+use tether_skill_api::Pose;
+
+/// Writes a 64x48 MJPG video of `frames` frames, each one flat colour (BGR).
+fn video(path: &Path, frames: usize) {
+    let fourcc = VideoWriter::fourcc('M', 'J', 'P', 'G').expect("fourcc");
+    let mut w = VideoWriter::new(
+        path.to_str().expect("utf-8"),
+        fourcc,
+        5.0,
+        Size::new(64, 48),
+        true,
+    )
+    .expect("writer");
+    assert!(
+        w.is_opened().expect("opened"),
+        "OpenCV cannot write MJPG here"
+    );
+    for i in 0..frames {
+        let m = Mat::new_rows_cols_with_default(
+            48,
+            64,
+            CV_8UC3,
+            Scalar::new(200.0, 100.0, 20.0 + i as f64, 0.0),
+        )
+        .expect("frame");
+        w.write(&m).expect("write");
+    }
+    w.release().expect("release");
+}
+
+/// A calibration file as OpenCV's FileStorage writes one (YAML).
+fn calibration(path: &Path, extrinsic: &str) {
+    std::fs::write(
+        path,
+        format!(
+            "%YAML:1.0\n---\nimage_width: 64\nimage_height: 48\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 60., 0., 31.5, 0., 60., 23.5, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ 0., 0., 0., 0., 0. ]\n{extrinsic}"
+        ),
+    )
+    .expect("write calibration");
+}
+
+/// The top camera 0.8 m above the base's (0.5, 0, 0), looking down.
+const TOP: &str = "camera_to_base: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 0., 0., 0.5, 0., -1., 0., 0., 0., 0., -1., 0.8, 0., 0., 0., 1. ]\n";
+/// A wrist camera 5 cm along the TCP's z.
+const WRIST: &str = "camera_to_tcp: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0.05, 0., 0., 0., 1. ]\n";
+
+fn cell(dir: &Path, frames: usize) -> FrankaConfig {
+    video(&dir.join("cam.avi"), frames);
+    calibration(&dir.join("top.yml"), TOP);
+    calibration(&dir.join("wrist.yml"), WRIST);
+    let entry = |cal: &str, size| CameraEntry {
+        source: Source::Path("cam.avi".into()),
+        calibration: cal.into(),
+        size,
+    };
+    FrankaConfig {
+        cameras: [
+            ("top".to_string(), entry("top.yml", None)),
+            ("wrist45".to_string(), entry("wrist.yml", Some([32, 24]))),
+        ]
+        .into_iter()
+        .collect(),
+        base_dir: dir.to_path_buf(),
+        ..FrankaConfig::default()
+    }
+}
+
+fn connect(cfg: FrankaConfig) -> (FakeSerl, Result<FrankaBackend, String>) {
+    let fake =
+        FakeSerl::start(TaskFrame::default().to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0)))
+            .expect("fake");
+    let cfg = FrankaConfig {
+        url: fake.url().to_string(),
+        ..cfg
+    };
+    let b = FrankaBackend::connect(cfg).map_err(|e| e.to_string());
+    (fake, b)
+}
+
+#[test]
+fn cameras_pass_the_conformance_check_and_are_resized_with_their_intrinsics() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cfg = cell(dir.path(), 10);
+    let mut fakes = Vec::new();
+    tether_runtime::conformance::cameras_capture_at_their_calibrated_size(&mut || {
+        let (f, b) = connect(cfg.clone());
+        fakes.push(f);
+        Box::new(b.expect("connect")) as Box<dyn Backend>
+    });
+    let (_f, b) = connect(cfg);
+    let mut b = b.expect("connect");
+    let img = b.capture("top").expect("top");
+    assert_eq!((img.width, img.height, img.frame_id), (64, 48, 1));
+    // BGR (200, 100, 20) as RGB, within JPEG's loss.
+    let px = &img.data[..3];
+    assert!(
+        (px[0] as i32 - 20).abs() < 12 && (px[2] as i32 - 200).abs() < 12,
+        "{px:?}"
+    );
+    let w = b.calibration("wrist45").expect("wrist");
+    assert_eq!(w.size, [32, 24]);
+    assert!(
+        (w.intrinsics[0] - 30.0).abs() < 1e-9 && (w.intrinsics[2] - 15.5).abs() < 1e-9,
+        "{w:?}"
+    );
+    // The wrist camera follows the TCP, 5 cm along its (downward) z: below the TCP.
+    let tcp = b.tcp_pose().position;
+    let cam = w.camera_to_base.position;
+    assert!(
+        (cam[2] - (tcp[2] - 0.05)).abs() < 1e-6 && (cam[0] - tcp[0]).abs() < 1e-6,
+        "{cam:?} {tcp:?}"
+    );
+    // The top camera, 0.8 m above the task frame's origin (the base's (0.5, 0, 0)).
+    let top = b.calibration("top").expect("top").camera_to_base.position;
+    assert!(
+        top.iter()
+            .zip([0.0, 0.0, 0.8])
+            .all(|(a, b)| (a - b).abs() < 1e-9),
+        "{top:?}"
+    );
+}
+
+#[test]
+fn a_camera_that_stops_delivering_is_an_error_and_stops_the_arm() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (_f, b) = connect(cell(dir.path(), 3));
+    let mut b = b.expect("connect");
+    for _ in 0..3 {
+        b.capture("top").expect("frame");
+    }
+    let e = b.capture("top").expect_err("the video has ended");
+    assert!(
+        e.message.contains("camera top") && e.message.contains("stopped delivering"),
+        "{e:?}"
+    );
+    assert!(b.fault().is_some());
+    assert!(b.command_twist([0.01, 0.0, 0.0], 0.0).is_err());
+}
+
+#[test]
+fn bad_calibrations_and_sources_are_named() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let base = cell(dir.path(), 3);
+    let with = |f: &dyn Fn(&mut FrankaConfig)| {
+        let mut c = base.clone();
+        f(&mut c);
+        connect(c).1.err().expect("refused")
+    };
+    std::fs::write(
+        dir.path().join("bad.yml"),
+        "%YAML:1.0\n---\nimage_width: 64\n",
+    )
+    .expect("write");
+    let e = with(&|c| c.cameras.get_mut("top").expect("top").calibration = "bad.yml".into());
+    assert!(
+        e.contains("camera top") && e.contains("bad.yml") && e.contains("camera_matrix"),
+        "{e}"
+    );
+    calibration(&dir.path().join("both.yml"), &format!("{TOP}{}", WRIST));
+    let e = with(&|c| c.cameras.get_mut("top").expect("top").calibration = "both.yml".into());
+    assert!(e.contains("exactly one of camera_to_base"), "{e}");
+    let e = with(&|c| c.cameras.get_mut("top").expect("top").calibration = "missing.yml".into());
+    assert!(
+        e.contains("missing.yml") && e.contains("no such file"),
+        "{e}"
+    );
+    let e =
+        with(&|c| c.cameras.get_mut("top").expect("top").source = Source::Path("none.avi".into()));
+    assert!(
+        e.contains("camera top (none.avi)") && e.contains("cannot open"),
+        "{e}"
+    );
+}
