@@ -1111,6 +1111,15 @@ fn run(
             .ok_or_else(|| anyhow::anyhow!("{}: [backend] is not a table", path.display()))?
             .insert("url".into(), toml::Value::String(url.into()));
     }
+    // Ctrl-C: the arm stops (within one control period on a backend that streams, as the
+    // Franka's does) and the episode ends and is recorded; a second Ctrl-C quits at once.
+    ctrlc::set_handler(|| {
+        if tether_runtime::estop::requested() {
+            std::process::exit(130);
+        }
+        tether_runtime::estop::request();
+        eprintln!("tether: stopping the arm (Ctrl-C again to quit at once)");
+    })?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");

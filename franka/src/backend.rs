@@ -355,6 +355,9 @@ impl Backend for FrankaBackend {
 
     fn wait_until(&mut self, t: f64) {
         loop {
+            if self.fault.is_none() && tether_runtime::estop::requested() {
+                self.fail(&"the operator's emergency stop (Ctrl-C)");
+            }
             let now = self.now();
             if now >= t {
                 return;

@@ -165,6 +165,11 @@ impl FakeSerl {
         lock(&self.shared).closed_at = opening;
     }
 
+    /// Seconds since the fake started (the clock of [`Call::t`]).
+    pub fn elapsed(&self) -> f64 {
+        lock(&self.shared).started.elapsed().as_secs_f64()
+    }
+
     /// Every call received so far.
     pub fn calls(&self) -> Vec<Call> {
         lock(&self.shared).calls.clone()

@@ -10,6 +10,7 @@ pub mod backends;
 pub mod blackboard;
 pub mod conformance;
 pub mod context;
+pub mod estop;
 pub mod eval;
 pub mod outcome;
 pub mod perception;

@@ -403,6 +403,12 @@ pub fn run_episode(
         }
         let mut clip_span = tracing::info_span!("clip", index = clip).entered();
         loop {
+            if crate::estop::requested() {
+                return End::failed(
+                    FailureClass::OperatorStop,
+                    "the operator's emergency stop (Ctrl-C)",
+                );
+            }
             if primitive_runs >= budgets.primitives_per_episode {
                 return End::failed(
                     FailureClass::Budget,

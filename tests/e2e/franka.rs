@@ -63,17 +63,10 @@ fn a_bad_backend_table_is_refused_at_its_line() {
     assert!(e.contains("t.toml:") && e.contains("peroid"), "{e}");
 }
 
-/// The default task on the Franka backend against a fake server and cameras fed from a video
-/// file: the episode runs to its end, is recorded, and every pose target the server received is
-/// inside the task's workspace box and no faster than its speed limit.
-#[test]
-fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limits() {
-    use tether_franka::fake::{write_calibration, write_video, FakeSerl};
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
-
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
+/// The default task on the `franka` backend at the fake's `url`, every camera a video file of
+/// `d`; with `short` budgets (the arm runs in wall time).
+fn franka_task(d: &std::path::Path, url: &str, short: bool) -> std::path::PathBuf {
+    use tether_franka::fake::{write_calibration, write_video};
     write_video(&d.join("cam.avi"), 400, [128, 128], [40, 110, 60]).expect("video");
     let down = [
         1.0, 0.0, 0.0, 0.5, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.9, 0.0, 0.0, 0.0, 1.0,
@@ -97,23 +90,20 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
         wrist,
     )
     .expect("cal");
-    let frame = TaskFrame::default();
-    let fake =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
     let default =
         std::fs::read_to_string(root().join("configs/tasks/three_clips_a.toml")).expect("task");
-    // Short budgets: the arm runs in wall time.
-    let mut task = default
-        .replace("models = \"../../models/route\"", "")
-        .replace("primitives_per_episode = 30", "primitives_per_episode = 4")
-        .replace("ticks_per_primitive = 100", "ticks_per_primitive = 15");
-    assert!(
-        task.contains("ticks_per_primitive = 15"),
-        "the default task's budgets moved"
-    );
+    let mut task = default.replace("models = \"../../models/route\"", "");
+    if short {
+        task = task
+            .replace("primitives_per_episode = 30", "primitives_per_episode = 4")
+            .replace("ticks_per_primitive = 100", "ticks_per_primitive = 15");
+        assert!(
+            task.contains("ticks_per_primitive = 15"),
+            "the default task's budgets moved"
+        );
+    }
     task.push_str(&format!(
-        "\n[backend]\nname = \"franka\"\n\n[backend.franka]\nurl = \"{}\"\n",
-        fake.url()
+        "\n[backend]\nname = \"franka\"\n\n[backend.franka]\nurl = \"{url}\"\n"
     ));
     for (cam, cal) in [
         ("wrist45", "wrist.yml"),
@@ -127,6 +117,24 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
     }
     let path = d.join("franka.toml");
     std::fs::write(&path, task).expect("task");
+    path
+}
+
+/// The default task on the Franka backend against a fake server and cameras fed from a video
+/// file: the episode runs to its end, is recorded, and every pose target the server received is
+/// inside the task's workspace box and no faster than its speed limit.
+#[test]
+fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limits() {
+    use tether_franka::fake::FakeSerl;
+    use tether_franka::frame::TaskFrame;
+    use tether_skill_api::Pose;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let frame = TaskFrame::default();
+    let fake =
+        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let path = franka_task(d, fake.url(), true);
     let models = root().join("models/route");
     let rec = d.join("rec");
     let t0 = Instant::now();
@@ -180,4 +188,101 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
         }
         prev = Some((c.t, p));
     }
+}
+
+/// Ctrl-C during a run on the Franka backend: the arm holds within one control period (the
+/// fake gets no target that moves it after that), the episode ends and is recorded.
+#[test]
+fn ctrl_c_stops_the_arm_within_one_control_period_and_keeps_the_record() {
+    use std::process::{Command, Stdio};
+    use tether_franka::fake::FakeSerl;
+    use tether_franka::frame::TaskFrame;
+    use tether_skill_api::Pose;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let frame = TaskFrame::default();
+    let fake =
+        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let path = franka_task(d, fake.url(), false);
+    let rec = d.join("rec");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args([
+            "run",
+            path.to_str().expect("utf-8"),
+            "--record",
+            rec.to_str().expect("utf-8"),
+        ])
+        .arg("--models")
+        .arg(root().join("models/route"))
+        .env_remove("TETHER_PLUGIN_PATH")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("tether runs");
+    let poses = |f: &FakeSerl| f.calls().into_iter().filter(|c| c.pose.is_some()).count();
+    let t0 = Instant::now();
+    while poses(&fake) < 5 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the arm was never commanded"
+        );
+        assert!(
+            child.try_wait().expect("wait").is_none(),
+            "the run ended before Ctrl-C"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let at = fake.elapsed();
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+    let t1 = Instant::now();
+    while child.try_wait().expect("wait").is_none() {
+        assert!(
+            t1.elapsed() < Duration::from_secs(30),
+            "still running 30 s after Ctrl-C"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().expect("output");
+    let (o, e) = text(&out);
+    assert!(e.contains("stopping the arm"), "{o}\n{e}");
+    // After one control period (0.2 s) every target the fake got holds one place.
+    let late: Vec<[f64; 3]> = fake
+        .calls()
+        .iter()
+        .filter(|c| c.t > at + 0.2)
+        .filter_map(|c| c.pose.map(|p| [p[0], p[1], p[2]]))
+        .collect();
+    for p in &late {
+        let d = ((p[0] - late[0][0]).powi(2)
+            + (p[1] - late[0][1]).powi(2)
+            + (p[2] - late[0][2]).powi(2))
+        .sqrt();
+        assert!(d < 1e-3, "a target {d} m away after the stop: {late:?}");
+    }
+    let whole: Vec<_> = std::fs::read_dir(&rec)
+        .unwrap_or_else(|err| panic!("{err}:\n{o}\n{e}"))
+        .flatten()
+        .map(|f| f.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        whole
+            .iter()
+            .any(|n| n.ends_with(".jsonl") && !n.contains("partial")),
+        "{whole:?}"
+    );
+    let record = std::fs::read_to_string(
+        rec.join(
+            whole
+                .iter()
+                .find(|n| n.ends_with(".jsonl"))
+                .expect("record"),
+        ),
+    )
+    .expect("read record");
+    assert!(record.contains("operator"), "{record}");
 }
