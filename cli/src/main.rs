@@ -53,7 +53,9 @@ enum Command {
         /// Record the episode (decisions, ticks, outcome) as JSON lines into this directory.
         #[arg(long)]
         record: Option<PathBuf>,
-        /// Put every decision to the operator at the terminal (accept, override, stop).
+        /// Put every decision to the operator at the terminal (accept, override, stop). On a
+        /// backend that cannot judge the clips (a real arm) the operator is always asked, at
+        /// the end of the episode, which clips are routed.
         #[arg(long)]
         operator: bool,
         /// Models directory (default: the task's `models`).
@@ -1132,7 +1134,9 @@ fn run(
     let recorder = record
         .map(tether_runtime::record::Recorder::start)
         .transpose()?;
-    let op = operator.then(tether_runtime::record::terminal_operator);
+    // A real arm has no truth: its operator judges each clip once the episode is over.
+    let op = (operator || ctx.judge().is_none())
+        .then(|| tether_runtime::record::terminal_operator(operator));
     let mut hooks = Hooks {
         record: recorder.as_ref().map(|r| r.sender()),
         operator: op.as_ref().map(|(link, _)| link),

@@ -140,7 +140,7 @@ pub struct EpisodeResult {
     pub backend: String,
     /// Seed.
     pub seed: u64,
-    /// Routed through every clip, as judged by the backend.
+    /// Routed through every clip, as judged by the backend or the operator.
     pub success: bool,
     /// What went wrong, when it did.
     pub failure_class: Option<FailureClass>,
@@ -151,8 +151,12 @@ pub struct EpisodeResult {
     pub failed_clip: Option<usize>,
     /// The plugin a `plugin_error` or `plugin_timeout` names.
     pub failed_plugin: Option<String>,
-    /// Per clip, routed at the end.
+    /// Per clip, routed at the end (empty when nobody judged).
     pub routed: Vec<bool>,
+    /// Who judged `routed`: `backend` (a simulator's truth) or `operator` (a person, on a real
+    /// arm); `None` when nobody did.
+    #[serde(default)]
+    pub judged_by: Option<String>,
     /// Every primitive run, in order.
     pub primitives: Vec<PrimitiveRun>,
     /// Seconds on the backend's clock from the start of the episode.

@@ -59,6 +59,14 @@ pub enum Event {
         /// Outcome.
         outcome: Outcome,
     },
+    /// The verdict on each clip once the arm has stopped, by the backend (a simulator's
+    /// truth) or by the operator (a real arm).
+    Judged {
+        /// Per clip, routed.
+        routed: Vec<bool>,
+        /// `backend` or `operator`.
+        by: &'static str,
+    },
     /// The episode ended.
     End {
         /// The record.
@@ -171,31 +179,114 @@ pub enum Verdict {
     Stop,
 }
 
-/// Both ends of the operator channel, as the scheduler holds them.
-pub struct OperatorLink {
-    /// Proposals go out here.
-    pub proposals: Sender<Proposal>,
-    /// Verdicts come back here.
-    pub verdicts: Receiver<Verdict>,
+/// What the scheduler puts to the operator.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Question {
+    /// A decision to accept, override or stop.
+    Decide(Proposal),
+    /// The episode is over and the backend cannot judge it (a real arm): which of its `clips`
+    /// are routed?
+    Judge {
+        /// Clips in the task.
+        clips: usize,
+    },
 }
 
-/// Starts an operator at the terminal: each proposal is shown on stderr and answered on stdin
-/// (empty line: accept; `o NAME`: override; `s`: stop). At the end of stdin every further
-/// proposal is accepted.
-pub fn terminal_operator() -> (OperatorLink, JoinHandle<()>) {
-    spawn_operator(|p: &Proposal| {
+/// The operator's answer to a [`Question`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum Answer {
+    /// To [`Question::Decide`].
+    Verdict(Verdict),
+    /// To [`Question::Judge`]: per clip, routed or not; `None` when the operator declined.
+    Routed(Option<Vec<bool>>),
+}
+
+/// Both ends of the operator channel, as the scheduler holds them.
+pub struct OperatorLink {
+    /// Questions go out here.
+    pub questions: Sender<Question>,
+    /// Answers come back here, one per question.
+    pub answers: Receiver<Answer>,
+}
+
+impl OperatorLink {
+    /// The operator's verdict on `proposal`; `None` when the operator has gone (accept).
+    pub fn decide(&self, proposal: Proposal) -> Option<Verdict> {
+        match self.ask(Question::Decide(proposal))? {
+            Answer::Verdict(v) => Some(v),
+            Answer::Routed(_) => None,
+        }
+    }
+
+    /// The operator's verdict on each of `clips` clips; `None` when they declined or have gone.
+    pub fn judge(&self, clips: usize) -> Option<Vec<bool>> {
+        match self.ask(Question::Judge { clips })? {
+            Answer::Routed(Some(r)) if r.len() == clips => Some(r),
+            _ => None,
+        }
+    }
+
+    fn ask(&self, q: Question) -> Option<Answer> {
+        self.questions.send(q).ok()?;
+        self.answers.recv().ok()
+    }
+}
+
+/// The operator's side of the channel: a person at the terminal, or an automated oracle.
+pub trait Answers: Send + 'static {
+    /// The verdict on a decision.
+    fn decide(&mut self, proposal: &Proposal) -> Verdict;
+    /// Per clip, routed or not, at the end of an episode the backend cannot judge; `None`
+    /// leaves it unjudged.
+    fn judge(&mut self, clips: usize) -> Option<Vec<bool>>;
+}
+
+/// The operator at the terminal: questions on stderr, answers on stdin. Decisions are put to
+/// them only when `decisions` is set (otherwise every proposal is accepted unasked); the
+/// verdict at the end of an episode always is. At the end of stdin every further proposal is
+/// accepted and the episode is left unjudged.
+pub struct Terminal {
+    /// Whether decisions are put to the operator.
+    pub decisions: bool,
+}
+
+impl Answers for Terminal {
+    fn decide(&mut self, p: &Proposal) -> Verdict {
+        if !self.decisions {
+            return Verdict::Accept;
+        }
         let last = p
             .last_outcome
             .as_ref()
             .map(|o| format!(" (last {o})"))
             .unwrap_or_default();
         eprint!("clip {} after {:?}{last}: selector proposes {:?} [enter: accept | o NAME: override | s: stop] ", p.clip, p.history, p.proposed);
-        let mut line = String::new();
-        match std::io::stdin().lock().read_line(&mut line) {
-            Ok(0) | Err(_) => Verdict::Accept,
-            Ok(_) => parse_verdict(&line),
+        read_line().map_or(Verdict::Accept, |l| parse_verdict(&l))
+    }
+
+    fn judge(&mut self, clips: usize) -> Option<Vec<bool>> {
+        loop {
+            eprint!("episode over: is each of the {clips} clip(s) routed? one y or n per clip, first clip first (e.g. {}) [enter: leave unjudged] ", "y ".repeat(clips).trim_end());
+            match parse_routed(&read_line()?, clips) {
+                Ok(r) => return r,
+                Err(e) => eprintln!("{e}"),
+            }
         }
-    })
+    }
+}
+
+/// One line from stdin; `None` at its end.
+fn read_line() -> Option<String> {
+    let mut line = String::new();
+    match std::io::stdin().lock().read_line(&mut line) {
+        Ok(0) | Err(_) => None,
+        Ok(_) => Some(line),
+    }
+}
+
+/// Starts an operator at the terminal (see [`Terminal`]).
+pub fn terminal_operator(decisions: bool) -> (OperatorLink, JoinHandle<()>) {
+    spawn_operator(Terminal { decisions })
 }
 
 /// Parses one line of operator input.
@@ -210,24 +301,53 @@ pub fn parse_verdict(line: &str) -> Verdict {
     }
 }
 
-/// Starts an operator thread that answers with `answer`: the same channel a person at the
+/// Parses the operator's verdict on `clips` clips: one `y`/`n` (or `1`/`0`) per clip,
+/// separated by spaces or commas or not at all; an empty line declines (`Ok(None)`).
+pub fn parse_routed(line: &str, clips: usize) -> Result<Option<Vec<bool>>, String> {
+    let marks: String = line
+        .chars()
+        .filter(|c| !c.is_whitespace() && *c != ',')
+        .collect();
+    if marks.is_empty() {
+        return Ok(None);
+    }
+    let routed = marks
+        .chars()
+        .map(|c| match c.to_ascii_lowercase() {
+            'y' | '1' => Ok(true),
+            'n' | '0' => Ok(false),
+            other => Err(format!("{other:?} is neither y nor n")),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if routed.len() != clips {
+        return Err(format!(
+            "{} answer(s) for {clips} clip(s): give one y or n per clip",
+            routed.len()
+        ));
+    }
+    Ok(Some(routed))
+}
+
+/// Starts an operator thread that answers with `answers`: the same channel a person at the
 /// terminal or an automated oracle uses.
-pub fn spawn_operator(
-    mut answer: impl FnMut(&Proposal) -> Verdict + Send + 'static,
-) -> (OperatorLink, JoinHandle<()>) {
-    let (ptx, prx) = crossbeam_channel::bounded::<Proposal>(1);
-    let (vtx, vrx) = crossbeam_channel::bounded::<Verdict>(1);
+pub fn spawn_operator(mut answers: impl Answers) -> (OperatorLink, JoinHandle<()>) {
+    let (qtx, qrx) = crossbeam_channel::bounded::<Question>(1);
+    let (atx, arx) = crossbeam_channel::bounded::<Answer>(1);
     let handle = std::thread::spawn(move || {
-        for p in prx {
-            if vtx.send(answer(&p)).is_err() {
+        for q in qrx {
+            let a = match q {
+                Question::Decide(p) => Answer::Verdict(answers.decide(&p)),
+                Question::Judge { clips } => Answer::Routed(answers.judge(clips)),
+            };
+            if atx.send(a).is_err() {
                 break;
             }
         }
     });
     (
         OperatorLink {
-            proposals: ptx,
-            verdicts: vrx,
+            questions: qtx,
+            answers: arx,
         },
         handle,
     )
@@ -245,6 +365,57 @@ mod tests {
             Verdict::Override("perturb".into())
         );
         assert_eq!(parse_verdict("s"), Verdict::Stop);
+    }
+
+    #[test]
+    fn the_operators_verdict_on_each_clip_parses() {
+        assert_eq!(
+            parse_routed("y n y\n", 3),
+            Ok(Some(vec![true, false, true]))
+        );
+        assert_eq!(parse_routed("Y,0,1", 3), Ok(Some(vec![true, false, true])));
+        assert_eq!(parse_routed("yn", 2), Ok(Some(vec![true, false])));
+        assert_eq!(parse_routed("  \n", 2), Ok(None));
+        assert!(parse_routed("y", 2).is_err_and(|e| e.contains("1 answer(s) for 2 clip(s)")));
+        assert!(parse_routed("y x", 2).is_err_and(|e| e.contains("'x'")));
+    }
+
+    /// An operator who answers from a script, as a test's oracle does.
+    struct Scripted(Vec<Verdict>, Option<Vec<bool>>);
+    impl Answers for Scripted {
+        fn decide(&mut self, _: &Proposal) -> Verdict {
+            if self.0.is_empty() {
+                Verdict::Accept
+            } else {
+                self.0.remove(0)
+            }
+        }
+        fn judge(&mut self, _: usize) -> Option<Vec<bool>> {
+            self.1.clone()
+        }
+    }
+
+    #[test]
+    fn the_link_carries_decisions_and_a_judgement_that_fits_the_clips() {
+        let p = Proposal {
+            clip: 0,
+            history: vec![],
+            proposed: "route".into(),
+            last_outcome: None,
+        };
+        let (link, h) = spawn_operator(Scripted(
+            vec![Verdict::Override("pickup".into())],
+            Some(vec![true, false]),
+        ));
+        assert_eq!(
+            link.decide(p.clone()),
+            Some(Verdict::Override("pickup".into()))
+        );
+        assert_eq!(link.decide(p), Some(Verdict::Accept));
+        assert_eq!(link.judge(2), Some(vec![true, false]));
+        assert_eq!(link.judge(3), None, "two answers do not judge three clips");
+        drop(link);
+        h.join().expect("operator thread");
     }
 
     #[test]

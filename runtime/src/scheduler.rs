@@ -493,11 +493,7 @@ pub fn run_episode(
             };
             let verdict = match (hooks.oracle.as_deref_mut(), hooks.operator) {
                 (Some(oracle), _) => Some(oracle.decide(ctx, &proposal)),
-                (None, Some(op)) => op
-                    .proposals
-                    .send(proposal)
-                    .ok()
-                    .and_then(|_| op.verdicts.recv().ok()),
+                (None, Some(op)) => op.decide(proposal),
                 (None, None) => None,
             };
             let (name, by) = match verdict {
@@ -609,8 +605,23 @@ pub fn run_episode(
     })();
 
     ctx.stop_arm();
-    let routed = ctx.judge().unwrap_or_default();
-    let judged = ctx.judge().is_some();
+    // Without a simulator's truth the operator judges, once the arm has stopped.
+    let judgement = match ctx.judge() {
+        Some(r) => Some((r, "backend")),
+        None => hooks
+            .operator
+            .and_then(|op| op.judge(clip_count))
+            .map(|r| (r, "operator")),
+    };
+    if let Some((routed, by)) = &judgement {
+        emit(Event::Judged {
+            routed: routed.clone(),
+            by,
+        });
+    }
+    let judged = judgement.is_some();
+    let (routed, judged_by) =
+        judgement.map_or((Vec::new(), None), |(r, by)| (r, Some(by.to_string())));
     let success = !routed.is_empty() && routed.iter().all(|r| *r);
     let (failure_class, failure_detail, failed_plugin, failed_clip) = match end {
         End::Failed {
@@ -622,7 +633,7 @@ pub fn run_episode(
         End::Finished if !judged => (
             Some(FailureClass::Unjudged),
             Some(format!(
-                "the {} backend cannot judge the stages",
+                "the {} backend cannot judge the stages and no operator did (`tether run` asks at the end of an episode)",
                 ctx.backend().name()
             )),
             None,
@@ -645,6 +656,7 @@ pub fn run_episode(
         failed_clip,
         failed_plugin,
         routed,
+        judged_by,
         primitives: runs,
         duration: ctx.now() - start_time,
         final_tcp_speed: ctx.tcp_speed(),

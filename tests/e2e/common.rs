@@ -88,6 +88,28 @@ pub fn tether(args: &[&str]) -> Output {
         .expect("tether runs")
 }
 
+/// Runs `tether` with `args` and `input` on its stdin (an operator's answers), with no plugin
+/// path from the environment.
+pub fn tether_with_input(args: &[&str], input: &str) -> Output {
+    use std::io::Write;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(args)
+        .env_remove("TETHER_PLUGIN_PATH")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("tether runs");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(input.as_bytes())
+        .expect("operator input");
+    child.wait_with_output().expect("tether ends")
+}
+
 /// Stdout and stderr as text.
 pub fn text(out: &Output) -> (String, String) {
     (

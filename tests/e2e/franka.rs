@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::common::{root, tether, text};
+use crate::common::{root, tether, tether_with_input, text};
 
 #[test]
 fn a_robot_server_that_is_not_there_is_named_and_nothing_runs() {
@@ -122,7 +122,8 @@ fn franka_task(d: &std::path::Path, url: &str, short: bool) -> std::path::PathBu
 
 /// The default task on the Franka backend against a fake server and cameras fed from a video
 /// file: the episode runs to its end, is recorded, and every pose target the server received is
-/// inside the task's workspace box and no faster than its speed limit.
+/// inside the task's workspace box and no faster than its speed limit. With no truth to judge
+/// by, the operator's verdict on each clip (typed at the end) is the episode's, recorded.
 #[test]
 fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limits() {
     use tether_franka::fake::FakeSerl;
@@ -138,15 +139,33 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
     let models = root().join("models/route");
     let rec = d.join("rec");
     let t0 = Instant::now();
-    let out = tether(&[
-        "run",
-        path.to_str().expect("utf-8"),
-        "--models",
-        models.to_str().expect("utf-8"),
-        "--record",
-        rec.to_str().expect("utf-8"),
-    ]);
+    let out = tether_with_input(
+        &[
+            "run",
+            path.to_str().expect("utf-8"),
+            "--models",
+            models.to_str().expect("utf-8"),
+            "--record",
+            rec.to_str().expect("utf-8"),
+            "--json",
+        ],
+        // A first answer with the wrong count is asked again.
+        "y n\ny n y\n",
+    );
     let (o, e) = text(&out);
+    assert!(
+        e.contains("is each of the 3 clip(s) routed") && e.contains("2 answer(s) for 3 clip(s)"),
+        "{e}"
+    );
+    let result: serde_json::Value =
+        serde_json::from_str(o.trim()).unwrap_or_else(|err| panic!("{err}: {o}\n{e}"));
+    assert_eq!(
+        result["routed"],
+        serde_json::json!([true, false, true]),
+        "{o}"
+    );
+    assert_eq!(result["judged_by"], "operator", "{o}");
+    assert_eq!(result["success"], false, "{o}");
     assert!(
         t0.elapsed() < Duration::from_secs(120),
         "ran {:?}",
@@ -161,6 +180,11 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
         .flatten()
         .collect();
     assert!(!records.is_empty(), "no episode record:\n{o}\n{e}");
+    let record = std::fs::read_to_string(records[0].path()).expect("record");
+    assert!(
+        record.contains(r#"{"event":"judged","routed":[true,false,true],"by":"operator"}"#),
+        "{record}"
+    );
     let poses: Vec<[f64; 7]> = fake.calls().iter().filter_map(|c| c.pose).collect();
     assert!(!poses.is_empty(), "the arm was never commanded:\n{o}\n{e}");
     // The task's workspace box (task frame) and speed limit, checked on what the server got.
@@ -216,6 +240,8 @@ fn ctrl_c_stops_the_arm_within_one_control_period_and_keeps_the_record() {
         .arg("--models")
         .arg(root().join("models/route"))
         .env_remove("TETHER_PLUGIN_PATH")
+        // No operator at the end: the episode is left unjudged.
+        .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
