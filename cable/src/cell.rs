@@ -359,6 +359,14 @@ impl WorkCell for CableRouting {
         &["sim", tether_franka::NAME]
     }
 
+    fn backend_schemas(&self) -> Vec<(&'static str, serde_json::Value)> {
+        vec![(
+            tether_franka::NAME,
+            serde_json::to_value(schemars::schema_for!(tether_franka::config::FrankaConfig))
+                .unwrap_or_default(),
+        )]
+    }
+
     fn open_backend(
         &self,
         name: &str,

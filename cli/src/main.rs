@@ -36,6 +36,14 @@ enum Command {
         /// Models directory to check with the task (default: the task's `models`).
         #[arg(long)]
         models: Option<PathBuf>,
+        /// Also open this backend (default: the one a task's `[backend] name` names) without
+        /// moving it: the server answers, the TCP is inside the workspace box, every camera
+        /// delivers a frame.
+        #[arg(long)]
+        backend: Option<String>,
+        /// The backend's server (`[backend.NAME] url`), as for `tether run`.
+        #[arg(long)]
+        backend_url: Option<String>,
     },
     /// Runs one episode of a task in the simulator.
     Run {
@@ -306,7 +314,17 @@ fn main() -> ExitCode {
     }
     let result = match &cli.command {
         Command::Plugins => return plugins(&cli.plugin_dir),
-        Command::Check { task, models } => check(&cli.plugin_dir, task, models.as_deref()),
+        Command::Check {
+            task,
+            models,
+            backend,
+            backend_url,
+        } => check(
+            &cli.plugin_dir,
+            task,
+            models.as_deref(),
+            (backend.as_deref(), backend_url.as_deref()),
+        ),
         Command::Run {
             task,
             selector,
@@ -1034,8 +1052,10 @@ fn check(
     dirs: &[PathBuf],
     path: &std::path::Path,
     models: Option<&Path>,
+    (backend, backend_url): (Option<&str>, Option<&str>),
 ) -> anyhow::Result<ExitCode> {
-    let task = tether_cable::cell::load(path)?;
+    let mut task = tether_cable::cell::load(path)?;
+    set_backend_url(&mut task, backend, backend_url)?;
     tether_cable::cell::scene(&task, 0)?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
@@ -1086,7 +1106,65 @@ fn check(
             p.store().names().join(", ")
         );
     }
+    let named = backend.or(task.file.backend.name.as_deref());
+    if named.is_some() || backend_url.is_some() {
+        let name = named.unwrap_or(task.backend_name()).to_string();
+        if let Err(e) = check_backend(&task, &name) {
+            eprintln!("error: {e:#}");
+            return Ok(ExitCode::from(2));
+        }
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Opens the backend `name` for `task` and reads it without moving it: where the TCP is
+/// against the workspace box and one frame of every camera.
+fn check_backend(task: &tether_runtime::task::Task, name: &str) -> anyhow::Result<()> {
+    let mut b = tether_runtime::backends::open(name, task, 0)?;
+    let p = b.tcp_pose();
+    let inside = tether_runtime::safety::check_target(p.position, &task.file.workspace).is_ok();
+    println!(
+        "  backend {name}: TCP at ({:.3}, {:.3}, {:.3}) m, yaw {:.1} deg, {} the workspace box; fingers {}",
+        p.position[0],
+        p.position[1],
+        p.position[2],
+        p.yaw().to_degrees(),
+        if inside { "inside" } else { "OUTSIDE" },
+        if b.holding() { "holding" } else { "empty" },
+    );
+    for cam in b.cameras() {
+        let img = b
+            .capture(&cam)
+            .map_err(|e| anyhow::anyhow!("backend {name}: camera {cam}: {e}"))?;
+        println!("  camera {cam}: {}x{} frame", img.width, img.height);
+    }
+    anyhow::ensure!(
+        inside,
+        "backend {name}: the TCP is outside the task's workspace box {:?} - {:?}: move the arm \
+         inside it (or fix [workspace] or the backend's task frame) before running",
+        task.file.workspace.min,
+        task.file.workspace.max
+    );
+    Ok(())
+}
+
+/// `--backend-url`: the `url` of the backend's settings table (`[backend.NAME] url`).
+fn set_backend_url(
+    task: &mut tether_runtime::task::Task,
+    backend: Option<&str>,
+    url: Option<&str>,
+) -> anyhow::Result<()> {
+    let Some(url) = url else { return Ok(()) };
+    let name = backend.unwrap_or(task.backend_name()).to_string();
+    task.file
+        .backend
+        .settings
+        .entry(name)
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+        .as_table_mut()
+        .ok_or_else(|| anyhow::anyhow!("{}: [backend] is not a table", task.path.display()))?
+        .insert("url".into(), toml::Value::String(url.into()));
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)] // one per command-line option
@@ -1102,17 +1180,7 @@ fn run(
     (backend, backend_url): (Option<&str>, Option<&str>),
 ) -> anyhow::Result<ExitCode> {
     let mut task = tether_cable::cell::load(path)?;
-    if let Some(url) = backend_url {
-        let name = backend.unwrap_or(task.backend_name()).to_string();
-        task.file
-            .backend
-            .settings
-            .entry(name)
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-            .as_table_mut()
-            .ok_or_else(|| anyhow::anyhow!("{}: [backend] is not a table", path.display()))?
-            .insert("url".into(), toml::Value::String(url.into()));
-    }
+    set_backend_url(&mut task, backend, backend_url)?;
     // Ctrl-C: the arm stops (within one control period on a backend that streams, as the
     // Franka's does) and the episode ends and is recorded; a second Ctrl-C quits at once.
     ctrlc::set_handler(|| {

@@ -269,6 +269,11 @@ pub trait WorkCell: Send + Sync + std::fmt::Debug {
     fn advance_on(&self) -> Vec<String>;
     /// The backends the cell can open, the default first.
     fn backends(&self) -> &'static [&'static str];
+    /// The JSON schema of each backend's settings table (`[backend.NAME]`), for those that
+    /// have one.
+    fn backend_schemas(&self) -> Vec<(&'static str, serde_json::Value)> {
+        Vec::new()
+    }
     /// Opens the cell's backend `name` for an episode of `task` from `seed` (`None` when the
     /// cell has no such backend).
     fn open_backend(
@@ -486,6 +491,11 @@ pub fn schema_json(registry: &crate::registry::Registry, cell: &dyn WorkCell) ->
         .map(|s| adopt(parse(&s.entry.config_schema())))
         .collect();
     let cell_schema = adopt(cell.schema());
+    let backends: Map<String, Value> = cell
+        .backend_schemas()
+        .into_iter()
+        .map(|(name, v)| (name.to_string(), adopt(v)))
+        .collect();
     if let Some(p) = root.pointer_mut("/properties/primitives") {
         p["properties"] = Value::Object(prims);
     }
@@ -509,6 +519,13 @@ pub fn schema_json(registry: &crate::registry::Registry, cell: &dyn WorkCell) ->
     );
     root["required"] = Value::Array(required);
     root["additionalProperties"] = Value::Bool(false);
+    // Settings tables only for the backends that have them: any other key is an error.
+    if let Some(d) = defs.get_mut("BackendEntry") {
+        for (name, v) in backends {
+            d["properties"][name] = v;
+        }
+        d["additionalProperties"] = Value::Bool(false);
+    }
     if !sels.is_empty() {
         if let Some(d) = defs.get_mut("SelectorEntry") {
             d["properties"]["config"] = json!({ "anyOf": sels });

@@ -312,3 +312,51 @@ fn ctrl_c_stops_the_arm_within_one_control_period_and_keeps_the_record() {
     .expect("read record");
     assert!(record.contains("operator"), "{record}");
 }
+
+/// `tether check` on a task for the arm opens the backend without moving it: the server
+/// answers, the TCP is inside the box, every camera gives a frame; an arm outside the box is
+/// refused with what to do.
+#[test]
+fn check_reads_the_arm_and_its_cameras_without_moving_it() {
+    use tether_franka::fake::FakeSerl;
+    use tether_franka::frame::TaskFrame;
+    use tether_skill_api::Pose;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let frame = TaskFrame::default();
+    let fake =
+        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.1, 0.0, 0.15, 0.0))).expect("fake");
+    let path = franka_task(d, fake.url(), true);
+    let out = tether(&["check", path.to_str().expect("utf-8")]);
+    let (o, e) = text(&out);
+    assert!(out.status.success(), "{o}\n{e}");
+    assert!(
+        o.contains("backend franka: TCP at (0.100, 0.000, 0.150) m")
+            && o.contains("inside the workspace box"),
+        "{o}"
+    );
+    for cam in ["wrist45", "wrist225", "top", "side"] {
+        assert!(o.contains(&format!("camera {cam}: 128x128 frame")), "{o}");
+    }
+    assert!(
+        fake.calls().iter().all(|c| c.pose.is_none()),
+        "check commanded the arm"
+    );
+    let high =
+        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.1, 0.0, 0.60, 0.0))).expect("fake");
+    let out = tether(&[
+        "check",
+        path.to_str().expect("utf-8"),
+        "--backend-url",
+        high.url(),
+    ]);
+    let (o, e) = text(&out);
+    assert!(!out.status.success(), "{o}");
+    assert!(
+        o.contains("OUTSIDE")
+            && e.contains("outside the task's workspace box")
+            && e.contains("move the arm"),
+        "{o}\n{e}"
+    );
+}

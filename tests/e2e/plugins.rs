@@ -129,6 +129,12 @@ fn the_committed_task_schema_is_current_and_has_every_plugins_table() {
         v["properties"]["primitives"]["properties"]["pickup"]["properties"]["lift"].is_object(),
         "the pickup table's keys are described"
     );
+    let backend = &v["definitions"]["BackendEntry"];
+    assert!(
+        backend["properties"]["franka"]["properties"]["url"].is_object()
+            && backend["additionalProperties"] == false,
+        "[backend.franka] is described and no other backend table is allowed: {backend}"
+    );
 }
 
 #[test]
