@@ -128,9 +128,13 @@ enum Command {
         /// Directory for the records.
         #[arg(long)]
         out: PathBuf,
-        /// Hardware backend (default: each task's `[backend]`, else `sim`).
+        /// Hardware backend (default: each task's `[backend]`, else `sim`). On a real arm the
+        /// operator lays out the cell before each trial and judges each clip after it.
         #[arg(long)]
         backend: Option<String>,
+        /// The backend's server (`[backend.NAME] url`), as for `tether run`.
+        #[arg(long)]
+        backend_url: Option<String>,
         /// Run every task's layout (its clips, cord and description) under the host tables of
         /// this task file instead of its own (limits, budgets, models, selector and primitive
         /// tables): e.g. the paper's setup of the default task on every layout.
@@ -408,6 +412,7 @@ fn main() -> ExitCode {
             out,
             models,
             backend,
+            backend_url,
             host_tables,
             substep_ms,
             ..
@@ -420,7 +425,7 @@ fn main() -> ExitCode {
             *seed,
             out,
             models.as_deref(),
-            backend.as_deref(),
+            (backend.as_deref(), backend_url.as_deref()),
         ),
         Command::Collect {
             what:
@@ -864,7 +869,7 @@ fn eval(
     seed: u64,
     out: &std::path::Path,
     models: Option<&Path>,
-    backend: Option<&str>,
+    (backend, backend_url): (Option<&str>, Option<&str>),
 ) -> anyhow::Result<ExitCode> {
     use tether_runtime::eval::{
         evaluate, summarise, summarise_by_clips, summarise_primitives, table, table_by_clips,
@@ -881,6 +886,7 @@ fn eval(
             // Checked as the file's own table would be.
             tether_cable::cell::tables(&task)?;
         }
+        set_backend_url(&mut task, backend, backend_url)?;
         Ok(task)
     };
     let tasks = paths.iter().map(load).collect::<anyhow::Result<Vec<_>>>()?;
@@ -913,8 +919,23 @@ fn eval(
         .iter()
         .map(|(_, s)| s.len() as u64 * trials as u64)
         .sum();
+    // Ctrl-C ends the trial at its next decision (the arm stops) and the evaluation after it,
+    // with the tables and records of the trials that ran; a second Ctrl-C quits at once.
+    ctrlc::set_handler(|| {
+        if tether_runtime::estop::requested() {
+            std::process::exit(130);
+        }
+        tether_runtime::estop::request();
+        eprintln!("tether: stopping the arm and the evaluation (Ctrl-C again to quit at once)");
+    })?;
+    // A real arm has no truth: its operator lays out the cell before each trial and judges
+    // each clip after it (the simulator asks nothing).
+    let (op, _op_thread) = tether_runtime::record::terminal_operator(false);
     let bar = progress(total, "trials");
     for (task, sels) in &groups {
+        if tether_runtime::estop::requested() {
+            break;
+        }
         let perception = task_models(&registry, task, models)?;
         rows.extend(evaluate(
             &registry,
@@ -927,6 +948,7 @@ fn eval(
                 perception: perception.as_ref(),
                 backend,
                 classify: Some(tether_cable::verdict::classify),
+                operator: Some(&op),
             },
             |r| {
                 bar.set_message(format!("{} {}", r.task, r.selector));
@@ -935,6 +957,12 @@ fn eval(
         )?);
     }
     bar.finish_and_clear();
+    if tether_runtime::estop::requested() {
+        eprintln!(
+            "tether: the operator stopped the evaluation after {} of {total} trial(s); the tables count those",
+            rows.len()
+        );
+    }
     let summary = summarise(&rows);
     print!("{}", table(&summary));
     let by_clips = summarise_by_clips(&rows);

@@ -117,6 +117,9 @@ pub enum EvalError {
     /// Models could not be loaded.
     #[error(transparent)]
     Models(#[from] tether_inference::InferenceError),
+    /// The operator ended the evaluation before a trial.
+    #[error("the operator ended the evaluation")]
+    Stopped,
     /// Writing the records failed.
     #[error("writing {}: {reason}", path.display())]
     Write {
@@ -149,6 +152,9 @@ pub struct Setup<'a> {
     pub backend: Option<&'a str>,
     /// The task's failure classifier.
     pub classify: Option<crate::scheduler::Classifier>,
+    /// The operator at the other end of the channel: on a backend that cannot judge (a real
+    /// arm) they lay out the cell before each trial and judge each clip after it.
+    pub operator: Option<&'a crate::record::OperatorLink>,
 }
 
 /// Runs one episode of `task` with `selector` from `seed`.
@@ -161,6 +167,15 @@ pub fn run_trial(
 ) -> Result<EpisodeResult, EvalError> {
     let mut ctx = crate::backends::context(task, seed, setup.backend)?;
     ctx = ctx.with_perception(setup.perception);
+    if ctx.judge().is_none() {
+        if let Some(op) = setup.operator {
+            if !op.ready(&task.name, selector, seed) {
+                // As Ctrl-C: the evaluation ends after the trials that ran.
+                crate::estop::request();
+                return Err(EvalError::Stopped);
+            }
+        }
+    }
     let operator = setup.operators.iter().find(|o| o.name == selector);
     let mut oracle = operator.map(|o| (o.make)());
     let own = &task.file.selector.name;
@@ -175,6 +190,7 @@ pub fn run_trial(
         &mut ctx,
         &mut crate::scheduler::Hooks {
             classify: setup.classify,
+            operator: setup.operator,
             oracle: oracle
                 .as_mut()
                 .map(|b| &mut **b as &mut dyn crate::scheduler::Oracle),
@@ -189,7 +205,8 @@ pub fn run_trial(
 
 /// Runs `trials` seeded trials (seeds `seed`, `seed + 1`, ...: the same for every selector, so
 /// that they meet the same cords) of every task with every selector; `on_trial` is called after
-/// each.
+/// each. After the operator's stop (Ctrl-C, or a trial they would not start) it returns the
+/// trials that ran to their end.
 pub fn evaluate(
     registry: &Registry,
     tasks: &[Task],
@@ -203,7 +220,16 @@ pub fn evaluate(
     for task in tasks {
         for selector in selectors {
             for k in 0..trials {
-                let r = run_trial(registry, task, selector, seed + k as u64, setup)?;
+                let r = match run_trial(registry, task, selector, seed + k as u64, setup) {
+                    Err(EvalError::Stopped) => return Ok(rows),
+                    r => r?,
+                };
+                // The operator's stop (Ctrl-C) cut this trial short: it is not counted.
+                if crate::estop::requested()
+                    && r.failure_class == Some(crate::outcome::FailureClass::OperatorStop)
+                {
+                    return Ok(rows);
+                }
                 let row = TrialRow {
                     task: r.task.clone(),
                     selector: r.selector.clone(),

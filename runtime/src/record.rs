@@ -190,6 +190,16 @@ pub enum Question {
         /// Clips in the task.
         clips: usize,
     },
+    /// A trial of an evaluation is about to start on a backend that cannot lay out the cell
+    /// itself (a real arm): is the cell laid out as the task says?
+    Ready {
+        /// The task.
+        task: String,
+        /// The selector of the trial.
+        selector: String,
+        /// The trial's seed.
+        seed: u64,
+    },
 }
 
 /// The operator's answer to a [`Question`].
@@ -199,6 +209,8 @@ pub enum Answer {
     Verdict(Verdict),
     /// To [`Question::Judge`]: per clip, routed or not; `None` when the operator declined.
     Routed(Option<Vec<bool>>),
+    /// To [`Question::Ready`]: go (`true`) or end the evaluation (`false`).
+    Ready(bool),
 }
 
 /// Both ends of the operator channel, as the scheduler holds them.
@@ -214,8 +226,21 @@ impl OperatorLink {
     pub fn decide(&self, proposal: Proposal) -> Option<Verdict> {
         match self.ask(Question::Decide(proposal))? {
             Answer::Verdict(v) => Some(v),
-            Answer::Routed(_) => None,
+            _ => None,
         }
+    }
+
+    /// Whether the operator is ready for the trial of `task` with `selector` from `seed`;
+    /// `false` when they end the evaluation or have gone.
+    pub fn ready(&self, task: &str, selector: &str, seed: u64) -> bool {
+        matches!(
+            self.ask(Question::Ready {
+                task: task.into(),
+                selector: selector.into(),
+                seed,
+            }),
+            Some(Answer::Ready(true))
+        )
     }
 
     /// The operator's verdict on each of `clips` clips; `None` when they declined or have gone.
@@ -239,6 +264,8 @@ pub trait Answers: Send + 'static {
     /// Per clip, routed or not, at the end of an episode the backend cannot judge; `None`
     /// leaves it unjudged.
     fn judge(&mut self, clips: usize) -> Option<Vec<bool>>;
+    /// Whether the cell is laid out for the next trial of an evaluation (`false` ends it).
+    fn ready(&mut self, task: &str, selector: &str, seed: u64) -> bool;
 }
 
 /// The operator at the terminal: questions on stderr, answers on stdin. Decisions are put to
@@ -262,6 +289,11 @@ impl Answers for Terminal {
             .unwrap_or_default();
         eprint!("clip {} after {:?}{last}: selector proposes {:?} [enter: accept | o NAME: override | s: stop] ", p.clip, p.history, p.proposed);
         read_line().map_or(Verdict::Accept, |l| parse_verdict(&l))
+    }
+
+    fn ready(&mut self, task: &str, selector: &str, seed: u64) -> bool {
+        eprint!("next trial: {task} with {selector} (seed {seed}): lay out the cell as the task file says, then enter [s: end the evaluation] ");
+        read_line().is_some_and(|l| !matches!(l.trim(), "s" | "stop"))
     }
 
     fn judge(&mut self, clips: usize) -> Option<Vec<bool>> {
@@ -338,6 +370,11 @@ pub fn spawn_operator(mut answers: impl Answers) -> (OperatorLink, JoinHandle<()
             let a = match q {
                 Question::Decide(p) => Answer::Verdict(answers.decide(&p)),
                 Question::Judge { clips } => Answer::Routed(answers.judge(clips)),
+                Question::Ready {
+                    task,
+                    selector,
+                    seed,
+                } => Answer::Ready(answers.ready(&task, &selector, seed)),
             };
             if atx.send(a).is_err() {
                 break;
@@ -393,6 +430,9 @@ mod tests {
         fn judge(&mut self, _: usize) -> Option<Vec<bool>> {
             self.1.clone()
         }
+        fn ready(&mut self, _: &str, _: &str, seed: u64) -> bool {
+            seed < 2
+        }
     }
 
     #[test]
@@ -414,6 +454,8 @@ mod tests {
         assert_eq!(link.decide(p), Some(Verdict::Accept));
         assert_eq!(link.judge(2), Some(vec![true, false]));
         assert_eq!(link.judge(3), None, "two answers do not judge three clips");
+        assert!(link.ready("t", "learned", 1));
+        assert!(!link.ready("t", "learned", 2));
         drop(link);
         h.join().expect("operator thread");
     }

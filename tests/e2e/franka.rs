@@ -360,3 +360,54 @@ fn check_reads_the_arm_and_its_cameras_without_moving_it() {
         "{o}\n{e}"
     );
 }
+
+/// `tether eval` on the arm: before each trial the operator confirms the cell is laid out,
+/// after it they judge each clip; ending the evaluation before a trial keeps the tables and
+/// records of the trials that ran.
+#[test]
+fn eval_on_the_arm_asks_the_operator_to_lay_out_and_judge_each_trial() {
+    use tether_franka::fake::FakeSerl;
+    use tether_franka::frame::TaskFrame;
+    use tether_skill_api::Pose;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let frame = TaskFrame::default();
+    let fake =
+        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let path = franka_task(d, fake.url(), true);
+    let out_dir = d.join("eval");
+    let out = tether_with_input(
+        &[
+            "eval",
+            path.to_str().expect("utf-8"),
+            "--models",
+            root().join("models/route").to_str().expect("utf-8"),
+            "--trials",
+            "3",
+            "--seed",
+            "7",
+            "--out",
+            out_dir.to_str().expect("utf-8"),
+        ],
+        // Trial 1: ready, then its verdict; trial 2: the operator ends the evaluation.
+        "\ny n y\ns\n",
+    );
+    let (o, e) = text(&out);
+    assert!(out.status.success(), "{o}\n{e}");
+    assert!(
+        e.contains("next trial: franka with state_machine (seed 7)"),
+        "{e}"
+    );
+    assert!(
+        e.contains("stopped the evaluation after 1 of 3 trial(s)"),
+        "{e}"
+    );
+    let trials = std::fs::read_to_string(out_dir.join("trials.csv")).expect("trials.csv");
+    let rows: Vec<&str> = trials.lines().skip(1).collect();
+    assert_eq!(rows.len(), 1, "{trials}");
+    assert!(
+        rows[0].contains(",7,false,") && rows[0].contains("1 0 1"),
+        "{trials}"
+    );
+}
