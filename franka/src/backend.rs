@@ -104,11 +104,6 @@ impl FrankaBackend {
         })
     }
 
-    /// The fault that stopped the arm, if one did.
-    pub fn fault(&self) -> Option<&str> {
-        self.fault.as_deref()
-    }
-
     fn refused(&self) -> Result<(), SkillError> {
         match &self.fault {
             Some(f) => Err(SkillError::hardware(format!(
@@ -233,6 +228,10 @@ impl FrankaBackend {
 impl Backend for FrankaBackend {
     fn name(&self) -> &str {
         "franka"
+    }
+
+    fn fault(&self) -> Option<String> {
+        self.fault.clone()
     }
 
     fn tcp_pose(&self) -> Pose {

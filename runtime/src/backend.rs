@@ -50,6 +50,11 @@ pub trait Backend: AsAny {
     fn motion_done(&self) -> bool;
     /// Whether the fingers hold something.
     fn holding(&self) -> bool;
+    /// The fault that stopped the arm for the rest of the episode, if one did (a robot server
+    /// that failed or stalled, a camera that stopped): the scheduler ends the episode with it.
+    fn fault(&self) -> Option<String> {
+        None
+    }
     /// The cameras this backend has, by name.
     fn cameras(&self) -> Vec<String>;
     /// A fresh RGB8 image from `camera` (the host numbers the frames).

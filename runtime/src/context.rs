@@ -171,6 +171,11 @@ impl HostContext {
         self.backend.simulator().map(|s| s.judge())
     }
 
+    /// The backend's fault that stopped the arm for the rest of the episode, if any.
+    pub fn fault(&self) -> Option<String> {
+        self.backend.fault()
+    }
+
     /// A fingerprint of the backend's full state, where it has one (a simulator).
     pub fn state_digest(&self) -> Option<String> {
         self.backend.simulator().map(|s| s.digest())

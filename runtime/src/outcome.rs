@@ -85,6 +85,9 @@ pub enum FailureClass {
     NotRouted,
     /// The backend cannot judge (no simulator, no operator verdict).
     Unjudged,
+    /// The hardware stopped the arm and will not move it again this episode (a robot
+    /// server's error or timeout, a camera that stopped).
+    HardwareFault,
 }
 
 impl FailureClass {
@@ -102,6 +105,7 @@ impl FailureClass {
             FailureClass::ClipLost => "clip_lost",
             FailureClass::NotRouted => "not_routed",
             FailureClass::Unjudged => "unjudged",
+            FailureClass::HardwareFault => "hardware_fault",
         }
     }
 }

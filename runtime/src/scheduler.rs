@@ -409,6 +409,15 @@ pub fn run_episode(
                     "the operator's emergency stop (Ctrl-C)",
                 );
             }
+            if let Some(fault) = ctx.fault() {
+                return End::failed(
+                    FailureClass::HardwareFault,
+                    format!(
+                        "the {} backend stopped the arm: {fault}",
+                        ctx.backend().name()
+                    ),
+                );
+            }
             if primitive_runs >= budgets.primitives_per_episode {
                 return End::failed(
                     FailureClass::Budget,
@@ -551,6 +560,16 @@ pub fn run_episode(
                 ticks,
                 outcome: outcome.clone(),
             });
+            // A hardware fault is the cause of whatever the primitive then reported.
+            if let Some(fault) = ctx.fault() {
+                return End::failed(
+                    FailureClass::HardwareFault,
+                    format!(
+                        "the {} backend stopped the arm during {name}: {fault}",
+                        ctx.backend().name()
+                    ),
+                );
+            }
             match &outcome {
                 Outcome::Error { message } => {
                     return End::plugin(

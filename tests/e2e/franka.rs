@@ -411,3 +411,87 @@ fn eval_on_the_arm_asks_the_operator_to_lay_out_and_judge_each_trial() {
         "{trials}"
     );
 }
+
+/// A fault in the middle of `tether run` (the server answers 500; a camera stops delivering)
+/// stops the arm, ends the episode as `hardware_fault` with what failed, and keeps its record.
+#[test]
+fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
+    use std::process::{Command, Stdio};
+    use tether_franka::fake::{write_video, FakeSerl, Fault};
+    use tether_franka::frame::TaskFrame;
+    use tether_skill_api::Pose;
+
+    for cause in ["500", "camera"] {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let d = dir.path();
+        let frame = TaskFrame::default();
+        let fake =
+            FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+        let path = franka_task(d, fake.url(), false);
+        if cause == "camera" {
+            // A few frames, then the camera has nothing more to give.
+            write_video(&d.join("cam.avi"), 12, [128, 128], [40, 110, 60]).expect("video");
+        }
+        let rec = d.join("rec");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
+            .args(["run", path.to_str().expect("utf-8"), "--json", "--record"])
+            .arg(&rec)
+            .arg("--models")
+            .arg(root().join("models/route"))
+            .env_remove("TETHER_PLUGIN_PATH")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("tether runs");
+        if cause == "500" {
+            let t0 = Instant::now();
+            while fake.calls().iter().filter(|c| c.pose.is_some()).count() < 5 {
+                assert!(t0.elapsed() < Duration::from_secs(60), "never commanded");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            fake.set_fault(Fault::Error500);
+        }
+        let t1 = Instant::now();
+        while child.try_wait().expect("wait").is_none() {
+            assert!(
+                t1.elapsed() < Duration::from_secs(60),
+                "{cause}: still running 60 s on"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let out = child.wait_with_output().expect("output");
+        let (o, e) = text(&out);
+        let result: serde_json::Value =
+            serde_json::from_str(o.trim()).unwrap_or_else(|err| panic!("{cause}: {err}: {o}\n{e}"));
+        assert_eq!(
+            result["failure_class"], "hardware_fault",
+            "{cause}: {o}\n{e}"
+        );
+        let detail = result["failure_detail"].as_str().unwrap_or_default();
+        let named = match cause {
+            "500" => detail.contains("500") && detail.contains(fake.url()),
+            _ => {
+                detail.contains("camera")
+                    && ["wrist45", "wrist225", "top", "side"]
+                        .iter()
+                        .any(|c| detail.contains(c))
+            }
+        };
+        assert!(
+            named && detail.contains("stopped the arm"),
+            "{cause}: {detail}"
+        );
+        let records: Vec<_> = std::fs::read_dir(&rec)
+            .expect("records")
+            .flatten()
+            .map(|f| f.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(
+            records
+                .iter()
+                .any(|n| n.ends_with(".jsonl") && !n.contains("partial")),
+            "{cause}: {records:?}"
+        );
+    }
+}
