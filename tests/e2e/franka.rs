@@ -412,8 +412,9 @@ fn eval_on_the_arm_asks_the_operator_to_lay_out_and_judge_each_trial() {
     );
 }
 
-/// A fault in the middle of `tether run` (the server answers 500; a camera stops delivering)
-/// stops the arm, ends the episode as `hardware_fault` with what failed, and keeps its record.
+/// A fault in the middle of `tether run` (the server answers 500, stalls past the timeout or
+/// answers garbage; a camera stops delivering) stops the arm, ends the episode as
+/// `hardware_fault` with what failed, and keeps its record.
 #[test]
 fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
     use std::process::{Command, Stdio};
@@ -421,7 +422,12 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
     use tether_franka::frame::TaskFrame;
     use tether_skill_api::Pose;
 
-    for cause in ["500", "camera"] {
+    for (cause, fault) in [
+        ("500", Some(Fault::Error500)),
+        ("no answer", Some(Fault::Stall)),
+        ("malformed", Some(Fault::Garbage)),
+        ("camera", None),
+    ] {
         let dir = tempfile::tempdir().expect("temp dir");
         let d = dir.path();
         let frame = TaskFrame::default();
@@ -444,13 +450,13 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
             .stderr(Stdio::piped())
             .spawn()
             .expect("tether runs");
-        if cause == "500" {
+        if let Some(fault) = fault {
             let t0 = Instant::now();
             while fake.calls().iter().filter(|c| c.pose.is_some()).count() < 5 {
                 assert!(t0.elapsed() < Duration::from_secs(60), "never commanded");
                 std::thread::sleep(Duration::from_millis(20));
             }
-            fake.set_fault(Fault::Error500);
+            fake.set_fault(fault);
         }
         let t1 = Instant::now();
         while child.try_wait().expect("wait").is_none() {
@@ -469,9 +475,9 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
             "{cause}: {o}\n{e}"
         );
         let detail = result["failure_detail"].as_str().unwrap_or_default();
-        let named = match cause {
-            "500" => detail.contains("500") && detail.contains(fake.url()),
-            _ => {
+        let named = match fault {
+            Some(_) => detail.contains(cause) && detail.contains(fake.url()),
+            None => {
                 detail.contains("camera")
                     && ["wrist45", "wrist225", "top", "side"]
                         .iter()
@@ -494,4 +500,55 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
             "{cause}: {records:?}"
         );
     }
+}
+
+/// A plugin that hangs in its tick on the arm: the watchdog ends the call, the scheduler
+/// stops the arm (the last target the fake gets holds where the arm is), the run ends.
+#[test]
+fn the_watchdog_halts_the_arm_when_a_plugin_hangs() {
+    use crate::common::{plugin_dir, test_plugins};
+    use tether_franka::fake::FakeSerl;
+    use tether_franka::frame::TaskFrame;
+    use tether_skill_api::Pose;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let frame = TaskFrame::default();
+    let fake =
+        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let path = franka_task(d, fake.url(), true);
+    let plugins = plugin_dir(&[(
+        "libpanicky_skill.so",
+        &test_plugins().join("libpanicky_skill.so"),
+    )]);
+    let t0 = Instant::now();
+    let out = tether(&[
+        "run",
+        path.to_str().expect("utf-8"),
+        "--selector",
+        "run_stuck",
+        "--json",
+        "--plugin-dir",
+        plugins.path().to_str().expect("utf-8"),
+    ]);
+    let (o, e) = text(&out);
+    assert!(t0.elapsed() < Duration::from_secs(60), "{:?}", t0.elapsed());
+    assert_eq!(out.status.code(), Some(3), "{o}\n{e}");
+    let r: serde_json::Value =
+        serde_json::from_str(o.trim()).unwrap_or_else(|err| panic!("{err}: {o}\n{e}"));
+    assert_eq!(r["failure_class"], "plugin_timeout", "{r}");
+    assert_eq!(r["failed_plugin"], "stuck", "{r}");
+    let poses: Vec<[f64; 7]> = fake.calls().iter().filter_map(|c| c.pose).collect();
+    let last = poses.last().expect("the arm was commanded");
+    let at = fake.pose();
+    let d =
+        ((last[0] - at[0]).powi(2) + (last[1] - at[1]).powi(2) + (last[2] - at[2]).powi(2)).sqrt();
+    assert!(
+        d < 1e-3,
+        "the last target is {d} m from where the arm is: {last:?} vs {at:?}"
+    );
+    // It moved at 0.1 m/s for one tick before it hung, and no further.
+    let start = poses[0];
+    let went = ((at[0] - start[0]).powi(2) + (at[1] - start[1]).powi(2)).sqrt();
+    assert!(went < 0.1 * 0.2 + 0.1 * 0.1 + 5e-3, "the arm went {went} m");
 }
