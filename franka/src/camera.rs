@@ -5,7 +5,10 @@
 //! The calibration file holds what OpenCV's calibration tools write (`camera_matrix`,
 //! `image_width`, `image_height`) plus the extrinsic as a 4x4 matrix: `camera_to_base` (the
 //! robot's base frame) for a camera fixed in the cell, or `camera_to_tcp` for one on the wrist (a hand-eye calibration,
-//! e.g. `cv::calibrateHandEye`), composed with the TCP pose at every capture.
+//! e.g. `cv::calibrateHandEye`), composed with the TCP pose at every capture. Lens distortion
+//! (`distortion_coefficients`, OpenCV's 4-, 5- or 8-coefficient model) is undone before
+//! resizing, so the images the models and the marker detector see are pinhole images with the
+//! file's `camera_matrix`.
 
 use std::path::{Path, PathBuf};
 
@@ -80,6 +83,8 @@ pub struct Calibration {
     pub intrinsics: [f64; 4],
     /// The calibrated size (pixels).
     pub size: [u32; 2],
+    /// k1, k2, p1, p2, k3, k4, k5, k6 (OpenCV's order); `None` when every one is zero.
+    pub distortion: Option<[f64; 8]>,
     mount: Mount,
 }
 
@@ -113,6 +118,55 @@ fn matrix(fs: &FileStorage, key: &str, rows: i32, cols: i32) -> Result<Option<Ve
         }
     }
     Ok(Some(v))
+}
+
+/// Reads `distortion_coefficients` (1xN or Nx1, N = 4, 5 or 8); all zero or absent is `None`.
+fn distortion(fs: &FileStorage) -> Result<Option<[f64; 8]>, String> {
+    const KEY: &str = "distortion_coefficients";
+    let node = fs.get(KEY).map_err(ocv)?;
+    if node.empty().map_err(ocv)? {
+        return Ok(None);
+    }
+    let m = node.mat().map_err(ocv)?;
+    let n = m.rows() * m.cols();
+    if m.rows().min(m.cols()) != 1 || ![4, 5, 8].contains(&n) {
+        return Err(format!(
+            "{KEY} is {}x{}: 4, 5 or 8 coefficients expected (k1 k2 p1 p2 [k3 [k4 k5 k6]]); \
+             the thin-prism and tilted models are not supported, calibrate without them",
+            m.rows(),
+            m.cols()
+        ));
+    }
+    let mut d = [0.0; 8];
+    for (i, slot) in d.iter_mut().enumerate().take(n as usize) {
+        let (r, c) = if m.rows() == 1 {
+            (0, i as i32)
+        } else {
+            (i as i32, 0)
+        };
+        let x = *m
+            .at_2d::<f64>(r, c)
+            .map_err(|e| format!("{KEY}: {} (write it as doubles, dt: d)", e.message))?;
+        if !x.is_finite() {
+            return Err(format!("{KEY}[{i}] is not finite"));
+        }
+        *slot = x;
+    }
+    Ok(d.iter().any(|x| *x != 0.0).then_some(d))
+}
+
+/// Where the ideal (pinhole) normalised point (x, y) appears through the lens: OpenCV's
+/// distortion model (radial as a rational function, tangential), as `cv::projectPoints`
+/// applies it. Written here rather than taken from OpenCV's calib3d module, whose bindings
+/// would add minutes to every build of the workspace for this one formula.
+fn distort(d: &[f64; 8], x: f64, y: f64) -> (f64, f64) {
+    let [k1, k2, p1, p2, k3, k4, k5, k6] = *d;
+    let r2 = x * x + y * y;
+    let radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
+    (
+        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+    )
 }
 
 fn isometry(m: &[f64], key: &str) -> Result<Isometry3<f64>, String> {
@@ -170,6 +224,7 @@ impl Calibration {
                 "camera_matrix has fx, fy, cx, cy = {intrinsics:?}"
             )));
         }
+        let distortion = distortion(&fs).map_err(&fail)?;
         let mount = match (
             matrix(&fs, "camera_to_base", 4, 4).map_err(&fail)?,
             matrix(&fs, "camera_to_tcp", 4, 4).map_err(&fail)?,
@@ -187,8 +242,38 @@ impl Calibration {
         Ok(Self {
             intrinsics,
             size,
+            distortion,
             mount,
         })
+    }
+
+    /// The maps that undo the lens distortion at the calibrated size, for `imgproc::remap`:
+    /// for each pixel of the pinhole image (same `camera_matrix`), where it lies in the
+    /// camera's image. `None` without distortion.
+    fn undistortion(&self) -> Result<Option<(Mat, Mat)>, String> {
+        let Some(d) = self.distortion else {
+            return Ok(None);
+        };
+        let [w, h] = self.size;
+        let [fx, fy, cx, cy] = self.intrinsics;
+        let blank = || {
+            Mat::new_rows_cols_with_default(
+                h as i32,
+                w as i32,
+                core::CV_32FC1,
+                core::Scalar::all(0.0),
+            )
+            .map_err(ocv)
+        };
+        let (mut mx, mut my) = (blank()?, blank()?);
+        for v in 0..h as i32 {
+            for u in 0..w as i32 {
+                let (x, y) = distort(&d, (f64::from(u) - cx) / fx, (f64::from(v) - cy) / fy);
+                *mx.at_2d_mut::<f32>(v, u).map_err(ocv)? = (fx * x + cx) as f32;
+                *my.at_2d_mut::<f32>(v, u).map_err(ocv)? = (fy * y + cy) as f32;
+            }
+        }
+        Ok(Some((mx, my)))
     }
 
     /// The calibration at `size` (intrinsics scaled) in the task frame `frame`, with the TCP at
@@ -229,6 +314,8 @@ pub struct Camera {
     /// The size it delivers.
     pub size: [u32; 2],
     frames: u64,
+    /// Maps from the pinhole image to the camera's (x, y), when its lens distorts.
+    undistort: Option<(Mat, Mat)>,
 }
 
 impl Camera {
@@ -264,6 +351,7 @@ impl Camera {
         if size.contains(&0) {
             return Err(fail(format!("size {size:?}")));
         }
+        let undistort = calibration.undistortion().map_err(&fail)?;
         Ok(Self {
             name: name.into(),
             source,
@@ -271,6 +359,7 @@ impl Camera {
             calibration,
             size,
             frames: 0,
+            undistort,
         })
     }
 
@@ -286,6 +375,30 @@ impl Camera {
         let got = self.capture.read(&mut bgr).map_err(|e| fail(e.message))?;
         if !got || bgr.empty() {
             return Err(fail("stopped delivering frames".into()));
+        }
+        // The intrinsics hold at the calibrated size only.
+        let [cw, ch] = self.calibration.size;
+        if (bgr.cols(), bgr.rows()) != (cw as i32, ch as i32) {
+            return Err(fail(format!(
+                "delivers {}x{} frames, calibrated at {cw}x{ch}: set the camera to the \
+                 calibrated size or calibrate it at this one",
+                bgr.cols(),
+                bgr.rows()
+            )));
+        }
+        if let Some((mx, my)) = &self.undistort {
+            let mut pinhole = Mat::default();
+            imgproc::remap(
+                &bgr,
+                &mut pinhole,
+                mx,
+                my,
+                imgproc::INTER_LINEAR,
+                core::BORDER_CONSTANT,
+                core::Scalar::all(0.0),
+            )
+            .map_err(|e| fail(e.message))?;
+            bgr = pinhole;
         }
         let mut rgb = Mat::default();
         imgproc::cvt_color_def(&bgr, &mut rgb, imgproc::COLOR_BGR2RGB)
@@ -310,5 +423,29 @@ impl Camera {
             camera: self.name.clone(),
             frame_id: self.frames,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::distort;
+
+    #[test]
+    fn the_lens_model_moves_points_as_opencv_documents() {
+        // Radial only: x (1 + k1 r^2).
+        let d = [-0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let (x, y) = distort(&d, 0.6, 0.0);
+        assert!((x - 0.546).abs() < 1e-12 && y == 0.0, "{x} {y}");
+        // Tangential only: x + 2 p1 x y, y + p1 (r^2 + 2 y^2).
+        let d = [0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let (x, y) = distort(&d, 0.2, 0.1);
+        assert!(
+            (x - 0.2004).abs() < 1e-12 && (y - 0.1007).abs() < 1e-12,
+            "{x} {y}"
+        );
+        // The rational model's denominator: k4 = k1 cancels the radial term.
+        let d = [0.1, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0];
+        let (x, _) = distort(&d, 0.5, 0.5);
+        assert!((x - 0.5).abs() < 1e-12, "{x}");
     }
 }

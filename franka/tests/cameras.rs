@@ -184,3 +184,137 @@ fn bad_calibrations_and_sources_are_named() {
         "{e}"
     );
 }
+
+/// A lens with barrel distortion (k1 = -0.25): a dot the lens shows at x_d = x (1 + k1 x^2)
+/// is where the pinhole camera of the same `camera_matrix` would see it, x, once captured.
+#[test]
+fn lens_distortion_is_undone_before_the_models_see_the_image() {
+    use opencv::core::{Point, CV_8UC3};
+    use opencv::imgproc;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (w, h, f, cx, cy): (i32, i32, f64, f64, f64) = (160, 120, 100.0, 79.5, 59.5);
+    let (x, k1): (f64, f64) = (0.6, -0.25);
+    let seen = cx + f * x * (1.0 + k1 * x * x);
+    let fourcc = VideoWriter::fourcc('M', 'J', 'P', 'G').expect("fourcc");
+    let path = dir.path().join("lens.avi");
+    let mut vw = VideoWriter::new(
+        path.to_str().expect("utf-8"),
+        fourcc,
+        5.0,
+        Size::new(w, h),
+        true,
+    )
+    .expect("writer");
+    for _ in 0..3 {
+        let mut m =
+            Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::all(0.0)).expect("frame");
+        // Sub-pixel centre: 4 fractional bits.
+        imgproc::circle(
+            &mut m,
+            Point::new((seen * 16.0).round() as i32, (cy * 16.0).round() as i32),
+            3 * 16,
+            Scalar::all(255.0),
+            -1,
+            imgproc::LINE_AA,
+            4,
+        )
+        .expect("dot");
+        vw.write(&m).expect("write");
+    }
+    vw.release().expect("release");
+    let cal = |coefficients: &str| {
+        format!(
+            "%YAML:1.0\n---\nimage_width: {w}\nimage_height: {h}\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {f:?}, 0., {cx:?}, 0., {f:?}, {cy:?}, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: {}\n   dt: d\n   data: [ {coefficients} ]\n{TOP}",
+            coefficients.split(',').count()
+        )
+    };
+    // Where the dot's brightness is centred along its row.
+    let centre = |lens: &str| -> f64 {
+        std::fs::write(dir.path().join("lens.yml"), cal(lens)).expect("calibration");
+        let cfg = FrankaConfig {
+            cameras: [(
+                "top".to_string(),
+                CameraEntry {
+                    source: Source::Path("lens.avi".into()),
+                    calibration: "lens.yml".into(),
+                    size: None,
+                },
+            )]
+            .into_iter()
+            .collect(),
+            base_dir: dir.path().to_path_buf(),
+            ..FrankaConfig::default()
+        };
+        let (_f, b) = connect(cfg);
+        let img = b.expect("connect").capture("top").expect("frame");
+        let (mut sum, mut at) = (0.0, 0.0);
+        for v in 50..70 {
+            for u in 0..w as usize {
+                let g = f64::from(img.data[(v * w as usize + u) * 3]);
+                if g > 40.0 {
+                    sum += g;
+                    at += g * u as f64;
+                }
+            }
+        }
+        at / sum
+    };
+    let plain = centre("0., 0., 0., 0., 0.");
+    assert!(
+        (plain - seen).abs() < 0.5,
+        "without distortion the dot stays at {plain}, drawn at {seen}"
+    );
+    let undone = centre(&format!("{k1:?}, 0., 0., 0., 0."));
+    let pinhole = cx + f * x;
+    assert!(
+        (undone - pinhole).abs() < 0.7,
+        "the dot is at {undone}, the pinhole camera sees it at {pinhole} (the lens at {seen})"
+    );
+    // Models OpenCV has that this backend does not undo are refused, by name.
+    std::fs::write(dir.path().join("lens.yml"), cal(&["0."; 12].join(", "))).expect("calibration");
+    let (_f, b) = connect(FrankaConfig {
+        cameras: [(
+            "top".to_string(),
+            CameraEntry {
+                source: Source::Path("lens.avi".into()),
+                calibration: "lens.yml".into(),
+                size: None,
+            },
+        )]
+        .into_iter()
+        .collect(),
+        base_dir: dir.path().to_path_buf(),
+        ..FrankaConfig::default()
+    });
+    let e = b.err().expect("refused");
+    assert!(
+        e.contains("distortion_coefficients is 1x12") && e.contains("thin-prism"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_camera_that_delivers_another_size_than_calibrated_is_an_error() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut cfg = cell(dir.path(), 3);
+    std::fs::write(
+        dir.path().join("big.yml"),
+        std::fs::read_to_string(dir.path().join("top.yml"))
+            .expect("top.yml")
+            .replace("image_width: 64", "image_width: 128")
+            .replace("image_height: 48", "image_height: 96"),
+    )
+    .expect("write");
+    cfg.cameras.get_mut("top").expect("top").calibration = "big.yml".into();
+    let (_f, b) = connect(cfg);
+    let e = b
+        .expect("connect")
+        .capture("top")
+        .expect_err("64x48 is not 128x96");
+    assert!(
+        e.message
+            .contains("delivers 64x48 frames, calibrated at 128x96"),
+        "{e:?}"
+    );
+}
