@@ -921,13 +921,7 @@ fn eval(
         .sum();
     // Ctrl-C ends the trial at its next decision (the arm stops) and the evaluation after it,
     // with the tables and records of the trials that ran; a second Ctrl-C quits at once.
-    ctrlc::set_handler(|| {
-        if tether_runtime::estop::requested() {
-            std::process::exit(130);
-        }
-        tether_runtime::estop::request();
-        eprintln!("tether: stopping the arm and the evaluation (Ctrl-C again to quit at once)");
-    })?;
+    on_ctrl_c("stopping the arm and the evaluation")?;
     // A real arm has no truth: its operator lays out the cell before each trial and judges
     // each clip after it (the simulator asks nothing).
     let (op, _op_thread) = tether_runtime::record::terminal_operator(false);
@@ -1176,6 +1170,18 @@ fn check_backend(task: &tether_runtime::task::Task, name: &str) -> anyhow::Resul
     Ok(())
 }
 
+/// Makes Ctrl-C the operator's stop (`estop`), saying `what` it does; a second one quits.
+fn on_ctrl_c(what: &'static str) -> anyhow::Result<()> {
+    ctrlc::set_handler(move || {
+        if tether_runtime::estop::requested() {
+            std::process::exit(130);
+        }
+        tether_runtime::estop::request();
+        eprintln!("tether: {what} (Ctrl-C again to quit at once)");
+    })?;
+    Ok(())
+}
+
 /// `--backend-url`: the `url` of the backend's settings table (`[backend.NAME] url`).
 fn set_backend_url(
     task: &mut tether_runtime::task::Task,
@@ -1211,13 +1217,7 @@ fn run(
     set_backend_url(&mut task, backend, backend_url)?;
     // Ctrl-C: the arm stops (within one control period on a backend that streams, as the
     // Franka's does) and the episode ends and is recorded; a second Ctrl-C quits at once.
-    ctrlc::set_handler(|| {
-        if tether_runtime::estop::requested() {
-            std::process::exit(130);
-        }
-        tether_runtime::estop::request();
-        eprintln!("tether: stopping the arm (Ctrl-C again to quit at once)");
-    })?;
+    on_ctrl_c("stopping the arm")?;
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");

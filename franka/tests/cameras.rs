@@ -185,6 +185,24 @@ fn bad_calibrations_and_sources_are_named() {
     );
 }
 
+/// A cell with one camera, `top`, from `source` with `calibration` (files in `dir`).
+fn top_only(dir: &Path, source: &str, calibration: &str) -> FrankaConfig {
+    FrankaConfig {
+        cameras: [(
+            "top".to_string(),
+            CameraEntry {
+                source: Source::Path(source.into()),
+                calibration: calibration.into(),
+                size: None,
+            },
+        )]
+        .into_iter()
+        .collect(),
+        base_dir: dir.to_path_buf(),
+        ..FrankaConfig::default()
+    }
+}
+
 /// A lens with barrel distortion (k1 = -0.25): a dot the lens shows at x_d = x (1 + k1 x^2)
 /// is where the pinhole camera of the same `camera_matrix` would see it, x, once captured.
 #[test]
@@ -232,21 +250,7 @@ fn lens_distortion_is_undone_before_the_models_see_the_image() {
     // Where the dot's brightness is centred along its row.
     let centre = |lens: &str| -> f64 {
         std::fs::write(dir.path().join("lens.yml"), cal(lens)).expect("calibration");
-        let cfg = FrankaConfig {
-            cameras: [(
-                "top".to_string(),
-                CameraEntry {
-                    source: Source::Path("lens.avi".into()),
-                    calibration: "lens.yml".into(),
-                    size: None,
-                },
-            )]
-            .into_iter()
-            .collect(),
-            base_dir: dir.path().to_path_buf(),
-            ..FrankaConfig::default()
-        };
-        let (_f, b) = connect(cfg);
+        let (_f, b) = connect(top_only(dir.path(), "lens.avi", "lens.yml"));
         let img = b.expect("connect").capture("top").expect("frame");
         let (mut sum, mut at) = (0.0, 0.0);
         for v in 50..70 {
@@ -273,20 +277,7 @@ fn lens_distortion_is_undone_before_the_models_see_the_image() {
     );
     // Models OpenCV has that this backend does not undo are refused, by name.
     std::fs::write(dir.path().join("lens.yml"), cal(&["0."; 12].join(", "))).expect("calibration");
-    let (_f, b) = connect(FrankaConfig {
-        cameras: [(
-            "top".to_string(),
-            CameraEntry {
-                source: Source::Path("lens.avi".into()),
-                calibration: "lens.yml".into(),
-                size: None,
-            },
-        )]
-        .into_iter()
-        .collect(),
-        base_dir: dir.path().to_path_buf(),
-        ..FrankaConfig::default()
-    });
+    let (_f, b) = connect(top_only(dir.path(), "lens.avi", "lens.yml"));
     let e = b.err().expect("refused");
     assert!(
         e.contains("distortion_coefficients is 1x12") && e.contains("thin-prism"),

@@ -120,21 +120,66 @@ fn franka_task(d: &std::path::Path, url: &str, short: bool) -> std::path::PathBu
     path
 }
 
+/// A fake SERL server with the TCP at (x, 0, z) in the default task frame.
+fn fake_at(x: f64, z: f64) -> tether_franka::fake::FakeSerl {
+    let pose = tether_skill_api::Pose::from_xyz_yaw(x, 0.0, z, 0.0);
+    tether_franka::fake::FakeSerl::start(tether_franka::frame::TaskFrame::default().to_base(&pose))
+        .expect("fake")
+}
+
+/// Starts `tether run TASK --models models/route ARGS` with no stdin (no operator), its
+/// output piped.
+fn spawn_run(task: &std::path::Path, args: &[&std::ffi::OsStr]) -> std::process::Child {
+    use std::process::{Command, Stdio};
+    Command::new(env!("CARGO_BIN_EXE_tether"))
+        .arg("run")
+        .arg(task)
+        .arg("--models")
+        .arg(root().join("models/route"))
+        .args(args)
+        .env_remove("TETHER_PLUGIN_PATH")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("tether runs")
+}
+
+/// Waits for `child` to end, at most `secs` seconds; its output.
+fn wait_exit(mut child: std::process::Child, secs: u64, what: &str) -> std::process::Output {
+    let t0 = Instant::now();
+    while child.try_wait().expect("wait").is_none() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(secs),
+            "{what}: still running after {secs} s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.wait_with_output().expect("output")
+}
+
+/// Waits until `fake` has had `n` pose targets.
+fn wait_for_targets(fake: &tether_franka::fake::FakeSerl, n: usize) {
+    let t0 = Instant::now();
+    while fake.calls().iter().filter(|c| c.pose.is_some()).count() < n {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the arm was never commanded"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// The default task on the Franka backend against a fake server and cameras fed from a video
 /// file: the episode runs to its end, is recorded, and every pose target the server received is
 /// inside the task's workspace box and no faster than its speed limit. With no truth to judge
 /// by, the operator's verdict on each clip (typed at the end) is the episode's, recorded.
 #[test]
 fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limits() {
-    use tether_franka::fake::FakeSerl;
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
-
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
-    let frame = TaskFrame::default();
-    let fake =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let frame = tether_franka::frame::TaskFrame::default();
+    let fake = fake_at(0.0, 0.15);
     let path = franka_task(d, fake.url(), true);
     let models = root().join("models/route");
     let rec = d.join("rec");
@@ -218,62 +263,27 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
 /// fake gets no target that moves it after that), the episode ends and is recorded.
 #[test]
 fn ctrl_c_stops_the_arm_within_one_control_period_and_keeps_the_record() {
-    use std::process::{Command, Stdio};
-    use tether_franka::fake::FakeSerl;
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
+    use std::process::Command;
 
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
-    let frame = TaskFrame::default();
-    let fake =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let fake = fake_at(0.0, 0.15);
     let path = franka_task(d, fake.url(), false);
     let rec = d.join("rec");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args([
-            "run",
-            path.to_str().expect("utf-8"),
-            "--record",
-            rec.to_str().expect("utf-8"),
-        ])
-        .arg("--models")
-        .arg(root().join("models/route"))
-        .env_remove("TETHER_PLUGIN_PATH")
-        // No operator at the end: the episode is left unjudged.
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("tether runs");
-    let poses = |f: &FakeSerl| f.calls().into_iter().filter(|c| c.pose.is_some()).count();
-    let t0 = Instant::now();
-    while poses(&fake) < 5 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "the arm was never commanded"
-        );
-        assert!(
-            child.try_wait().expect("wait").is_none(),
-            "the run ended before Ctrl-C"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    // No operator at the end: the episode is left unjudged.
+    let mut child = spawn_run(&path, &["--record".as_ref(), rec.as_os_str()]);
+    wait_for_targets(&fake, 5);
+    assert!(
+        child.try_wait().expect("wait").is_none(),
+        "the run ended before Ctrl-C"
+    );
     let at = fake.elapsed();
     let ok = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
         .expect("kill");
     assert!(ok.success());
-    let t1 = Instant::now();
-    while child.try_wait().expect("wait").is_none() {
-        assert!(
-            t1.elapsed() < Duration::from_secs(30),
-            "still running 30 s after Ctrl-C"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().expect("output");
+    let out = wait_exit(child, 30, "after Ctrl-C");
     let (o, e) = text(&out);
     assert!(e.contains("stopping the arm"), "{o}\n{e}");
     // After one control period (0.2 s) every target the fake got holds one place.
@@ -318,15 +328,9 @@ fn ctrl_c_stops_the_arm_within_one_control_period_and_keeps_the_record() {
 /// refused with what to do.
 #[test]
 fn check_reads_the_arm_and_its_cameras_without_moving_it() {
-    use tether_franka::fake::FakeSerl;
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
-
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
-    let frame = TaskFrame::default();
-    let fake =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.1, 0.0, 0.15, 0.0))).expect("fake");
+    let fake = fake_at(0.1, 0.15);
     let path = franka_task(d, fake.url(), true);
     let out = tether(&["check", path.to_str().expect("utf-8")]);
     let (o, e) = text(&out);
@@ -343,8 +347,7 @@ fn check_reads_the_arm_and_its_cameras_without_moving_it() {
         fake.calls().iter().all(|c| c.pose.is_none()),
         "check commanded the arm"
     );
-    let high =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.1, 0.0, 0.60, 0.0))).expect("fake");
+    let high = fake_at(0.1, 0.60);
     let out = tether(&[
         "check",
         path.to_str().expect("utf-8"),
@@ -366,15 +369,9 @@ fn check_reads_the_arm_and_its_cameras_without_moving_it() {
 /// records of the trials that ran.
 #[test]
 fn eval_on_the_arm_asks_the_operator_to_lay_out_and_judge_each_trial() {
-    use tether_franka::fake::FakeSerl;
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
-
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
-    let frame = TaskFrame::default();
-    let fake =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let fake = fake_at(0.0, 0.15);
     let path = franka_task(d, fake.url(), true);
     let out_dir = d.join("eval");
     let out = tether_with_input(
@@ -417,10 +414,7 @@ fn eval_on_the_arm_asks_the_operator_to_lay_out_and_judge_each_trial() {
 /// `hardware_fault` with what failed, and keeps its record.
 #[test]
 fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
-    use std::process::{Command, Stdio};
-    use tether_franka::fake::{write_video, FakeSerl, Fault};
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
+    use tether_franka::fake::{write_video, Fault};
 
     for (cause, fault) in [
         ("500", Some(Fault::Error500)),
@@ -430,43 +424,22 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
     ] {
         let dir = tempfile::tempdir().expect("temp dir");
         let d = dir.path();
-        let frame = TaskFrame::default();
-        let fake =
-            FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+        let fake = fake_at(0.0, 0.15);
         let path = franka_task(d, fake.url(), false);
         if cause == "camera" {
             // A few frames, then the camera has nothing more to give.
             write_video(&d.join("cam.avi"), 12, [128, 128], [40, 110, 60]).expect("video");
         }
         let rec = d.join("rec");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
-            .args(["run", path.to_str().expect("utf-8"), "--json", "--record"])
-            .arg(&rec)
-            .arg("--models")
-            .arg(root().join("models/route"))
-            .env_remove("TETHER_PLUGIN_PATH")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("tether runs");
+        let child = spawn_run(
+            &path,
+            &["--json".as_ref(), "--record".as_ref(), rec.as_os_str()],
+        );
         if let Some(fault) = fault {
-            let t0 = Instant::now();
-            while fake.calls().iter().filter(|c| c.pose.is_some()).count() < 5 {
-                assert!(t0.elapsed() < Duration::from_secs(60), "never commanded");
-                std::thread::sleep(Duration::from_millis(20));
-            }
+            wait_for_targets(&fake, 5);
             fake.set_fault(fault);
         }
-        let t1 = Instant::now();
-        while child.try_wait().expect("wait").is_none() {
-            assert!(
-                t1.elapsed() < Duration::from_secs(60),
-                "{cause}: still running 60 s on"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let out = child.wait_with_output().expect("output");
+        let out = wait_exit(child, 60, cause);
         let (o, e) = text(&out);
         let result: serde_json::Value =
             serde_json::from_str(o.trim()).unwrap_or_else(|err| panic!("{cause}: {err}: {o}\n{e}"));
@@ -507,15 +480,9 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
 #[test]
 fn the_watchdog_halts_the_arm_when_a_plugin_hangs() {
     use crate::common::{plugin_dir, test_plugins};
-    use tether_franka::fake::FakeSerl;
-    use tether_franka::frame::TaskFrame;
-    use tether_skill_api::Pose;
-
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
-    let frame = TaskFrame::default();
-    let fake =
-        FakeSerl::start(frame.to_base(&Pose::from_xyz_yaw(0.0, 0.0, 0.15, 0.0))).expect("fake");
+    let fake = fake_at(0.0, 0.15);
     let path = franka_task(d, fake.url(), true);
     let plugins = plugin_dir(&[(
         "libpanicky_skill.so",
