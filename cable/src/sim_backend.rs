@@ -116,6 +116,7 @@ impl Backend for SimHardware {
             data: img.data,
             camera: camera.into(),
             frame_id: 0,
+            time: 0.0,
         })
     }
 

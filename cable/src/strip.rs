@@ -122,6 +122,7 @@ mod tests {
             data: vec![grey; 64 * 64 * 3],
             camera: "side".into(),
             frame_id: 1,
+            time: 0.0,
         };
         Moment {
             frame: TapFrame {

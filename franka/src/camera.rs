@@ -422,6 +422,7 @@ impl Camera {
             data,
             camera: self.name.clone(),
             frame_id: self.frames,
+            time: 0.0,
         })
     }
 }

@@ -100,6 +100,14 @@ fn cameras_pass_the_conformance_check_and_are_resized_with_their_intrinsics() {
         fakes.push(f);
         Box::new(b.expect("connect")) as Box<dyn Backend>
     });
+    tether_runtime::conformance::frames_are_numbered_and_stamped(
+        &mut || {
+            let (f, b) = connect(cfg.clone());
+            fakes.push(f);
+            Box::new(b.expect("connect")) as Box<dyn Backend>
+        },
+        &tether_runtime::testing::point_task(1, "none"),
+    );
     let (_f, b) = connect(cfg);
     let mut b = b.expect("connect");
     let img = b.capture("top").expect("top");

@@ -15,9 +15,10 @@ pub struct Blackboard {
 }
 
 impl Blackboard {
-    /// Publishes the features of `camera`'s frame `frame_id`, dropping the oldest beyond
-    /// `FRAMES_KEPT`. Frame ids must grow; an older one is ignored.
-    pub fn publish(&mut self, camera: &str, frame_id: u64, data: Vec<f32>) {
+    /// Publishes the features of `camera`'s frame `frame_id`, captured at `time` (the
+    /// backend's clock), dropping the oldest beyond `FRAMES_KEPT`. Frame ids must grow; an
+    /// older one is ignored.
+    pub fn publish(&mut self, camera: &str, frame_id: u64, time: f64, data: Vec<f32>) {
         let q = self.cameras.entry(camera.to_string()).or_default();
         if q.back().is_some_and(|f| f.frame_id >= frame_id) {
             return;
@@ -25,6 +26,7 @@ impl Blackboard {
         q.push_back(Features {
             camera: camera.into(),
             frame_id,
+            time,
             data,
         });
         while q.len() > FRAMES_KEPT {
@@ -50,9 +52,9 @@ mod tests {
     fn keeps_recent_frames_per_camera() {
         let mut b = Blackboard::default();
         for id in 1..=10u64 {
-            b.publish("wrist45", id, vec![id as f32]);
+            b.publish("wrist45", id, 0.2 * id as f64, vec![id as f32]);
         }
-        b.publish("wrist45", 3, vec![-1.0]);
+        b.publish("wrist45", 3, 0.6, vec![-1.0]);
         assert_eq!(b.get("wrist45", None).map(|f| f.frame_id), Some(10));
         assert_eq!(b.get("wrist45", Some(2)), None, "older than the last eight");
         assert_eq!(
@@ -61,6 +63,11 @@ mod tests {
             "not overwritten by a stale publish"
         );
         assert_eq!(b.get("wrist45", Some(5)).map(|f| f.data[0]), Some(5.0));
+        assert_eq!(
+            b.get("wrist45", Some(5)).map(|f| f.time),
+            Some(1.0),
+            "a frame's features carry its capture time"
+        );
         assert!(b.get("top", None).is_none());
     }
 }

@@ -117,6 +117,27 @@ pub fn cameras_capture_at_their_calibrated_size(make: Factory<'_>) {
     assert!(b.calibration("no_such_camera").is_err());
 }
 
+/// Through the host, every camera's frames are numbered from 1 and stamped with the time
+/// on the backend's clock they were captured at.
+pub fn frames_are_numbered_and_stamped(make: Factory<'_>, task: &Task) {
+    use tether_skill_api::host::HostHardware;
+    let mut ctx = HostContext::new(make(), task, 0);
+    let cams = ctx.backend().cameras();
+    let cam = cams.first().expect("a backend has at least one camera");
+    let t0 = ctx.now();
+    let first = ctx.capture(cam).expect("capture");
+    ctx.wait_until(t0 + 0.4);
+    let second = ctx.capture(cam).expect("capture");
+    assert_eq!((first.frame_id, second.frame_id), (1, 2));
+    assert!((first.time - t0).abs() < 0.05, "{} at {t0}", first.time);
+    assert!(
+        second.time >= t0 + 0.4 - 1e-6 && second.time < t0 + 0.6,
+        "captured at {}, the clock at {}",
+        second.time,
+        ctx.now()
+    );
+}
+
 /// The host's safety layer over this backend: NaN, out-of-range and out-of-box commands are
 /// refused (and counted), the arm stopped; a normal twist passes.
 pub fn the_host_refuses_unsafe_commands(make: Factory<'_>, task: &Task) {
@@ -181,6 +202,10 @@ macro_rules! backend_conformance {
             #[test]
             fn cameras_capture_at_their_calibrated_size() {
                 c::cameras_capture_at_their_calibrated_size(&mut $make);
+            }
+            #[test]
+            fn frames_are_numbered_and_stamped() {
+                c::frames_are_numbered_and_stamped(&mut $make, &$task);
             }
             #[test]
             fn the_host_refuses_unsafe_commands() {

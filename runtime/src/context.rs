@@ -316,6 +316,7 @@ impl HostHardware for HostContext {
         let n = self.frames.entry(camera.to_string()).or_insert(0);
         *n += 1;
         img.frame_id = *n;
+        img.time = self.backend.now();
         Ok(img)
     }
 

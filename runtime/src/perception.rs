@@ -272,17 +272,17 @@ impl Perception {
                 .iter()
                 .map(|c| capture(c))
                 .collect::<Result<Vec<_>, _>>()?;
-            let ids: Vec<(String, u64)> = frames
+            let ids: Vec<(String, u64, f64)> = frames
                 .iter()
-                .map(|f| (f.camera.to_string(), f.frame_id))
+                .map(|f| (f.camera.to_string(), f.frame_id, f.time))
                 .collect();
             let job = enc.submit(frames).map_err(|e| encoder_error(enc, e))?;
             pending.push((enc, ids, job));
         }
         for (enc, ids, job) in pending {
             let feats = job.wait().map_err(|e| encoder_error(enc, e))?;
-            for ((camera, id), f) in ids.into_iter().zip(feats) {
-                board.publish(&camera, id, f);
+            for ((camera, id, time), f) in ids.into_iter().zip(feats) {
+                board.publish(&camera, id, time, f);
             }
         }
         Ok(())

@@ -45,6 +45,7 @@ fn refresh(p: &mut Perception, fx: &Fixture) -> Result<Blackboard, SkillError> {
             data: fx.pixels[i * plane..(i + 1) * plane].to_vec(),
             camera: camera.to_string(),
             frame_id: 1,
+            time: 0.0,
         })
     };
     p.refresh(&mut capture, &mut board)?;

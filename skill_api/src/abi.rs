@@ -23,6 +23,7 @@ pub struct ImageAbi {
     pub data: RVec<u8>,
     pub camera: RString,
     pub frame_id: u64,
+    pub time: f64,
 }
 
 impl From<Image> for ImageAbi {
@@ -33,6 +34,7 @@ impl From<Image> for ImageAbi {
             data: i.data.into(),
             camera: i.camera.into(),
             frame_id: i.frame_id,
+            time: i.time,
         }
     }
 }
@@ -45,6 +47,7 @@ impl From<ImageAbi> for Image {
             data: i.data.into_vec(),
             camera: i.camera.into_string(),
             frame_id: i.frame_id,
+            time: i.time,
         }
     }
 }
@@ -55,6 +58,7 @@ impl From<ImageAbi> for Image {
 pub struct FeaturesAbi {
     pub camera: RString,
     pub frame_id: u64,
+    pub time: f64,
     pub data: RVec<f32>,
 }
 
@@ -63,6 +67,7 @@ impl From<Features> for FeaturesAbi {
         Self {
             camera: f.camera.into(),
             frame_id: f.frame_id,
+            time: f.time,
             data: f.data.into(),
         }
     }
@@ -73,6 +78,7 @@ impl From<FeaturesAbi> for Features {
         Self {
             camera: f.camera.into_string(),
             frame_id: f.frame_id,
+            time: f.time,
             data: f.data.into_vec(),
         }
     }

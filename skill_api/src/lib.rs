@@ -104,7 +104,7 @@ pub use types::{
 /// it to build a plugin "from the future". Never set it otherwise.
 pub const ABI_VERSION: &str = match option_env!("TETHER_SKILL_API_TEST_ABI_VERSION") {
     Some(v) => v,
-    None => "0.2.0",
+    None => "0.3.0",
 };
 
 /// The name of the root module every tether plugin exports.

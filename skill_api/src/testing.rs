@@ -159,6 +159,7 @@ impl HostHardware for FakeHardware {
             data: vec![128; (w * h * 3) as usize],
             camera: camera.into(),
             frame_id: 1,
+            time: self.time,
         })
     }
     fn calibration(&self, camera: &str) -> Result<CameraCalibration, SkillError> {
@@ -196,6 +197,7 @@ impl HostHardware for FakeHardware {
         self.features.as_ref().map(|f| Features {
             camera: camera.into(),
             frame_id: frame_id.unwrap_or(1),
+            time: self.time,
             data: f.clone(),
         })
     }

@@ -106,6 +106,9 @@ pub struct Image {
     pub camera: String,
     /// Frame counter of this camera.
     pub frame_id: u64,
+    /// When it was captured: seconds on the backend's clock (simulated time in a simulator,
+    /// wall time since the backend opened on a robot).
+    pub time: f64,
 }
 
 /// Encoder features of one camera frame, as published on the host's blackboard.
@@ -115,6 +118,8 @@ pub struct Features {
     pub camera: String,
     /// Frame counter of the image they were computed from.
     pub frame_id: u64,
+    /// When that image was captured (seconds on the backend's clock).
+    pub time: f64,
     /// The feature vector.
     pub data: Vec<f32>,
 }

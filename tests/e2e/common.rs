@@ -42,28 +42,28 @@ pub fn test_plugins() -> &'static Path {
     DIR.get_or_init(|| cargo_build(&root().join("target/test-plugins"), None, None))
 }
 
-/// libhello_skill.so stamped with skill ABI 0.3.0 (a plugin from the future).
+/// libhello_skill.so stamped with skill ABI 0.4.0 (a plugin from the future).
 pub fn future_abi_plugin() -> &'static Path {
     static FILE: OnceLock<PathBuf> = OnceLock::new();
     FILE.get_or_init(|| {
         cargo_build(
             &root().join("target/test-plugins-abi"),
-            Some("0.3.0"),
+            Some("0.4.0"),
             Some("hello_skill"),
         )
         .join("libhello_skill.so")
     })
 }
 
-/// libhello_skill.so stamped with skill ABI 0.1.1, the version before this one. The version
+/// libhello_skill.so stamped with skill ABI 0.2.1, the version before this one. The version
 /// is checked before abi_stable's layout check, so this is what a plugin built against the
-/// 0.1 skill_api meets.
+/// 0.2 skill_api meets.
 pub fn old_abi_plugin() -> &'static Path {
     static FILE: OnceLock<PathBuf> = OnceLock::new();
     FILE.get_or_init(|| {
         cargo_build(
             &root().join("target/test-plugins-abi-old"),
-            Some("0.1.1"),
+            Some("0.2.1"),
             Some("hello_skill"),
         )
         .join("libhello_skill.so")

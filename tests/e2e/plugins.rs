@@ -67,7 +67,7 @@ fn broken_libraries_are_reported_by_path_and_the_rest_still_load() {
             .unwrap_or_else(|| panic!("no report for {name}:\n{stderr}"))
             .to_string()
     };
-    for (file, theirs) in [("libfuture_abi.so", "0.3.0"), ("libold_abi.so", "0.1.1")] {
+    for (file, theirs) in [("libfuture_abi.so", "0.4.0"), ("libold_abi.so", "0.2.1")] {
         let abi = line(file);
         assert!(
             abi.contains(&format!("ABI {theirs}"))
@@ -201,7 +201,7 @@ fn check_builds_every_configured_plugin_and_points_at_a_bad_key() {
     );
 }
 
-/// A primitive written against ABI 0.2 in 25 lines (tests/plugins/wiggle_skill) loads
+/// A primitive written against the skill ABI in 25 lines (tests/plugins/wiggle_skill) loads
 /// and its configuration is checked with the key's line.
 #[test]
 fn a_25_line_primitive_loads_and_has_its_config_checked() {

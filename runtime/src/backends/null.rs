@@ -143,6 +143,7 @@ impl Backend for NullBackend {
             data: vec![128u8; (w * h * 3) as usize],
             camera: camera.into(),
             frame_id: 0,
+            time: 0.0,
         })
     }
 

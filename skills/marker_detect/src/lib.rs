@@ -172,6 +172,7 @@ mod tests {
             data,
             camera: "top".into(),
             frame_id: 1,
+            time: 0.0,
         }
     }
 
@@ -198,6 +199,7 @@ mod tests {
             data: vec![0u8; 5],
             camera: "top".into(),
             frame_id: 0,
+            time: 0.0,
         };
         assert!(matches!(
             find_marker(&bad, [1, 2, 3], 1.0),

@@ -1,4 +1,4 @@
-//! The smallest useful primitive with a validated configuration (the ABI 0.2 size check).
+//! The smallest useful primitive with a validated configuration (the size check since ABI 0.2).
 use tether_skill_api::{export_plugin, Hardware, Primitive, SkillError, Status, Twist4};
 
 #[derive(serde::Deserialize, schemars::JsonSchema, Default)]
