@@ -67,7 +67,9 @@ fn a_bad_backend_table_is_refused_at_its_line() {
 /// `d`; with `short` budgets (the arm runs in wall time).
 fn franka_task(d: &std::path::Path, url: &str, short: bool) -> std::path::PathBuf {
     use tether_franka::fake::{write_calibration, write_video};
-    write_video(&d.join("cam.avi"), 400, [128, 128], [40, 110, 60]).expect("video");
+    // Four cameras read the one file, a frame per tick each: enough for every tick.
+    let frames = if short { 400 } else { 5000 };
+    write_video(&d.join("cam.avi"), frames, [128, 128], [40, 110, 60]).expect("video");
     let down = [
         1.0, 0.0, 0.0, 0.5, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.9, 0.0, 0.0, 0.0, 1.0,
     ];
@@ -174,13 +176,27 @@ fn wait_for_targets(fake: &tether_franka::fake::FakeSerl, n: usize) {
 /// file: the episode runs to its end, is recorded, and every pose target the server received is
 /// inside the task's workspace box and no faster than its speed limit. With no truth to judge
 /// by, the operator's verdict on each clip (typed at the end) is the episode's, recorded.
+/// Its budgets are cut (4 primitives, 15 ticks each: the arm runs in wall time); the ignored
+/// test below runs the task's own.
 #[test]
 fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limits() {
+    default_task_on_the_fake(true, Duration::from_secs(120));
+}
+
+/// The same with the default task's own budgets (30 primitives of up to 100 ticks at 5 Hz,
+/// minutes of wall time): `cargo test -p tether-cli --test e2e -- --ignored full_budgets`.
+#[test]
+#[ignore = "minutes of wall time"]
+fn the_default_task_with_its_full_budgets_runs_against_a_fake_server_inside_its_limits() {
+    default_task_on_the_fake(false, Duration::from_secs(900));
+}
+
+fn default_task_on_the_fake(short: bool, limit: Duration) {
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
     let frame = tether_franka::frame::TaskFrame::default();
     let fake = fake_at(0.0, 0.15);
-    let path = franka_task(d, fake.url(), true);
+    let path = franka_task(d, fake.url(), short);
     let models = root().join("models/route");
     let rec = d.join("rec");
     let t0 = Instant::now();
@@ -211,11 +227,8 @@ fn the_default_task_runs_against_a_fake_server_and_file_cameras_inside_its_limit
     );
     assert_eq!(result["judged_by"], "operator", "{o}");
     assert_eq!(result["success"], false, "{o}");
-    assert!(
-        t0.elapsed() < Duration::from_secs(120),
-        "ran {:?}",
-        t0.elapsed()
-    );
+    assert!(t0.elapsed() < limit, "ran {:?}", t0.elapsed());
+    eprintln!("{} s: {}", t0.elapsed().as_secs_f64(), o.trim());
     assert!(
         o.contains("franka") || e.contains("franka") || o.contains("state_machine"),
         "{o}\n{e}"

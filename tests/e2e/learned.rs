@@ -172,7 +172,7 @@ fn shipped_against_the_papers_scripted_strategy() -> (u32, u32, String) {
 fn the_shipped_route_model_routes_more_often_than_the_papers_scripted_strategy() {
     // Issue #4's target (learned at least twice the scripted successes), lost on the images of
     // issue #6 (session 8: 5/20 against 12/20) and back with the beta-NLL recipe (session 9:
-    // 20/20 against 12/20). It also guards the whole learned pipeline (export, manifests,
+    // 20/20 against 12/20; the layout model of session 19: 18/20). It also guards the whole learned pipeline (export, manifests,
     // encoder service, head, safety): a model that loads but does not steer routes few of these.
     let (learned, scripted, stdout) = shipped_against_the_papers_scripted_strategy();
     assert!(
