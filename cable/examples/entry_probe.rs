@@ -82,7 +82,32 @@ fn main() {
             tether_cable::collect_selector::episode_task(template, 3, layout_seed)
                 .expect("sampled task (run from the repository root)")
         };
-        let scene = tether_cable::cell::scene(&task, seed).expect("scene");
+        let mut scene = tether_cable::cell::scene(&task, seed).expect("scene");
+        // CLIP_LENGTH=M: the jaws' length along the slot (m) instead of the default, to see
+        // how much of a later clip's difficulty is the slot's length against the cord's bend.
+        if let Some(l) = std::env::var("CLIP_LENGTH")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            scene.clip_geometry.length = l;
+        }
+        // SUBSTEP_MS=H: the simulator's substep (ms), as `tether eval --substep-ms` sets it.
+        if let Some(ms) = std::env::var("SUBSTEP_MS")
+            .ok()
+            .and_then(|v| v.parse::<f64>().ok())
+        {
+            scene.solver.substep = ms * 1e-3;
+        }
+        // MARKER_EXTRA=M: every marker after the first this much further along the cord, per
+        // clip before it (m): more cord between a routed clip and the next grasp.
+        if let Some(e) = std::env::var("MARKER_EXTRA")
+            .ok()
+            .and_then(|v| v.parse::<f64>().ok())
+        {
+            for (i, m) in scene.cord.markers.iter_mut().enumerate() {
+                m.s += e * i as f64;
+            }
+        }
         let anchor = scene.cord.shape.first().copied();
         let staged = match (&perception, stage_by_route) {
             (Some(p), true) => stage_by(&registry, &task, scene, seed, k, p),

@@ -114,6 +114,19 @@ impl End {
             plugin: Some(plugin.to_string()),
         }
     }
+    /// The end for a fault the backend has latched, if any; `during` names the primitive it
+    /// stopped.
+    fn on_fault(ctx: &HostContext, during: Option<&str>) -> Option<Self> {
+        let fault = ctx.fault()?;
+        let during = during.map_or(String::new(), |name| format!(" during {name}"));
+        Some(End::failed(
+            FailureClass::HardwareFault,
+            format!(
+                "the {} backend stopped the arm{during}: {fault}",
+                ctx.backend().name()
+            ),
+        ))
+    }
 }
 
 /// The plugin calls of one episode: the worker thread and the deadline of each call.
@@ -409,14 +422,8 @@ pub fn run_episode(
                     "the operator's emergency stop (Ctrl-C)",
                 );
             }
-            if let Some(fault) = ctx.fault() {
-                return End::failed(
-                    FailureClass::HardwareFault,
-                    format!(
-                        "the {} backend stopped the arm: {fault}",
-                        ctx.backend().name()
-                    ),
-                );
+            if let Some(end) = End::on_fault(ctx, None) {
+                return end;
             }
             if primitive_runs >= budgets.primitives_per_episode {
                 return End::failed(
@@ -561,14 +568,8 @@ pub fn run_episode(
                 outcome: outcome.clone(),
             });
             // A hardware fault is the cause of whatever the primitive then reported.
-            if let Some(fault) = ctx.fault() {
-                return End::failed(
-                    FailureClass::HardwareFault,
-                    format!(
-                        "the {} backend stopped the arm during {name}: {fault}",
-                        ctx.backend().name()
-                    ),
-                );
+            if let Some(end) = End::on_fault(ctx, Some(&name)) {
+                return end;
             }
             match &outcome {
                 Outcome::Error { message } => {
