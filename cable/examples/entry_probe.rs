@@ -18,6 +18,11 @@ use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{create_primitive, deadline_of, run_primitive, Calls};
 
+/// A number from environment variable `name`, if set and parseable.
+fn env_f64(name: &str) -> Option<f64> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
 fn wrap_deg(a: f64) -> f64 {
     let d = a.to_degrees();
     (d + 180.0).rem_euclid(360.0) - 180.0
@@ -85,25 +90,16 @@ fn main() {
         let mut scene = tether_cable::cell::scene(&task, seed).expect("scene");
         // CLIP_LENGTH=M: the jaws' length along the slot (m) instead of the default, to see
         // how much of a later clip's difficulty is the slot's length against the cord's bend.
-        if let Some(l) = std::env::var("CLIP_LENGTH")
-            .ok()
-            .and_then(|v| v.parse().ok())
-        {
+        if let Some(l) = env_f64("CLIP_LENGTH") {
             scene.clip_geometry.length = l;
         }
         // SUBSTEP_MS=H: the simulator's substep (ms), as `tether eval --substep-ms` sets it.
-        if let Some(ms) = std::env::var("SUBSTEP_MS")
-            .ok()
-            .and_then(|v| v.parse::<f64>().ok())
-        {
+        if let Some(ms) = env_f64("SUBSTEP_MS") {
             scene.solver.substep = ms * 1e-3;
         }
         // MARKER_EXTRA=M: every marker after the first this much further along the cord, per
         // clip before it (m): more cord between a routed clip and the next grasp.
-        if let Some(e) = std::env::var("MARKER_EXTRA")
-            .ok()
-            .and_then(|v| v.parse::<f64>().ok())
-        {
+        if let Some(e) = env_f64("MARKER_EXTRA") {
             for (i, m) in scene.cord.markers.iter_mut().enumerate() {
                 m.s += e * i as f64;
             }
