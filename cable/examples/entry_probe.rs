@@ -23,6 +23,16 @@ fn env_f64(name: &str) -> Option<f64> {
     std::env::var(name).ok().and_then(|v| v.parse().ok())
 }
 
+/// Height (m) of the cord's axis at its lowest crossing of clip `k`'s slot (NaN: none).
+fn lowest_crossing(sim: &tether_sim::Sim, k: usize) -> f64 {
+    let clip = &sim.clips()[k];
+    sim.cable()
+        .x
+        .windows(2)
+        .filter_map(|w| clip.slot_crossing(&w[0], &w[1]))
+        .fold(f64::NAN, f64::min)
+}
+
 fn wrap_deg(a: f64) -> f64 {
     let d = a.to_degrees();
     (d + 180.0).rem_euclid(360.0) - 180.0
@@ -171,6 +181,31 @@ fn main() {
                 (format!("{outcome}").replace(',', ";"), ticks)
             }
         };
+        // RELEASE=1: then `go_next` as an episode runs it (open, lift, and on to the next clip
+        // if any), and print whether the clip was latched before it and is routed after it.
+        let release = if std::env::var("RELEASE").is_ok_and(|v| v == "1") {
+            let before = {
+                let sim = sim_of(&ctx).expect("simulator");
+                let z = lowest_crossing(sim, k);
+                (sim.truth().routed[k], sim.latched()[k], z)
+            };
+            let mut calls = Calls::start(deadline_of(&task)).expect("plugin thread");
+            let go = create_primitive(&registry, &task, "go_next", &mut calls, &mut ctx)
+                .expect("go_next plugin");
+            let budget = task.file.budgets.ticks_per_primitive;
+            run_primitive(&go, "go_next", budget, &mut ctx, &mut calls, None);
+            let sim = sim_of(&ctx).expect("simulator");
+            format!(
+                ",{},{},{:.4},{},{:.4}",
+                u8::from(before.0),
+                u8::from(before.1),
+                before.2,
+                u8::from(sim.truth().routed[k]),
+                lowest_crossing(sim, k)
+            )
+        } else {
+            String::new()
+        };
         let sim = sim_of(&ctx).expect("simulator");
         let t = sim.truth();
         let success = t.routed[k];
@@ -181,7 +216,7 @@ fn main() {
             .filter(|q| q.x.abs() < 0.01)
             .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()));
         println!(
-            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{:?}\"",
+            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{:?}\"{release}",
             u8::from(success),
             wrap_deg(line - clip.yaw),
             pyaw.map_or("".to_string(), |y| format!("{:.1}", wrap_deg(line - y))),
