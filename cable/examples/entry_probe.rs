@@ -33,6 +33,19 @@ fn lowest_crossing(sim: &tether_sim::Sim, k: usize) -> f64 {
         .fold(f64::NAN, f64::min)
 }
 
+/// Runs the task's primitive `name` once on `ctx`, as an episode runs it.
+fn run_once(
+    registry: &Registry,
+    task: &tether_runtime::task::Task,
+    name: &str,
+    ctx: &mut tether_runtime::context::HostContext,
+) -> (u32, tether_runtime::outcome::Outcome) {
+    let mut calls = Calls::start(deadline_of(task)).expect("plugin thread");
+    let prim = create_primitive(registry, task, name, &mut calls, ctx).expect("plugin");
+    let budget = task.file.budgets.ticks_per_primitive;
+    run_primitive(&prim, name, budget, ctx, &mut calls, None)
+}
+
 fn wrap_deg(a: f64) -> f64 {
     let d = a.to_degrees();
     (d + 180.0).rem_euclid(360.0) - 180.0
@@ -86,7 +99,11 @@ fn main() {
     let fixed_layout = std::env::var("LAYOUT")
         .ok()
         .map(|f| tether_cable::cell::load(std::path::Path::new(&f)).expect("layout file"));
-    println!("seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed");
+    let release = std::env::var("RELEASE").is_ok_and(|v| v == "1");
+    println!(
+        "seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed{}",
+        if release { ",latched,axis_z,routed_after_release,axis_z_after" } else { "" }
+    );
     for seed in first..first + n {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let layout_seed: u64 = rng.gen();
@@ -172,51 +189,43 @@ fn main() {
             }
             Some(p) => {
                 ctx = ctx.with_perception(Some(p));
-                let mut calls = Calls::start(deadline_of(&task)).expect("plugin thread");
-                let route = create_primitive(&registry, &task, "route", &mut calls, &mut ctx)
-                    .expect("route plugin");
-                let budget = task.file.budgets.ticks_per_primitive;
-                let (ticks, outcome) =
-                    run_primitive(&route, "route", budget, &mut ctx, &mut calls, None);
+                let (ticks, outcome) = run_once(&registry, &task, "route", &mut ctx);
                 (format!("{outcome}").replace(',', ";"), ticks)
             }
         };
+        let (success, cross, routed) = {
+            let sim = sim_of(&ctx).expect("simulator");
+            let t = sim.truth();
+            let cross = t
+                .cord
+                .iter()
+                .map(|p| clip.to_local(p))
+                .filter(|q| q.x.abs() < 0.01)
+                .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()));
+            (t.routed[k], cross, format!("{:?}", t.routed))
+        };
         // RELEASE=1: then `go_next` as an episode runs it (open, lift, and on to the next clip
-        // if any), and print whether the clip was latched before it and is routed after it.
-        let release = if std::env::var("RELEASE").is_ok_and(|v| v == "1") {
+        // if any): whether the clip had latched and the cord's height in the slot before it,
+        // and the verdict and that height after it.
+        let release = if release {
             let before = {
                 let sim = sim_of(&ctx).expect("simulator");
-                let z = lowest_crossing(sim, k);
-                (sim.truth().routed[k], sim.latched()[k], z)
+                (sim.latched()[k], lowest_crossing(sim, k))
             };
-            let mut calls = Calls::start(deadline_of(&task)).expect("plugin thread");
-            let go = create_primitive(&registry, &task, "go_next", &mut calls, &mut ctx)
-                .expect("go_next plugin");
-            let budget = task.file.budgets.ticks_per_primitive;
-            run_primitive(&go, "go_next", budget, &mut ctx, &mut calls, None);
+            run_once(&registry, &task, "go_next", &mut ctx);
             let sim = sim_of(&ctx).expect("simulator");
             format!(
-                ",{},{},{:.4},{},{:.4}",
+                ",{},{:.4},{},{:.4}",
                 u8::from(before.0),
-                u8::from(before.1),
-                before.2,
+                before.1,
                 u8::from(sim.truth().routed[k]),
                 lowest_crossing(sim, k)
             )
         } else {
             String::new()
         };
-        let sim = sim_of(&ctx).expect("simulator");
-        let t = sim.truth();
-        let success = t.routed[k];
-        let cross = t
-            .cord
-            .iter()
-            .map(|p| clip.to_local(p))
-            .filter(|q| q.x.abs() < 0.01)
-            .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()));
         println!(
-            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{:?}\"{release}",
+            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{routed}\"{release}",
             u8::from(success),
             wrap_deg(line - clip.yaw),
             pyaw.map_or("".to_string(), |y| format!("{:.1}", wrap_deg(line - y))),
@@ -225,7 +234,6 @@ fn main() {
             wrap_deg(tcp.yaw - clip.yaw),
             cross.map_or("".into(), |q| format!("{:.3}", q.y)),
             cross.map_or("".into(), |q| format!("{:.3}", q.z)),
-            t.routed,
         );
     }
 }
