@@ -1,5 +1,6 @@
 //! The Franka backend's cameras: frames from a video file written here, calibrations from
-//! OpenCV FileStorage files, resizing, and a camera that stops delivering.
+//! OpenCV FileStorage files, resizing, and a camera that stops delivering; and the host's whole
+//! backend conformance suite against a fake SERL server with these cameras.
 
 use std::path::Path;
 
@@ -90,24 +91,30 @@ fn connect(cfg: FrankaConfig) -> (FakeSerl, Result<FrankaBackend, String>) {
     (fake, b)
 }
 
-#[test]
-fn cameras_pass_the_conformance_check_and_are_resized_with_their_intrinsics() {
+/// Backends with the video-file cameras of `cell`, each on its own fake server; the closure
+/// owns the fakes and the directory, so they live as long as the check using it.
+fn with_cameras() -> impl FnMut() -> Box<dyn Backend> {
     let dir = tempfile::tempdir().expect("temp dir");
     let cfg = cell(dir.path(), 10);
     let mut fakes = Vec::new();
-    tether_runtime::conformance::cameras_capture_at_their_calibrated_size(&mut || {
+    move || {
+        let _dir = &dir;
         let (f, b) = connect(cfg.clone());
         fakes.push(f);
-        Box::new(b.expect("connect")) as Box<dyn Backend>
-    });
-    tether_runtime::conformance::frames_are_numbered_and_stamped(
-        &mut || {
-            let (f, b) = connect(cfg.clone());
-            fakes.push(f);
-            Box::new(b.expect("connect")) as Box<dyn Backend>
-        },
-        &tether_runtime::testing::point_task(1, "none"),
-    );
+        Box::new(b.expect("connect"))
+    }
+}
+
+tether_runtime::backend_conformance!(
+    conformance,
+    with_cameras(),
+    tether_runtime::testing::point_task(1, "none")
+);
+
+#[test]
+fn cameras_are_resized_with_their_intrinsics() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cfg = cell(dir.path(), 10);
     let (_f, b) = connect(cfg);
     let mut b = b.expect("connect");
     let img = b.capture("top").expect("top");

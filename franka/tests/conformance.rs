@@ -1,12 +1,11 @@
-//! The Franka backend against a fake SERL server: the host's backend conformance suite (its
-//! camera check is in `cameras.rs`, with cameras from a video file), and
-//! the faults that must stop the arm.
+//! The Franka backend against a fake SERL server: the grasp check, a server that is down, and
+//! the faults that must stop the arm. The host's backend conformance suite runs in
+//! `cameras.rs`, where the backend has cameras (from a video file).
 
 use tether_franka::fake::{FakeSerl, Fault};
 use tether_franka::frame::TaskFrame;
 use tether_franka::{FrankaBackend, FrankaConfig};
 use tether_runtime::backend::Backend;
-use tether_runtime::conformance as c;
 use tether_skill_api::{GripperCommand, Pose};
 
 /// A fake with the TCP 15 cm above the task frame's origin, and a backend connected to it.
@@ -21,53 +20,6 @@ fn connected() -> (FakeSerl, FrankaBackend) {
     };
     let b = FrankaBackend::connect(cfg).expect("connect");
     (fake, b)
-}
-
-/// Backends for the conformance checks; their fakes live as long as the test.
-fn make(fakes: &mut Vec<FakeSerl>) -> impl FnMut() -> Box<dyn Backend> + '_ {
-    move || {
-        let (f, b) = connected();
-        fakes.push(f);
-        Box::new(b)
-    }
-}
-
-#[test]
-fn pose_is_finite() {
-    c::pose_is_finite(&mut make(&mut Vec::new()));
-}
-
-#[test]
-fn clock_reaches_the_deadline() {
-    c::clock_reaches_the_deadline(&mut make(&mut Vec::new()));
-}
-
-#[test]
-fn a_twist_moves_the_tcp_its_way() {
-    c::a_twist_moves_the_tcp_its_way(&mut make(&mut Vec::new()));
-}
-
-#[test]
-fn stop_brings_the_arm_to_rest() {
-    c::stop_brings_the_arm_to_rest(&mut make(&mut Vec::new()));
-}
-
-#[test]
-fn a_move_arrives() {
-    c::a_move_arrives(&mut make(&mut Vec::new()));
-}
-
-#[test]
-fn gripper_commands_complete() {
-    c::gripper_commands_complete(&mut make(&mut Vec::new()));
-}
-
-#[test]
-fn the_host_refuses_unsafe_commands() {
-    c::the_host_refuses_unsafe_commands(
-        &mut make(&mut Vec::new()),
-        &tether_runtime::testing::point_task(1, "none"),
-    );
 }
 
 #[test]
