@@ -55,7 +55,9 @@ pub struct Truth<'a> {
     pub cord_velocity: &'a [Vec3],
     /// The grasp, if the fingers hold the cord.
     pub grasp: Option<GraspState>,
-    /// Per clip: a section of the cord lies in the slot below the lip.
+    /// Per clip: the clip holds the cord, clipped in under its lips ([`Sim::latched`]). A cord
+    /// wedged between the lips, its axis below their lower face but its top not past them, is
+    /// not routed: opening the fingers loses it.
     pub routed: Vec<bool>,
     /// Per clip: the cord touches the clip but is not in the slot.
     pub behind: Vec<bool>,
@@ -205,6 +207,12 @@ impl Sim {
                 axis: Vec3::new(if t.x >= 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0),
             });
         }
+        // A cord laid in a slot starts clipped in. The broad phase is put back as it was, so
+        // the first substep is what it would have been.
+        sim.refresh_candidates();
+        sim.update_latches();
+        sim.candidates.clear();
+        sim.candidates_ttl = 0;
         Ok(sim)
     }
 
@@ -327,7 +335,7 @@ impl Sim {
             cord: &self.cable.x,
             cord_velocity: &self.cable.v,
             grasp: self.grasp.map(|g| g.state),
-            routed: self.clips.iter().map(|c| c.routed(&self.cable)).collect(),
+            routed: self.latched.clone(),
             behind: self.clips.iter().map(|c| c.behind(&self.cable)).collect(),
             clips: self.clips.iter().map(|c| c.pose).collect(),
         }
