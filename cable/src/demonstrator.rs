@@ -137,6 +137,14 @@ const WIGGLES: usize = 3;
 const AIM_GAIN: f64 = 1.0;
 const AIM_MAX: f64 = 0.03;
 
+/// An aim this far off the slot axis (m) means the cord meets the slot steeply, pulled
+/// across it from a clip to one side: the demonstrator then hooks it (see [`insertion_plan`]).
+const HOOK_FROM: f64 = 0.005;
+
+/// Where the hook's sweep ends (m): this far past the slot axis, on the side the cord comes
+/// from.
+const HOOK_PAST: f64 = 0.003;
+
 /// What one demonstration works on and keeps.
 #[derive(Clone, Copy, Debug)]
 struct Session {
@@ -345,17 +353,16 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
                 aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
             }
         }
-        let insertion = [
-            Waypoint::new(Vec3::new(px, aim, 0.003), true, 0).at_speed(PRESS_SPEED),
-            Waypoint::new(Vec3::new(px + DRAW + dx2, aim, 0.003), true, 0),
-        ];
+        let insertion = insertion_plan(px, aim, px + DRAW + dx2);
         ok = follow(backend, session, &insertion, &mut steps, rng);
         if ok && routed(backend, clip) {
             success = true;
             break;
         }
         if ok {
-            // Not in yet: wiggle about the end of the draw, watching for the cord to drop in.
+            // Not in yet: wiggle about the end of the draw (of the hook's sweep: nearer the
+            // clip, where the hooked cord crosses into the slot), watching for the cord to
+            // drop in.
             let end = insertion[1].at;
             for _ in 0..WIGGLES {
                 let w = Vec3::new(
@@ -400,6 +407,32 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         steps,
         success,
     }
+}
+
+/// The press at `px` past the clip, `aim` to the side of the slot axis (clip frame, m), and
+/// the draw along the slot to `draw_to`; the second waypoint is where a failed insertion
+/// wiggles.
+///
+/// A cord pulled taut from a clip well to one side crosses the slot at 30-45 degrees and
+/// cannot drop into it: pressed and drawn where it crosses, it ends on the table beside the
+/// slot, on the previous clip's side (docs/experiments.md, "The hook"). When the aim is that
+/// far off, the press lands on the far side, where the cord lies down in the slot's mouth at
+/// the entry, and the draw starts with a sweep at table height back past the axis toward the
+/// cord's side: the near jaw's entry end catches the cord and it lies along the slot.
+fn insertion_plan(px: f64, aim: f64, draw_to: f64) -> Vec<Waypoint> {
+    let press = Waypoint::new(Vec3::new(px, aim, 0.003), true, 0).at_speed(PRESS_SPEED);
+    if aim.abs() <= HOOK_FROM {
+        return vec![
+            press,
+            Waypoint::new(Vec3::new(draw_to, aim, 0.003), true, 0),
+        ];
+    }
+    let y = -aim.signum() * HOOK_PAST;
+    vec![
+        press,
+        Waypoint::new(Vec3::new(px, y, 0.003), true, 0).at_speed(PRESS_SPEED),
+        Waypoint::new(Vec3::new(draw_to, y, 0.003), true, 0),
+    ]
 }
 
 fn wrap(a: f64) -> f64 {
