@@ -245,7 +245,27 @@ pub enum Output {
     Resume,
 }
 
+/// Whether a demonstration is written: it succeeded and has steps.
+fn is_kept(demo: &Demo) -> bool {
+    demo.success && !demo.steps.is_empty()
+}
+
 impl CollectReport {
+    /// Counts one demonstration as attempted, and as kept when it succeeded; says whether
+    /// it is kept.
+    fn tally(&mut self, clip: usize, demo: &Demo) -> bool {
+        let tally = match demo.kind {
+            DemoKind::Insertion => &mut self.insertion,
+            DemoKind::Recovery => &mut self.recovery,
+        };
+        let kept = is_kept(demo);
+        tally.0 += 1;
+        tally.1 += usize::from(kept);
+        self.by_clip[clip].0 += 1;
+        self.by_clip[clip].1 += usize::from(kept);
+        kept
+    }
+
     fn progress(&self, attempts: usize) -> serde_json::Value {
         json!({"attempts": attempts, "insertion": self.insertion, "recovery": self.recovery,
                "by_clip": self.by_clip, "staging_missed": self.staging_missed})
@@ -406,38 +426,37 @@ pub fn collect_route(
         // resume, which runs the attempt again, counts it once.
         let before = report.clone();
         report.staging_missed += usize::from(tried.missed);
-        for (clip, demo) in &tried.demos {
-            let tally = match demo.kind {
-                DemoKind::Insertion => &mut report.insertion,
-                DemoKind::Recovery => &mut report.recovery,
-            };
-            tally.0 += 1;
-            report.by_clip[*clip].0 += 1;
-            if demo.success && !demo.steps.is_empty() {
-                tally.1 += 1;
-                report.by_clip[*clip].1 += 1;
-            }
-        }
-        let kept: Vec<&(usize, Demo)> = tried
-            .demos
-            .iter()
-            .filter(|(_, d)| d.success && !d.steps.is_empty())
-            .collect();
-        for (j, (clip, demo)) in kept.iter().enumerate() {
-            if j < written_of_attempt {
-                continue;
-            }
+        let last_kept = tried.demos.iter().rposition(|(_, d)| is_kept(d));
+        // Demonstrations are tallied as they are reached: those after the one that completes
+        // the collection were made but are neither written nor counted, so the kept counts
+        // add up to the episodes written.
+        let mut kept = 0;
+        for (i, (clip, demo)) in tried.demos.iter().enumerate() {
             if writer.episodes() >= episodes {
                 break;
             }
-            // After the attempt's last demonstration a resume goes on with the next attempt;
-            // after any other (the collection may end there, to be extended later) it runs
-            // this one again and writes what follows.
-            let progress = if j + 1 == kept.len() {
-                report.progress(attempt + 1)
+            if !report.tally(*clip, demo) {
+                continue;
+            }
+            kept += 1;
+            if kept <= written_of_attempt {
+                continue;
+            }
+            // After the attempt's last demonstration a resume goes on with the next attempt,
+            // with the failures that end the attempt counted unless this write completes the
+            // collection; after any other (the collection may end there, to be extended later)
+            // it runs this one again and writes what follows.
+            let progress = if Some(i) == last_kept {
+                let mut after = report.clone();
+                if writer.episodes() + 1 < episodes {
+                    for (c, d) in &tried.demos[i + 1..] {
+                        after.tally(*c, d);
+                    }
+                }
+                after.progress(attempt + 1)
             } else {
                 let mut p = before.progress(attempt);
-                p["written_of_attempt"] = json!(j + 1);
+                p["written_of_attempt"] = json!(kept);
                 p
             };
             writer.set_progress(progress);

@@ -75,6 +75,32 @@ fn collect_on(out: &Path, episodes: usize, resume: bool, jobs: usize) -> Output 
     tether(&args)
 }
 
+/// The kept demonstrations a `tether collect route` report counts: summed over the two
+/// kinds, and over the clips.
+fn kept_in_report(stdout: &str) -> (usize, usize) {
+    let kept = |pair: &str| -> usize {
+        pair.split('/')
+            .next()
+            .and_then(|k| k.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no kept count in {pair:?}: {stdout}"))
+    };
+    let after = |label: &str| -> &str {
+        stdout
+            .split(label)
+            .nth(1)
+            .unwrap_or_else(|| panic!("no {label:?} in {stdout}"))
+    };
+    let by_kind = kept(after("kept insertion ")) + kept(after(", recovery "));
+    let by_clip = after("by clip: ")
+        .split(';')
+        .next()
+        .unwrap_or_default()
+        .split(", ")
+        .map(|c| kept(c.rsplit(' ').next().unwrap_or_default()))
+        .sum();
+    (by_kind, by_clip)
+}
+
 fn total_episodes(dir: &Path) -> u64 {
     std::fs::read_to_string(dir.join("meta/info.json"))
         .ok()
@@ -154,7 +180,14 @@ fn a_killed_collection_keeps_its_episodes_and_resumes_into_the_uninterrupted_dat
     // come from the fourth layout), extended later, is the uninterrupted one too; so is one
     // whose attempts ran on two threads, from the start or in the extension.
     let part = tmp.path().join("part");
-    assert!(collect(&part, 3, false).status.success());
+    let out = collect(&part, 3, false);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert_eq!(
+        kept_in_report(&text(&out).0),
+        (3, 3),
+        "the report's kept counts (by kind, by clip) are not the 3 episodes written: {}",
+        text(&out).0
+    );
     let out = collect_on(&part, 6, true, 2);
     assert!(out.status.success(), "{}", text(&out).1);
     assert!(
