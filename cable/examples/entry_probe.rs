@@ -101,7 +101,7 @@ fn main() {
         .map(|f| tether_cable::cell::load(std::path::Path::new(&f)).expect("layout file"));
     let release = std::env::var("RELEASE").is_ok_and(|v| v == "1");
     println!(
-        "seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed{}",
+        "seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed,end_tcp_x,end_tcp_y,end_tcp_z,held{}",
         if release { ",latched,axis_z,routed_after_release,axis_z_after" } else { "" }
     );
     for seed in first..first + n {
@@ -193,16 +193,25 @@ fn main() {
                 (format!("{outcome}").replace(',', ";"), ticks)
             }
         };
-        let (success, cross, routed) = {
+        let (success, cross, routed, end) = {
             let sim = sim_of(&ctx).expect("simulator");
             let t = sim.truth();
+            // Where the insertion left the TCP (clip frame) and whether it still holds the cord.
+            let e = clip.to_local(&sim.tcp_pose().position);
+            let end = format!(
+                "{:.3},{:.3},{:.3},{}",
+                e.x,
+                e.y,
+                e.z,
+                u8::from(t.grasp.is_some())
+            );
             let cross = t
                 .cord
                 .iter()
                 .map(|p| clip.to_local(p))
                 .filter(|q| q.x.abs() < 0.01)
                 .min_by(|a, b| a.y.abs().total_cmp(&b.y.abs()));
-            (t.routed[k], cross, format!("{:?}", t.routed))
+            (t.routed[k], cross, format!("{:?}", t.routed), end)
         };
         // RELEASE=1: then `go_next` as an episode runs it (open, lift, and on to the next clip
         // if any): whether the clip had latched and the cord's height in the slot before it,
@@ -225,7 +234,7 @@ fn main() {
             String::new()
         };
         println!(
-            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{routed}\"{release}",
+            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{routed}\",{end}{release}",
             u8::from(success),
             wrap_deg(line - clip.yaw),
             pyaw.map_or("".to_string(), |y| format!("{:.1}", wrap_deg(line - y))),
