@@ -123,9 +123,13 @@ const PRESS_X: f64 = 0.028;
 /// How much closer each retry presses (m).
 const RETRY_CLOSER: f64 = 0.003;
 
-/// How far the draw pulls along the slot after the press (m): it ends past the 5 cm where the
-/// `route` primitive looks for a still head.
+/// How far the draw pulls along the slot after the press (m).
 const DRAW: f64 = 0.035;
+
+/// Where the draw ends at the nearest (m past the clip): past the 5 cm where the `route`
+/// primitive looks for a still head by more than the 5 mm within which a waypoint counts as
+/// reached, whatever the jitter and the retries closer to the clip.
+const DRAW_END_MIN: f64 = 0.058;
 
 /// Steps the operator holds still once the cord is in.
 const HOLD_IN: usize = 3;
@@ -144,6 +148,10 @@ const HOOK_FROM: f64 = 0.005;
 /// Where the hook's sweep ends (m): this far past the slot axis, on the side the cord comes
 /// from.
 const HOOK_PAST: f64 = 0.003;
+
+/// A demonstration whose cord went in this far short of its draw's end (m) draws on to it
+/// before holding still; a wiggle about the draw's end stays within it.
+const DRAWN_ON: f64 = 0.01;
 
 /// What one demonstration works on and keeps.
 #[derive(Clone, Copy, Debug)]
@@ -326,6 +334,9 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         ok = follow(backend, session, &failure, &mut steps, rng);
     }
     let mut success = false;
+    // Where the last insertion's draw ends: every demonstration that gets the cord in ends
+    // there or beyond.
+    let mut draw_end = None;
     for attempt in 0..TRIES {
         if !ok {
             break;
@@ -353,7 +364,8 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
                 aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
             }
         }
-        let insertion = insertion_plan(px, aim, px + DRAW + dx2);
+        let insertion = insertion_plan(px, aim, (px + DRAW + dx2).max(DRAW_END_MIN));
+        draw_end = insertion.last().map(|w| w.at);
         ok = follow(backend, session, &insertion, &mut steps, rng);
         if ok && routed(backend, clip) {
             success = true;
@@ -389,11 +401,20 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
     }
     if ok && success {
         // The operator lets go of the keys once the cord is in: holding still is the policy's
-        // way of saying "done", and the only place the demonstrations hold still.
+        // way of saying "done", and the only place the demonstrations hold still. A hooked
+        // cord that dropped in while the gripper wiggled near the clip is drawn on first, so
+        // that "done" is always drawn past the clip, where the route primitive's success check
+        // looks (`success_past`, 5 cm): held still at the press point, a policy learns to stop
+        // there (docs/experiments.md, "The layout route retrained on the hook's data").
+        let here = tcp_in_clip(backend, clip);
+        let end = match draw_end {
+            Some(d) if here.x < d.x - DRAWN_ON => Vec3::new(d.x, d.y, d.z),
+            _ => here,
+        };
         ok = follow(
             backend,
             session,
-            &[Waypoint::new(tcp_in_clip(backend, clip), true, HOLD_IN)],
+            &[Waypoint::new(end, true, HOLD_IN)],
             &mut steps,
             rng,
         );

@@ -38,13 +38,15 @@ fn plugins() -> Registry {
 /// pulled from clip 1 to the grasp crosses the slot line at 35 degrees. Pressed and drawn where
 /// it crosses (the demonstrator before the hook), it was clipped in in 4 of these 15 staged
 /// scenes and ended on the table beside the slot in most of the rest; hooked around the near
-/// jaw, in 10 of 15 (docs/experiments.md, "The hook").
+/// jaw, in 10 of 15 (docs/experiments.md, "The hook"). Each routed demonstration ends drawn
+/// past the clip, where the learned route is taught to stop.
 #[test]
 fn the_demonstrator_routes_a_cord_that_meets_the_slot_steeply() {
     let registry = plugins();
     let layout = root().join("configs/tasks/three_clips_a.toml");
     let task = tether_cable::cell::load(&layout).expect("three_clips_a.toml");
     let (mut staged, mut routed) = (0, 0);
+    let mut stopped_short = Vec::new();
     for seed in 0..16u64 {
         // As `examples/entry_probe` draws them: the layout seed first (unused with a fixed
         // layout), then the staging and the insertion.
@@ -65,8 +67,19 @@ fn the_demonstrator_routes_a_cord_that_meets_the_slot_steeply() {
         staged += 1;
         if tether_cable::demonstrator::insert(&mut ctx, 2, &mut rng) {
             routed += 1;
+            // Where it holds still, saying "done": drawn at least as far past the clip as the
+            // `route` primitive's success check looks (skills/route `success_past`, 5 cm).
+            let sim = tether_cable::sim_backend::sim_of(&ctx).expect("simulator");
+            let end = sim.truth().clips[2].to_local(&sim.tcp_pose().position);
+            if end.x < 0.05 {
+                stopped_short.push((seed, end.x));
+            }
         }
     }
+    assert!(
+        stopped_short.is_empty(),
+        "routed demonstrations that hold still short of 5 cm past the clip (seed, m): {stopped_short:?}"
+    );
     assert!(staged >= 12, "only {staged} of 16 scenes staged");
     assert!(
         routed * 2 >= staged,
