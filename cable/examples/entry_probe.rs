@@ -7,6 +7,9 @@
 //! With MODELS, the insertion is the task's `route` primitive run on those models as an
 //! episode runs it (the same staged scenes: staging draws from the rng before the insertion),
 //! so the learned route and its teacher can be compared scene by scene.
+//! TRACE=1 prints the TCP in the clip frame at every step (the teacher's) or tick (the
+//! route's) on stderr, and adds two columns: the presses (descents below 6 mm) and how far the
+//! TCP ranged sideways while low (a hook sweeps across the slot, a straight draw does not).
 //! `cargo run --release -p tether-cable --example entry_probe -- K [n] [first_seed] [MODELS]`
 
 use rand::{Rng, SeedableRng};
@@ -33,17 +36,54 @@ fn lowest_crossing(sim: &tether_sim::Sim, k: usize) -> f64 {
         .fold(f64::NAN, f64::min)
 }
 
-/// Runs the task's primitive `name` once on `ctx`, as an episode runs it.
+/// Runs the task's primitive `name` once on `ctx`, as an episode runs it; with `trace`, the
+/// TCP after every tick (base frame).
 fn run_once(
     registry: &Registry,
     task: &tether_runtime::task::Task,
     name: &str,
     ctx: &mut tether_runtime::context::HostContext,
+    trace: Option<&mut Vec<[f64; 4]>>,
 ) -> (u32, tether_runtime::outcome::Outcome) {
     let mut calls = Calls::start(deadline_of(task)).expect("plugin thread");
     let prim = create_primitive(registry, task, name, &mut calls, ctx).expect("plugin");
     let budget = task.file.budgets.ticks_per_primitive;
-    run_primitive(&prim, name, budget, ctx, &mut calls, None)
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let record = trace.is_some().then_some(&tx);
+    let out = run_primitive(&prim, name, budget, ctx, &mut calls, record);
+    if let Some(trace) = trace {
+        trace.extend(rx.try_iter().filter_map(|e| match e {
+            tether_runtime::record::Event::Tick { tcp, .. } => Some(tcp),
+            _ => None,
+        }));
+    }
+    out
+}
+
+/// Presses in a path (clip frame): descents below 6 mm, each after being above 2 cm.
+fn presses(path: &[tether_sim::Vec3]) -> usize {
+    let mut up = true;
+    let mut n = 0;
+    for q in path {
+        if up && q.z < 0.006 {
+            n += 1;
+            up = false;
+        }
+        if q.z > 0.02 {
+            up = true;
+        }
+    }
+    n
+}
+
+/// How far the path ranges sideways of the slot axis while below 15 mm (m): a hook sweeps
+/// across the slot, a straight press and draw barely moves sideways. NaN: never that low.
+fn low_span(path: &[tether_sim::Vec3]) -> f64 {
+    let low: Vec<f64> = path.iter().filter(|q| q.z < 0.015).map(|q| q.y).collect();
+    if low.is_empty() {
+        return f64::NAN;
+    }
+    low.iter().copied().fold(f64::MIN, f64::max) - low.iter().copied().fold(f64::MAX, f64::min)
 }
 
 fn wrap_deg(a: f64) -> f64 {
@@ -100,9 +140,11 @@ fn main() {
         .ok()
         .map(|f| tether_cable::cell::load(std::path::Path::new(&f)).expect("layout file"));
     let release = std::env::var("RELEASE").is_ok_and(|v| v == "1");
+    let trace = std::env::var("TRACE").is_ok_and(|v| v == "1");
     println!(
-        "seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed,end_tcp_x,end_tcp_y,end_tcp_z,held{}",
-        if release { ",latched,axis_z,routed_after_release,axis_z_after" } else { "" }
+        "seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed,end_tcp_x,end_tcp_y,end_tcp_z,held{}{}",
+        if release { ",latched,axis_z,routed_after_release,axis_z_after" } else { "" },
+        if trace { ",presses,low_y_span_mm" } else { "" }
     );
     for seed in first..first + n {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -182,16 +224,63 @@ fn main() {
         let line = (clip.position.y - py).atan2(clip.position.x - px);
         let dist = ((clip.position.x - px).powi(2) + (clip.position.y - py).powi(2)).sqrt();
         let local = clip.to_local(&tcp.position);
+        // TRACE=1: the TCP at every step (the teacher's) or tick (the learned route's).
+        let mut path: Vec<[f64; 4]> = Vec::new();
         let (outcome, ticks) = match &perception {
+            None if trace => {
+                let demo = tether_cable::demonstrator::demonstrate(
+                    &mut ctx,
+                    k,
+                    tether_cable::demonstrator::DemoKind::Insertion,
+                    &mut rng,
+                );
+                path.extend(demo.steps.iter().map(|s| s.tcp));
+                let ok = demo.success;
+                (
+                    if ok { "demo_ok" } else { "demo_failed" }.to_string(),
+                    demo.steps.len() as u32,
+                )
+            }
             None => {
                 let ok = tether_cable::demonstrator::insert(&mut ctx, k, &mut rng);
                 (if ok { "demo_ok" } else { "demo_failed" }.to_string(), 0)
             }
             Some(p) => {
                 ctx = ctx.with_perception(Some(p));
-                let (ticks, outcome) = run_once(&registry, &task, "route", &mut ctx);
+                let (ticks, outcome) = run_once(
+                    &registry,
+                    &task,
+                    "route",
+                    &mut ctx,
+                    trace.then_some(&mut path),
+                );
                 (format!("{outcome}").replace(',', ";"), ticks)
             }
+        };
+        let path_columns = if trace {
+            let path: Vec<_> = path
+                .iter()
+                .map(|p| {
+                    (
+                        clip.to_local(&tether_sim::Vec3::new(p[0], p[1], p[2])),
+                        p[3],
+                    )
+                })
+                .collect();
+            let mut last = local;
+            for (t, (q, yaw)) in path.iter().enumerate() {
+                let d = (q - last) * 1e3;
+                eprintln!(
+                    "TRACE {seed} {t:2} at {:+.1} {:+.1} {:.1} moved {:+.1} {:+.1} {:+.1} yaw {:+.1}",
+                    q.x * 1e3, q.y * 1e3, q.z * 1e3, d.x, d.y, d.z,
+                    wrap_deg(yaw - clip.yaw)
+                );
+                last = *q;
+            }
+            let q: Vec<_> = path.iter().map(|(q, _)| *q).collect();
+            format!(",{},{:.1}", presses(&q), low_span(&q) * 1e3)
+        } else {
+            String::new()
         };
         let (success, cross, routed, end) = {
             let sim = sim_of(&ctx).expect("simulator");
@@ -221,7 +310,7 @@ fn main() {
                 let sim = sim_of(&ctx).expect("simulator");
                 (sim.latched()[k], lowest_crossing(sim, k))
             };
-            run_once(&registry, &task, "go_next", &mut ctx);
+            run_once(&registry, &task, "go_next", &mut ctx, None);
             let sim = sim_of(&ctx).expect("simulator");
             format!(
                 ",{},{:.4},{},{:.4}",
@@ -234,7 +323,7 @@ fn main() {
             String::new()
         };
         println!(
-            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{routed}\",{end}{release}",
+            "{seed},{k},{},{outcome},{ticks},{:.1},{},{dist:.3},{:.3},{:.3},{:.1},{},{},{slack:.3},\"{routed}\",{end}{release}{path_columns}",
             u8::from(success),
             wrap_deg(line - clip.yaw),
             pyaw.map_or("".to_string(), |y| format!("{:.1}", wrap_deg(line - y))),
