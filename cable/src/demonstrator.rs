@@ -408,7 +408,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         // there (docs/experiments.md, "The layout route retrained on the hook's data").
         let here = tcp_in_clip(backend, clip);
         let end = match draw_end {
-            Some(d) if here.x < d.x - DRAWN_ON => Vec3::new(d.x, d.y, d.z),
+            Some(d) if here.x < d.x - DRAWN_ON => d,
             _ => here,
         };
         ok = follow(
