@@ -12,6 +12,7 @@ use serde_json::json;
 use tether_dataset::{DatasetWriter, EpisodeSummary, Feature, FeatureKind, Value};
 use tether_sim::{CordShape, Scene};
 
+use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
@@ -74,6 +75,11 @@ pub struct CollectReport {
     pub insertion: (usize, usize),
     /// Recovery demonstrations attempted and kept.
     pub recovery: (usize, usize),
+    /// Takeover demonstrations attempted and kept (after a learned route's ticks that left
+    /// the cord out).
+    pub takeover: (usize, usize),
+    /// Takeovers not needed: the learned route had routed the cord when its ticks ran out.
+    pub learner_routed: usize,
     /// Demonstrations attempted and kept per clip index (layout scenes; one entry otherwise).
     pub by_clip: Vec<(usize, usize)>,
     /// Layout scenes dropped before the demonstration because staging them failed (a pickup,
@@ -111,6 +117,22 @@ impl Scenes<'_> {
     }
 }
 
+/// Ticks a learned route runs before the teacher takes over, drawn per takeover: from its
+/// approach to the press through three of its press-and-draw cycles (about 13 ticks each).
+pub const LEARNER_TICKS: std::ops::RangeInclusive<u32> = 4..=40;
+
+/// Demonstrations that start where a learned route left the arm ([`DemoKind::Takeover`]):
+/// the teacher's labels on the learner's own states, as in DAgger.
+#[derive(Clone, Copy)]
+pub struct Takeover<'a> {
+    /// Share of all demonstrations that are takeovers.
+    pub fraction: f64,
+    /// The learned route's models directory (recorded in the dataset).
+    pub models: &'a Path,
+    /// Its models loaded, one copy per job (at least one).
+    pub perceptions: &'a [Perception],
+}
+
 /// How a route collection draws its demonstrations.
 #[derive(Clone, Copy)]
 pub struct RouteOptions<'a> {
@@ -128,6 +150,8 @@ pub struct RouteOptions<'a> {
     pub scenes: Scenes<'a>,
     /// Threads running attempts (at least 1); the dataset is the same for any number.
     pub jobs: usize,
+    /// Takeover demonstrations (layout scenes only).
+    pub takeover: Option<Takeover<'a>>,
 }
 
 impl RouteOptions<'_> {
@@ -145,6 +169,13 @@ impl RouteOptions<'_> {
         }
         if self.look != Look::Randomised {
             c += &format!(" --look {}", self.look.name());
+        }
+        if let Some(t) = self.takeover {
+            c += &format!(
+                " --takeover {} --takeover-fraction {}",
+                t.models.display(),
+                t.fraction
+            );
         }
         match self.scenes {
             Scenes::SingleClip => c += " --single-clip",
@@ -257,6 +288,7 @@ impl CollectReport {
         let tally = match demo.kind {
             DemoKind::Insertion => &mut self.insertion,
             DemoKind::Recovery => &mut self.recovery,
+            DemoKind::Takeover => &mut self.takeover,
         };
         let kept = is_kept(demo);
         tally.0 += 1;
@@ -268,6 +300,7 @@ impl CollectReport {
 
     fn progress(&self, attempts: usize) -> serde_json::Value {
         json!({"attempts": attempts, "insertion": self.insertion, "recovery": self.recovery,
+               "takeover": self.takeover, "learner_routed": self.learner_routed,
                "by_clip": self.by_clip, "staging_missed": self.staging_missed})
     }
 
@@ -283,6 +316,12 @@ impl CollectReport {
         let report = Self {
             insertion: pair("insertion")?,
             recovery: pair("recovery")?,
+            // Absent in collections made before takeovers existed.
+            takeover: pair("takeover").unwrap_or_default(),
+            learner_routed: p
+                .get("learner_routed")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(0) as usize,
             by_clip,
             staging_missed: p
                 .get("staging_missed")
@@ -310,7 +349,14 @@ pub fn collect_route(
         look,
         scenes,
         jobs,
+        takeover,
     } = *options;
+    if takeover.is_some_and(|t| t.perceptions.is_empty()) {
+        return Err(CollectError::Episode {
+            seed,
+            message: "takeover demonstrations need the learned route's models loaded".into(),
+        });
+    }
     let probe = Scene::single_clip(
         tether_sim::ClipSpec {
             x: 0.0,
@@ -333,6 +379,11 @@ pub fn collect_route(
         "look": look,
         "scenes": scenes.name(),
         "demonstrator": "cable/src/demonstrator.rs (sees the simulator's truth; failed demonstrations filtered out)",
+        "takeover": takeover.map(|t| json!({
+            "models": t.models,
+            "fraction": t.fraction,
+            "learner_ticks": [LEARNER_TICKS.start(), LEARNER_TICKS.end()],
+        })),
     });
     let open = match output {
         Output::New => DatasetWriter::create,
@@ -390,28 +441,35 @@ pub fn collect_route(
     }
     // Every attempt is a function of its index alone (its seed), so attempts can run ahead on
     // other threads while this one writes them in order.
-    let work = |_: &mut (), attempt: usize| -> Result<Tried, CollectError> {
-        let trial_seed = seed.wrapping_mul(0x9e37_79b9).wrapping_add(attempt as u64);
-        let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
-        let _span = tracing::info_span!("demonstration", attempt).entered();
-        match scenes {
-            Scenes::SingleClip => {
-                single_clip_attempt(cord, look, trial_seed, &mut rng, recovery_fraction)
+    let work =
+        |perception: &mut Option<&Perception>, attempt: usize| -> Result<Tried, CollectError> {
+            let trial_seed = seed.wrapping_mul(0x9e37_79b9).wrapping_add(attempt as u64);
+            let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
+            let _span = tracing::info_span!("demonstration", attempt).entered();
+            match scenes {
+                Scenes::SingleClip => {
+                    single_clip_attempt(cord, look, trial_seed, &mut rng, recovery_fraction)
+                }
+                Scenes::Layouts {
+                    registry, clips, ..
+                } => layout_attempt(
+                    registry,
+                    (host_path.as_path(), host_text.as_str()),
+                    clips,
+                    look,
+                    trial_seed,
+                    &mut rng,
+                    Kinds {
+                        recovery: recovery_fraction,
+                        takeover: takeover.zip(*perception).map(|(t, p)| (t.fraction, p)),
+                    },
+                ),
             }
-            Scenes::Layouts {
-                registry, clips, ..
-            } => layout_attempt(
-                registry,
-                (host_path.as_path(), host_text.as_str()),
-                clips,
-                look,
-                trial_seed,
-                &mut rng,
-                recovery_fraction,
-            ),
-        }
-    };
-    let mut states = vec![(); jobs.max(1)];
+        };
+    // One copy of the learned route's models per thread.
+    let mut states: Vec<Option<&Perception>> = (0..jobs.max(1))
+        .map(|w| takeover.map(|t| &t.perceptions[w % t.perceptions.len()]))
+        .collect();
     in_order(attempt, &mut states, work, |attempt, tried| {
         if attempt >= max_attempts {
             return Err(CollectError::TooManyFailures {
@@ -426,6 +484,7 @@ pub fn collect_route(
         // resume, which runs the attempt again, counts it once.
         let before = report.clone();
         report.staging_missed += usize::from(tried.missed);
+        report.learner_routed += tried.learner_routed;
         let last_kept = tried.demos.iter().rposition(|(_, d)| is_kept(d));
         // Demonstrations are tallied as they are reached: those after the one that completes
         // the collection were made but are neither written nor counted, so the kept counts
@@ -489,10 +548,25 @@ pub fn collect_route(
 struct Tried {
     demos: Vec<(usize, Demo)>,
     missed: bool,
+    /// Clips a learned route routed before its takeover.
+    learner_routed: usize,
 }
 
-/// The kind of the next demonstration.
-fn draw_kind(rng: &mut impl Rng, recovery_fraction: f64) -> DemoKind {
+/// How a layout attempt draws the kind of each demonstration.
+#[derive(Clone, Copy)]
+struct Kinds<'a> {
+    /// Share of recovery demonstrations among those that are not takeovers.
+    recovery: f64,
+    /// Share of takeovers, and the learned route's models.
+    takeover: Option<(f64, &'a Perception)>,
+}
+
+/// The kind of the next demonstration. Without takeovers it draws exactly what collections
+/// before them drew, so their datasets stay reproducible.
+fn draw_kind(rng: &mut impl Rng, recovery_fraction: f64, takeover: Option<f64>) -> DemoKind {
+    if takeover.is_some_and(|f| rng.gen_bool(f.clamp(0.0, 1.0))) {
+        return DemoKind::Takeover;
+    }
     if rng.gen_bool(recovery_fraction.clamp(0.0, 1.0)) {
         DemoKind::Recovery
     } else {
@@ -514,7 +588,7 @@ fn single_clip_attempt(
     rng: &mut ChaCha8Rng,
     recovery_fraction: f64,
 ) -> Result<Tried, CollectError> {
-    let kind = draw_kind(rng, recovery_fraction);
+    let kind = draw_kind(rng, recovery_fraction, None);
     let shape = if rng.gen_bool(0.5) {
         CordShape::Easy
     } else {
@@ -531,13 +605,13 @@ fn single_clip_attempt(
     Ok(match start_backend(scene, &task, trial_seed, start, None) {
         Ok(mut b) => Tried {
             demos: vec![(0, demonstrate(&mut b, 0, kind, rng))],
-            missed: false,
+            ..Tried::default()
         },
         Err(e) => {
             tracing::warn!(error = %e, "demonstration setup failed; skipped");
             Tried {
-                demos: Vec::new(),
                 missed: true,
+                ..Tried::default()
             }
         }
     })
@@ -547,7 +621,9 @@ fn single_clip_attempt(
 /// order, as an episode reaches them: at each clip the real `pickup` grasps the cord at the
 /// marker and carries it to the route start, the start's yaw is turned as
 /// [`single_clip_attempt`] turns it, the demonstrator inserts, and the real `go_next` moves
-/// on. The layout ends at the first failure.
+/// on. A takeover first runs the task's `route` primitive on the learned models for a drawn
+/// number of ticks; if that routed the cord no demonstration is made there. The layout ends
+/// at the first failure.
 fn layout_attempt(
     registry: &Registry,
     host: (&Path, &str),
@@ -555,7 +631,7 @@ fn layout_attempt(
     look: Look,
     trial_seed: u64,
     rng: &mut ChaCha8Rng,
-    recovery_fraction: f64,
+    kinds: Kinds<'_>,
 ) -> Result<Tried, CollectError> {
     let (path, text) = host;
     let task = crate::collect_selector::episode_task_from(path, text, clips, rng.gen())?;
@@ -578,7 +654,7 @@ fn layout_attempt(
         Err(e) => Err(fatal(e)),
     };
     for clip in 0..clips {
-        let kind = draw_kind(rng, recovery_fraction);
+        let kind = draw_kind(rng, kinds.recovery, kinds.takeover.map(|(f, _)| f));
         let _span = tracing::info_span!("clip", index = clip, kind = kind.name()).entered();
         if !staged(stager.pickup(clip), &mut tried)? {
             break;
@@ -595,9 +671,30 @@ fn layout_attempt(
             tried.missed = true;
             break;
         }
-        let demo = demonstrate(&mut stager.ctx, clip, kind, rng);
-        let success = demo.success;
-        tried.demos.push((clip, demo));
+        let learner_routed = match kinds.takeover {
+            Some((_, perception)) if kind == DemoKind::Takeover => {
+                let ticks = rng.gen_range(LEARNER_TICKS);
+                stager.ctx.set_perception(Some(perception));
+                let ran = stager.run(registry, &task, "route", ticks);
+                stager.ctx.set_perception(None);
+                let outcome = ran.map_err(fatal)?;
+                tracing::debug!(ticks, %outcome, "learned route ran; the teacher takes over");
+                stager
+                    .ctx
+                    .judge()
+                    .is_some_and(|r| r.get(clip).copied().unwrap_or(false))
+            }
+            _ => false,
+        };
+        let success = if learner_routed {
+            tried.learner_routed += 1;
+            true
+        } else {
+            let demo = demonstrate(&mut stager.ctx, clip, kind, rng);
+            let success = demo.success;
+            tried.demos.push((clip, demo));
+            success
+        };
         if !success || clip + 1 == clips {
             break;
         }

@@ -42,6 +42,11 @@ pub enum DemoKind {
     /// First into a failure state (the cord beside the clip, or a partial insertion), then a
     /// recovery; only the recovery is for training.
     Recovery,
+    /// The operator takes over from wherever a learned route left the arm (its ticks are not
+    /// recorded): a lift clear of the clip (not for training: it only hands over), then a new
+    /// aimed try as after a failed one. The learned route's own states, labelled by the
+    /// teacher, as in DAgger.
+    Takeover,
 }
 
 impl DemoKind {
@@ -50,6 +55,7 @@ impl DemoKind {
         match self {
             DemoKind::Insertion => "insertion",
             DemoKind::Recovery => "recovery",
+            DemoKind::Takeover => "takeover",
         }
     }
 }
@@ -344,10 +350,13 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         // Each retry presses a little closer to the clip.
         let px = PRESS_X + dx - RETRY_CLOSER * attempt as f64;
         let press_on = partial && attempt == 0;
-        if !press_on && (attempt > 0 || kind == DemoKind::Recovery) {
-            // Lift clear of the clip, then aim so that the cord crosses the slot.
+        if !press_on && (attempt > 0 || kind != DemoKind::Insertion) {
+            // Lift clear of the clip, then aim so that the cord crosses the slot. A takeover's
+            // first lift is not learned from: the learned route may have been anywhere in its
+            // press or draw, where the teacher itself would not lift.
             let here = tcp_in_clip(backend, clip);
-            let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), true, 0)];
+            let handover = kind == DemoKind::Takeover && attempt == 0;
+            let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), !handover, 0)];
             ok = follow(backend, session, &lift, &mut steps, rng);
             if !ok {
                 break;
@@ -533,6 +542,44 @@ mod tests {
             }
         }
         assert!(kept >= 2, "only {kept} of 4 demonstrations succeeded");
+    }
+
+    /// A takeover starts wherever a learned route left the arm, here low over the slot after
+    /// a draw that left the cord out: the lift that hands over is not for training, and
+    /// everything after it, the teacher's new try, is.
+    #[test]
+    fn a_takeover_learns_only_from_the_teachers_new_try() {
+        let mut kept = 0;
+        for i in 0..4u64 {
+            let (mut backend, mut rng) = demo_start(90 + i);
+            let frame = sim(&backend).truth().clips[0];
+            let low = frame.to_world(&Vec3::new(0.04, 0.004, 0.008));
+            let pose = tether_skill_api::Pose::from_xyz_yaw(low.x, low.y, low.z, frame.yaw);
+            backend.move_to(pose).expect("a pose inside the box");
+            let demo = demonstrate(&mut backend, 0, DemoKind::Takeover, &mut rng);
+            let first = demo
+                .steps
+                .iter()
+                .position(|s| s.train)
+                .expect("the teacher's try is recorded");
+            assert!(first > 0, "takeover {i}: the handover lift was labelled");
+            assert!(
+                demo.steps[first..].iter().all(|s| s.train),
+                "takeover {i}: a step of the teacher's try is not for training"
+            );
+            let at = frame.to_local(&Vec3::new(
+                demo.steps[first].tcp[0],
+                demo.steps[first].tcp[1],
+                demo.steps[first].tcp[2],
+            ));
+            assert!(
+                (at.z - 0.04).abs() < 0.006,
+                "takeover {i}: the teacher's try starts {:.3} m high, not from the lift",
+                at.z
+            );
+            kept += usize::from(demo.success);
+        }
+        assert!(kept >= 2, "only {kept} of 4 takeovers succeeded");
     }
 
     /// A policy that imitates the demonstrations must end where the `route` plugin's own

@@ -5,6 +5,7 @@
 
 use rand::Rng;
 use tether_runtime::context::HostContext;
+use tether_runtime::outcome::Outcome;
 use tether_runtime::registry::Registry;
 use tether_runtime::scheduler::{create_primitive, deadline_of, run_primitive, Calls, RunError};
 use tether_runtime::task::Task;
@@ -115,6 +116,19 @@ impl Stager {
         }
         self.pickup(clip)?;
         Ok(self.ctx)
+    }
+
+    /// Runs `task`'s primitive `name` from here for at most `ticks` ticks, as an episode runs
+    /// it (a fresh instance each call).
+    pub fn run(
+        &mut self,
+        registry: &Registry,
+        task: &Task,
+        name: &str,
+        ticks: u32,
+    ) -> Result<Outcome, StageError> {
+        let p = create_primitive(registry, task, name, &mut self.calls, &mut self.ctx)?;
+        Ok(run_primitive(&p, name, ticks, &mut self.ctx, &mut self.calls, None).1)
     }
 
     /// Releases the cord and moves on from clip `clip`; missed unless it succeeds with every

@@ -250,6 +250,16 @@ enum CollectWhat {
         /// thread loads its own copy of the models).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
         jobs: u16,
+        /// Also record takeovers: the task's `route` primitive on these models (a learned
+        /// route) runs from the start for 4-40 ticks, then the teacher takes over from where
+        /// it left the arm; only the teacher's new try is for training (DAgger's relabelling
+        /// of the learner's own states). Layout scenes only.
+        #[arg(long, value_name = "MODELS", conflicts_with = "single_clip")]
+        takeover: Option<PathBuf>,
+        /// Share of all demonstrations that are takeovers (with --takeover); --recovery-fraction
+        /// is then the share of recoveries among the rest.
+        #[arg(long, default_value_t = 0.3, requires = "takeover")]
+        takeover_fraction: f64,
     },
     /// High-level demonstrations: a simulated expert that sees the truth triggers one
     /// primitive at a time on layouts of the paper's distribution; writes OUT/selector (one
@@ -441,6 +451,8 @@ fn main() -> ExitCode {
                     clips,
                     task,
                     jobs,
+                    takeover,
+                    takeover_fraction,
                 },
         } => collect(
             &cli.plugin_dir,
@@ -452,6 +464,7 @@ fn main() -> ExitCode {
                 look: (*look).into(),
                 layouts: (!*single_clip).then_some((task.as_deref(), *clips)),
                 jobs: usize::from(*jobs),
+                takeover: takeover.as_deref().map(|m| (m, *takeover_fraction)),
             },
             out,
             if *resume {
@@ -660,6 +673,8 @@ struct RouteArgs<'a> {
     layouts: Option<(Option<&'a Path>, usize)>,
     /// Threads running attempts.
     jobs: usize,
+    /// The learned route's models and the share of takeover demonstrations.
+    takeover: Option<(&'a Path, f64)>,
 }
 
 fn collect(
@@ -677,6 +692,7 @@ fn collect(
         look,
         layouts,
         jobs,
+        takeover,
     } = args;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -713,6 +729,21 @@ fn collect(
             }
         }
     };
+    // One copy of the learned route's models per thread, as `collect selector` loads them.
+    let mut perceptions = Vec::new();
+    if let Some((models, fraction)) = takeover {
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&fraction),
+            "--takeover-fraction {fraction}: must be between 0 and 1"
+        );
+        anyhow::ensure!(
+            registry.primitives.contains_key("route"),
+            "--takeover runs the `route` primitive, which no loaded plugin provides; `tether plugins` lists them"
+        );
+        for _ in 0..jobs.max(1) {
+            perceptions.push(Perception::load(models, ORT_THREADS)?);
+        }
+    }
     let bar = progress(episodes as u64, "demonstrations");
     let options = RouteOptions {
         episodes,
@@ -722,12 +753,17 @@ fn collect(
         look,
         scenes,
         jobs,
+        takeover: takeover.map(|(models, fraction)| tether_cable::collect::Takeover {
+            fraction,
+            models,
+            perceptions: &perceptions,
+        }),
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);
         bar.set_message(format!(
-            "kept: insertion {}/{}, recovery {}/{}",
-            r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
+            "kept: insertion {}/{}, recovery {}/{}, takeover {}/{}",
+            r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0, r.takeover.1, r.takeover.0
         ));
     })?;
     bar.finish_and_clear();
@@ -737,8 +773,16 @@ fn collect(
         .enumerate()
         .map(|(i, (tried, kept))| format!("clip {i} {kept}/{tried}"))
         .collect();
+    let takeovers = if takeover.is_some() {
+        format!(
+            ", takeover {}/{} (the learned route routed {} more itself)",
+            report.takeover.1, report.takeover.0, report.learner_routed
+        )
+    } else {
+        String::new()
+    };
     println!(
-        "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{} (failures filtered out); by clip: {}; scenes not staged: {}",
+        "{}: {} episodes, {} steps; kept insertion {}/{}, recovery {}/{}{takeovers} (failures filtered out); by clip: {}; scenes not staged: {}",
         out.display(),
         report.episodes,
         report.frames,

@@ -349,3 +349,97 @@ fn route_demonstrations_come_from_every_clip_of_a_layout() {
     assert!(!out.status.success());
     assert!(text(&out).1.contains("--fixed-cord"), "{}", text(&out).1);
 }
+
+/// `--takeover MODELS` records the teacher taking over from where the learned route left the
+/// arm: the kind is in the episode metadata and the command, the handover lift is not for
+/// training, and models that are not there are refused before anything is written.
+#[test]
+fn takeovers_start_where_the_learned_route_left_the_arm() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("takeover");
+    let models = root().join("models/route");
+    let models = models.to_str().expect("utf8");
+    let args = vec![
+        "collect",
+        "route",
+        "--episodes",
+        "3",
+        "--seed",
+        "3",
+        "--recovery-fraction",
+        "0",
+        "--takeover",
+        models,
+        "--takeover-fraction",
+        "1",
+    ];
+    let mut first = args.clone();
+    first.extend(["--out", data.to_str().expect("utf8")]);
+    let out = tether(&first);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let (stdout, _) = text(&out);
+    assert!(stdout.contains("takeover 3/"), "{stdout}");
+    assert!(stdout.contains("kept insertion 0/0"), "{stdout}");
+    let seen = inspect(&data);
+    assert_eq!(seen["listed"], 3, "{seen}");
+    let rows = seen["rows"].as_u64().expect("rows");
+    let train = seen["train_rows"].as_u64().expect("training rows");
+    assert!(
+        train > 0 && train < rows,
+        "the handover lifts should be the only steps left out: {train} of {rows}"
+    );
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq
+from pathlib import Path
+root = Path(sys.argv[1])
+kinds = []
+for p in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+    kinds += pq.read_table(p).column("tether/kind").to_pylist()
+meta = json.loads((root / "meta" / "info.json").read_text())["tether"]
+print(json.dumps({"kinds": kinds, "command": meta["command"], "takeover": meta["takeover"]}))
+"#;
+    let out = python(&["-c", script, data.to_str().expect("utf8")]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let meta: serde_json::Value = serde_json::from_str(text(&out).0.trim()).expect("json");
+    assert_eq!(
+        meta["kinds"],
+        serde_json::json!(["takeover", "takeover", "takeover"]),
+        "{meta}"
+    );
+    assert!(
+        meta["command"]
+            .as_str()
+            .is_some_and(|c| c.contains("--takeover ") && c.contains("--takeover-fraction 1")),
+        "{meta}"
+    );
+    assert_eq!(meta["takeover"]["fraction"], 1.0, "{meta}");
+    // The learned route's ticks are part of each attempt: two threads write the same bytes.
+    let two = tmp.path().join("takeover-2-jobs");
+    let mut args = args.clone();
+    args.extend(["--jobs", "2", "--out", two.to_str().expect("utf8")]);
+    let out = tether(&args);
+    assert!(out.status.success(), "{}", text(&out).1);
+    assert!(
+        files(&data) == files(&two),
+        "two jobs wrote another dataset"
+    );
+
+    let missing = tmp.path().join("no-models");
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "1",
+        "--takeover",
+        missing.to_str().expect("utf8"),
+        "--out",
+        tmp.path().join("refused").to_str().expect("utf8"),
+    ]);
+    assert!(!out.status.success(), "missing models were accepted");
+    assert!(text(&out).1.contains("no-models"), "{}", text(&out).1);
+    assert!(
+        !tmp.path().join("refused").join("meta").exists(),
+        "a dataset was started"
+    );
+}
