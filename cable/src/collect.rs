@@ -46,6 +46,9 @@ pub enum CollectError {
         /// What went wrong.
         message: String,
     },
+    /// The options contradict each other; nothing was written.
+    #[error("{0}")]
+    Options(String),
     /// The demonstrator keeps failing.
     #[error(
         "only {written} of {wanted} {what} succeeded in {attempts} attempts; {suspects} broken"
@@ -351,11 +354,19 @@ pub fn collect_route(
         jobs,
         takeover,
     } = *options;
-    if takeover.is_some_and(|t| t.perceptions.is_empty()) {
-        return Err(CollectError::Episode {
-            seed,
-            message: "takeover demonstrations need the learned route's models loaded".into(),
-        });
+    if let Some(t) = takeover {
+        // A takeover runs the task's learned route in a layout episode; single-clip scenes
+        // have no task, and ignoring the request would write a dataset without takeovers.
+        if matches!(scenes, Scenes::SingleClip) {
+            return Err(CollectError::Options(
+                "takeover demonstrations need layout scenes: leave out --single-clip".into(),
+            ));
+        }
+        if t.perceptions.is_empty() {
+            return Err(CollectError::Options(
+                "takeover demonstrations need the learned route's models loaded".into(),
+            ));
+        }
     }
     let probe = Scene::single_clip(
         tether_sim::ClipSpec {
@@ -703,4 +714,45 @@ fn layout_attempt(
         }
     }
     Ok(tried)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options<'a>(scenes: Scenes<'a>, takeover: Option<Takeover<'a>>) -> RouteOptions<'a> {
+        RouteOptions {
+            episodes: 1,
+            seed: 0,
+            recovery_fraction: 0.0,
+            cord: CordMode::Fixed,
+            look: Look::Randomised,
+            scenes,
+            jobs: 1,
+            takeover,
+        }
+    }
+
+    #[test]
+    fn takeovers_on_single_clip_scenes_are_refused_before_anything_is_written() {
+        let dir =
+            std::env::temp_dir().join(format!("tether-takeover-single-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let takeover = Takeover {
+            fraction: 0.5,
+            models: Path::new("models/route"),
+            perceptions: &[],
+        };
+        let opts = options(Scenes::SingleClip, Some(takeover));
+        let err = collect_route(&dir, Output::New, &opts, |_| {}).err();
+        assert!(
+            matches!(&err, Some(CollectError::Options(m)) if m.contains("--single-clip")),
+            "{err:?}"
+        );
+        assert!(
+            !dir.exists(),
+            "a refused collection created {}",
+            dir.display()
+        );
+    }
 }

@@ -761,9 +761,13 @@ fn collect(
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);
+        let takeovers = match takeover {
+            Some(_) => format!(", takeover {}/{}", r.takeover.1, r.takeover.0),
+            None => String::new(),
+        };
         bar.set_message(format!(
-            "kept: insertion {}/{}, recovery {}/{}, takeover {}/{}",
-            r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0, r.takeover.1, r.takeover.0
+            "kept: insertion {}/{}, recovery {}/{}{takeovers}",
+            r.insertion.1, r.insertion.0, r.recovery.1, r.recovery.0
         ));
     })?;
     bar.finish_and_clear();
