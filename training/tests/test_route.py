@@ -13,7 +13,7 @@ import torch
 from conftest import write_dataset
 from tether_train.config import TINY
 from tether_train.data import DatasetError, action_scale_from_stats, load_route
-from tether_train.models import RoutePolicy, tanh_gaussian_log_prob
+from tether_train.models import RoutePolicy, SpatialSoftmax, tanh_gaussian_log_prob
 from tether_train.train_route import train_route
 
 
@@ -209,6 +209,37 @@ def test_flattened_features_keep_the_grid_and_export(tiny_dataset, tmp_path):
     assert s.run(None, {"image": np.random.rand(2, 3, 32, 32).astype(np.float32)})[0].shape == (2, 8 * TINY.width)
     # How much of each action dimension's variance the policy explains is reported.
     assert len(report["history"]["val_action_r2_per_dim"][-1]) == 4
+
+
+def test_keypoints_are_where_the_feature_map_peaks():
+    kp = SpatialSoftmax(1, 1, (4, 4))
+    with torch.no_grad():
+        kp.conv.weight.fill_(50.0)
+        kp.conv.bias.zero_()
+    x = torch.zeros(1, 1, 4, 4)
+    x[0, 0, 3, 0] = 1.0  # bottom row, left column
+    assert torch.allclose(kp(x), torch.tensor([[-1.0, 1.0]]), atol=1e-3)
+    x = torch.zeros(1, 1, 4, 4)
+    x[0, 0, 1, 2] = x[0, 0, 1, 3] = 1.0  # between two cells: between their coordinates
+    assert torch.allclose(kp(x), torch.tensor([[2.0 / 3.0, -1.0 / 3.0]]), atol=1e-3)
+
+
+def test_keypoint_features_append_coordinates_and_export(tiny_dataset, tmp_path):
+    out = tmp_path / "keypoints"
+    cfg = TINY.with_overrides(steps=2, spatial="keypoints", keypoints=5, augment=False)
+    train_route(tiny_dataset, out, cfg, seed=0, threads=1)
+    enc = tomllib.loads((out / "encoder.toml").read_text())
+    assert enc["outputs"][0]["shape"] == [-1, 8 * TINY.width + 2 * 5]
+    s = ort.InferenceSession(str(out / "encoder.onnx"))
+    feats = s.run(None, {"image": np.random.rand(2, 3, 32, 32).astype(np.float32)})[0]
+    assert feats.shape == (2, 8 * TINY.width + 10)
+    # The coordinates are a softmax's expectation over the grid: inside [-1, 1].
+    assert np.all(np.abs(feats[:, 8 * TINY.width:]) <= 1.0 + 1e-6)
+
+
+def test_keypoints_need_at_least_one():
+    with pytest.raises(ValueError, match="keypoint"):
+        RoutePolicy(TINY.with_overrides(spatial="keypoints", keypoints=0))
 
 
 def test_unknown_spatial_aggregation_is_refused():

@@ -21,7 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--config", default="cpu", choices=sorted(CONFIGS), help="hyper-parameters (default: cpu)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, help="override the config's number of steps")
-    r.add_argument("--spatial", choices=["average", "flatten"], help="override how image features are pooled")
+    r.add_argument("--spatial", choices=["average", "flatten", "keypoints"],
+                   help="override how image features are pooled (keypoints: averaged plus learned keypoints' coordinates)")
     r.add_argument("--threads", type=int, default=2,
                    help="torch intra-op threads (default 2: the same command gives the same model only at the same count)")
     r.add_argument("--max-episodes", type=int, help="use only the first N episodes")

@@ -18,6 +18,9 @@ class RouteConfig:
     # How the last feature map becomes a vector: "average" (the paper's and the authors'
     # default) or "flatten" (the authors' code's other option: keeps where things are).
     spatial: str = "average"
+    # Learned keypoints (spatial softmax) appended to the averaged features with spatial =
+    # "keypoints" (robomimic's and Diffusion Policy's ResNet pooling; 32 is their default).
+    keypoints: int = 32
     z_dim: int = 128  # z through a linear layer to 128 (issue #4; the authors' code uses 64)
     hidden: int = 256
     # Optimiser: Adam with decoupled weight decay, cosine decay to zero.

@@ -30,18 +30,38 @@ class BasicBlock(nn.Module):
         return F.relu(y + (x if self.down is None else self.down(x)))
 
 
-SPATIAL = ("average", "flatten")
+SPATIAL = ("average", "flatten", "keypoints")
+
+
+class SpatialSoftmax(nn.Module):
+    """Learned keypoints of a feature map: each of `k` maps (a 1x1 convolution of it) as a
+    softmax over positions, and that softmax's expected (x, y) in [-1, 1]; output 2k wide."""
+
+    def __init__(self, channels: int, k: int, grid: tuple[int, int]):
+        super().__init__()
+        # The convolution's scale is the softmax's temperature, so it is learned with it.
+        self.conv = nn.Conv2d(channels, k, 1)
+        h, w = grid
+        ys, xs = torch.meshgrid(torch.linspace(-1.0, 1.0, h), torch.linspace(-1.0, 1.0, w), indexing="ij")
+        self.register_buffer("pos", torch.stack([xs.flatten(), ys.flatten()], dim=1), persistent=False)
+
+    def forward(self, x):
+        p = torch.softmax(self.conv(x).flatten(2), dim=-1)  # n, k, h*w
+        return (p @ self.pos).flatten(1)  # n, 2k: x0, y0, x1, y1, ...
 
 
 class Encoder(nn.Module):
     """ResNet18 (2-2-2-2 blocks) with GroupNorm, no pretrained weights; images in [0, 1],
-    NCHW; output: the last feature map (8 * width channels) averaged over space, or flattened."""
+    NCHW; output: the last feature map (8 * width channels) averaged over space, flattened, or
+    averaged with the coordinates of learned keypoints appended."""
 
     def __init__(self, width: int = 64, groups: int = 32, spatial: str = "average",
-                 image_size: tuple[int, int] = (128, 128)):
+                 image_size: tuple[int, int] = (128, 128), keypoints: int = 32):
         super().__init__()
         if spatial not in SPATIAL:
             raise ValueError(f"spatial aggregation {spatial!r}: expected one of {SPATIAL}")
+        if spatial == "keypoints" and keypoints < 1:
+            raise ValueError(f"spatial aggregation 'keypoints' needs at least one keypoint, got {keypoints}")
         self.spatial = spatial
         w = width
         self.stem = nn.Sequential(
@@ -58,16 +78,24 @@ class Encoder(nn.Module):
             cin = cout
         self.layers = nn.Sequential(*layers)
         self.out_dim = 8 * w
+        # The last map's grid follows from the strides (1/32 of the image, rounded up).
+        grid = (math.ceil(image_size[0] / 32), math.ceil(image_size[1] / 32))
         if spatial == "flatten":
             # Where things are in the image survives flattening, not averaging: the lateral
-            # aim needs it. The grid follows from the strides (1/32 of the image, rounded up).
-            grid = math.ceil(image_size[0] / 32) * math.ceil(image_size[1] / 32)
-            self.out_dim *= grid
+            # aim needs it.
+            self.out_dim *= grid[0] * grid[1]
+        elif spatial == "keypoints":
+            # Averaging keeps what is seen (the selector reads these features too); the
+            # keypoints add where, finer than the grid's cells (a softmax's expectation).
+            self.keypoints = SpatialSoftmax(8 * w, keypoints, grid)
+            self.out_dim += 2 * keypoints
 
     def forward(self, image):
         x = self.layers(self.stem(image))
         if self.spatial == "flatten":
             return x.flatten(1)
+        if self.spatial == "keypoints":
+            return torch.cat([x.mean(dim=(2, 3)), self.keypoints(x)], dim=1)
         return x.mean(dim=(2, 3))
 
 
@@ -104,13 +132,13 @@ class RoutePolicy(nn.Module):
         self.cameras = list(cfg.cameras)
         self.shared = cfg.shared_encoder
         if self.shared:
-            self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size)
+            self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints)
             out_dim = self.encoder.out_dim
         else:
             # Created only for this ablation, so that the shared policy draws its initial
             # weights exactly as before and old runs reproduce bit for bit.
             self.encoders = nn.ModuleList(
-                Encoder(cfg.width, cfg.groups, cfg.spatial, image_size) for _ in self.cameras)
+                Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints) for _ in self.cameras)
             out_dim = self.encoders[0].out_dim
         self.head = RouteHead(out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
                               cfg.log_std_min, cfg.log_std_max)
