@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .checkpoint import CheckpointError
-from .config import CONFIGS, SELECTOR_CONFIGS
+from .config import CONFIGS, SELECTOR_CONFIGS, SPATIAL
 from .data import DatasetError
 
 
@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--config", default="cpu", choices=sorted(CONFIGS), help="hyper-parameters (default: cpu)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, help="override the config's number of steps")
-    r.add_argument("--spatial", choices=["average", "flatten", "keypoints"],
+    r.add_argument("--spatial", choices=SPATIAL,
                    help="override how image features are pooled (keypoints: averaged plus learned keypoints' coordinates)")
     r.add_argument("--threads", type=int, default=2,
                    help="torch intra-op threads (default 2: the same command gives the same model only at the same count)")

@@ -6,6 +6,10 @@ import dataclasses
 from dataclasses import dataclass
 
 
+# How the encoder may pool its last feature map (RouteConfig.spatial).
+SPATIAL = ("average", "flatten", "keypoints")
+
+
 @dataclass(frozen=True)
 class RouteConfig:
     """Everything that decides a route-policy training run."""
@@ -15,8 +19,9 @@ class RouteConfig:
     # channels (64 in ResNet18), so features are 8 * width wide.
     width: int
     groups: int
-    # How the last feature map becomes a vector: "average" (the paper's and the authors'
-    # default) or "flatten" (the authors' code's other option: keeps where things are).
+    # How the last feature map becomes a vector (one of SPATIAL): "average" (the paper's and
+    # the authors' default), "flatten" (the authors' code's other option: keeps where things
+    # are) or "keypoints" (averaged, plus the coordinates of learned keypoints).
     spatial: str = "average"
     # Learned keypoints (spatial softmax) appended to the averaged features with spatial =
     # "keypoints" (robomimic's and Diffusion Policy's ResNet pooling; 32 is their default).

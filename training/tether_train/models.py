@@ -8,6 +8,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from .config import SPATIAL
+
 
 class BasicBlock(nn.Module):
     """ResNet's two-convolution residual block, with GroupNorm."""
@@ -28,9 +30,6 @@ class BasicBlock(nn.Module):
         y = F.relu(self.norm1(self.conv1(x)))
         y = self.norm2(self.conv2(y))
         return F.relu(y + (x if self.down is None else self.down(x)))
-
-
-SPATIAL = ("average", "flatten", "keypoints")
 
 
 class SpatialSoftmax(nn.Module):
