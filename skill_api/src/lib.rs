@@ -91,7 +91,10 @@ pub mod start_box;
 pub mod testing;
 pub mod types;
 
-pub use plugin::{Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status};
+pub use plugin::{
+    Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status,
+    PLUGIN_BACKTRACE_ENV,
+};
 pub use start_box::StartBox;
 pub use types::{
     CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,

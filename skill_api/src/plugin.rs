@@ -342,18 +342,68 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "non-string panic payload".to_string())
 }
 
-/// Runs `f`, turning a panic into a `SkillError` (abi_stable aborts on a panic that crosses
-/// the boundary; we never let one reach it).
+/// The environment variable that makes a panic inside a plugin call print the default report
+/// (with a backtrace when `RUST_BACKTRACE` is set) on stderr as well.
+pub const PLUGIN_BACKTRACE_ENV: &str = "TETHER_PLUGIN_BACKTRACE";
+
+thread_local! {
+    /// Set while this thread runs a guarded plugin call.
+    static IN_GUARD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// Where the last guarded panic on this thread happened (`file:line:column`).
+    static PANIC_AT: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Installs, once per copy of `std` (each plugin library links its own), a panic hook that is
+/// quiet inside guarded calls and the previous hook everywhere else.
+///
+/// Why: the default hook prints the report, and under `RUST_BACKTRACE` resolves a backtrace,
+/// inside the plugin call, so the time counts against the host's watchdog deadline: a panic
+/// in a loaded machine was judged a timeout and its message lost (session 27). The panic's
+/// location goes into the error instead; `TETHER_PLUGIN_BACKTRACE=1` restores the report.
+fn install_quiet_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        let verbose =
+            std::env::var_os(PLUGIN_BACKTRACE_ENV).is_some_and(|v| !v.is_empty() && v != "0");
+        std::panic::set_hook(Box::new(move |info| {
+            if IN_GUARD.with(|g| g.get()) {
+                let at = info.location().map(|l| l.to_string());
+                PANIC_AT.with(|p| *p.borrow_mut() = at);
+                if !verbose {
+                    return;
+                }
+            }
+            previous(info);
+        }));
+    });
+}
+
+/// Runs `f`, turning a panic into a `SkillError` that says where it happened (abi_stable
+/// aborts on a panic that crosses the boundary; we never let one reach it).
 pub(crate) fn guard<T>(
     what: &str,
     f: impl FnOnce() -> Result<T, SkillError>,
 ) -> Result<T, SkillError> {
-    match catch_unwind(AssertUnwindSafe(f)) {
+    install_quiet_hook();
+    let outer = IN_GUARD.with(|g| g.replace(true));
+    let result = catch_unwind(AssertUnwindSafe(f));
+    IN_GUARD.with(|g| g.set(outer));
+    match result {
         Ok(r) => r,
-        Err(payload) => Err(SkillError::new(
-            ErrorKind::Panic,
-            format!("panicked in {what}: {}", panic_message(&*payload)),
-        )),
+        Err(payload) => {
+            let at = PANIC_AT
+                .with(|p| p.borrow_mut().take())
+                .map(|l| format!(" at {l}"))
+                .unwrap_or_default();
+            Err(SkillError::new(
+                ErrorKind::Panic,
+                format!(
+                    "panicked in {what}{at}: {} (set {PLUGIN_BACKTRACE_ENV}=1 for a backtrace)",
+                    panic_message(&*payload)
+                ),
+            ))
+        }
     }
 }
 
@@ -454,5 +504,38 @@ impl<S: Selector> SelectorAbi for GuardedSelector<S> {
             self.0.observe_outcome(primitive.as_str(), &ending);
             Ok(())
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_guarded_panic_says_where_and_what_and_the_thread_goes_on() {
+        let line = line!() + 1;
+        let e = guard("tick", || -> Result<(), SkillError> {
+            panic!("boom {}", 7)
+        })
+        .expect_err("a panic is an error");
+        assert_eq!(e.kind, ErrorKind::Panic);
+        let at = format!("plugin.rs:{line}:");
+        assert!(e.message.contains("panicked in tick at "), "{}", e.message);
+        assert!(e.message.contains(&at), "names {at}: {}", e.message);
+        assert!(e.message.contains("boom 7"), "{}", e.message);
+        assert!(
+            !IN_GUARD.with(|g| g.get()),
+            "the flag is cleared after the call"
+        );
+        assert_eq!(guard("tick", || Ok(3)).expect("a call that returns"), 3);
+    }
+
+    #[test]
+    fn a_guarded_error_passes_through_unchanged() {
+        let e = guard("start", || -> Result<(), SkillError> {
+            Err(SkillError::config("bad key"))
+        })
+        .expect_err("an error");
+        assert_eq!(e.message, "bad key");
     }
 }

@@ -81,14 +81,16 @@ pub fn plugin_dir(files: &[(&str, &Path)]) -> tempfile::TempDir {
 
 /// Runs `tether` with `args`, with no plugin path from the environment.
 pub fn tether(args: &[&str]) -> Output {
+    tether_env(args, &[])
+}
+
+/// Runs `tether` with `args` and the extra environment `env`, with no plugin path from the
+/// environment.
+pub fn tether_env(args: &[&str], env: &[(&str, &str)]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_tether"))
         .args(args)
         .env_remove("TETHER_PLUGIN_PATH")
-        // A plugin's panic hook prints its backtrace inside the call when RUST_BACKTRACE is
-        // set: 0.55 s for the panicking test plugin in a debug build on an idle two-core
-        // machine, so under a parallel test run it passed the 1 s watchdog deadline and the
-        // panic was judged a timeout (session 27). The tests judge the classification.
-        .env("RUST_BACKTRACE", "0")
+        .envs(env.iter().copied())
         .output()
         .expect("tether runs")
 }

@@ -1,24 +1,36 @@
 //! Episodes in the simulator with real plugins.
 
-use crate::common::{plugin_dir, root, test_plugins, tether, text};
+use crate::common::{plugin_dir, root, test_plugins, tether, tether_env, text};
 
 fn run_json(
     selector: &str,
     seed: u64,
     dir: &std::path::Path,
 ) -> (std::process::Output, serde_json::Value) {
+    run_json_env(selector, seed, dir, &[])
+}
+
+fn run_json_env(
+    selector: &str,
+    seed: u64,
+    dir: &std::path::Path,
+    env: &[(&str, &str)],
+) -> (std::process::Output, serde_json::Value) {
     let task = root().join("configs/tasks/one_clip_a.toml");
-    let out = tether(&[
-        "run",
-        task.to_str().expect("utf8"),
-        "--selector",
-        selector,
-        "--seed",
-        &seed.to_string(),
-        "--json",
-        "--plugin-dir",
-        dir.to_str().expect("utf8"),
-    ]);
+    let out = tether_env(
+        &[
+            "run",
+            task.to_str().expect("utf8"),
+            "--selector",
+            selector,
+            "--seed",
+            &seed.to_string(),
+            "--json",
+            "--plugin-dir",
+            dir.to_str().expect("utf8"),
+        ],
+        env,
+    );
     let (stdout, stderr) = text(&out);
     assert!(
         matches!(out.status.code(), Some(0 | 1 | 3)),
@@ -87,7 +99,10 @@ fn the_same_seed_replays_the_same_episode() {
 #[test]
 fn a_panicking_plugin_leaves_the_host_alive_the_arm_stopped_and_the_episode_failed() {
     let dir = hello_and_panicky();
-    let (out, r) = run_json("run_panicky", 1, dir.path());
+    // With backtraces asked for, as a developer's shell often has them: the plugin's panic is
+    // reported by the host, not printed and resolved inside the call, whose time the watchdog
+    // counts (session 27: judged a timeout on a loaded machine).
+    let (out, r) = run_json_env("run_panicky", 1, dir.path(), &[("RUST_BACKTRACE", "full")]);
     assert_eq!(r["success"], false);
     assert_eq!(r["failure_class"], "plugin_error");
     assert_eq!(r["failed_plugin"], "panicky");
@@ -98,6 +113,18 @@ fn a_panicking_plugin_leaves_the_host_alive_the_arm_stopped_and_the_episode_fail
             .expect("detail")
             .contains("deliberate panic in tick"),
         "{r}"
+    );
+    assert!(
+        r["failure_detail"]
+            .as_str()
+            .expect("detail")
+            .contains("panicky_skill/src/lib.rs:"),
+        "the detail says where the plugin panicked: {r}"
+    );
+    let (_, stderr) = text(&out);
+    assert!(
+        !stderr.contains("stack backtrace"),
+        "no backtrace printed unless TETHER_PLUGIN_BACKTRACE is set: {stderr}"
     );
     assert_eq!(r["primitives"][0]["name"], "panicky");
     assert_eq!(
