@@ -513,15 +513,30 @@ mod tests {
 
     #[test]
     fn a_guarded_panic_says_where_and_what_and_the_thread_goes_on() {
-        let line = line!() + 1;
         let e = guard("tick", || -> Result<(), SkillError> {
             panic!("boom {}", 7)
         })
         .expect_err("a panic is an error");
         assert_eq!(e.kind, ErrorKind::Panic);
-        let at = format!("plugin.rs:{line}:");
-        assert!(e.message.contains("panicked in tick at "), "{}", e.message);
-        assert!(e.message.contains(&at), "names {at}: {}", e.message);
+        let at = format!("panicked in tick at {}:", file!());
+        let rest = e
+            .message
+            .split_once(&at)
+            .unwrap_or_else(|| panic!("names {at}: {}", e.message))
+            .1;
+        let line: usize = rest
+            .split(':')
+            .next()
+            .and_then(|l| l.parse().ok())
+            .expect("a line");
+        assert!(
+            include_str!("plugin.rs")
+                .lines()
+                .nth(line - 1)
+                .is_some_and(|l| l.contains("panic!(\"boom")),
+            "line {line} is the panic: {}",
+            e.message
+        );
         assert!(e.message.contains("boom 7"), "{}", e.message);
         assert!(
             !IN_GUARD.with(|g| g.get()),
