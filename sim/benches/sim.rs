@@ -70,8 +70,12 @@ fn benches(c: &mut Criterion) {
     });
 }
 
-/// Median wall time of `f` over `n` runs (the machine is shared: the median resists noise).
-fn median(n: usize, mut f: impl FnMut()) -> Duration {
+/// Fastest and median wall time of `f` over `n` runs. Both are printed: on a shared virtual
+/// machine the same run takes up to twice as long from one second to the next (session 29:
+/// 3.3-8.3 us per substep over 40 runs of one binary, nothing else running, no steal time
+/// reported), so the fastest run estimates what the code costs on an unloaded core and the
+/// median what this machine gave at the time.
+fn timings(n: usize, mut f: impl FnMut()) -> (Duration, Duration) {
     let mut t: Vec<Duration> = (0..n)
         .map(|_| {
             let s = Instant::now();
@@ -80,28 +84,29 @@ fn median(n: usize, mut f: impl FnMut()) -> Duration {
         })
         .collect();
     t.sort();
-    t[n / 2]
+    (t[0], t[n / 2])
 }
 
 fn summary() {
-    println!("\n== tether-sim summary (one core, this run) ==");
+    println!("\n== tether-sim summary (one core, this run; fastest and median of the runs) ==");
     println!("physics, 3 clips, cord grasped and moving:");
     println!(
-        "{:>9} {:>12} {:>14} {:>10}",
-        "segments", "seg length", "us/substep", "RTF"
+        "{:>9} {:>12} {:>22} {:>16}",
+        "segments", "seg length", "us/substep best/med", "RTF best/med"
     );
     for segments in [40, 80, 84, 160] {
         let mut sim = sim_with(segments, 128);
         let mut k = 0;
         let substeps = (CONTROL / sim.substep()).round();
         let seg_len = sim.cable().rest;
-        let t = median(41, || control_step(&mut sim, &mut k));
-        let rtf = CONTROL / t.as_secs_f64();
+        let (best, med) = timings(41, || control_step(&mut sim, &mut k));
         println!(
-            "{segments:>9} {:>10.2}mm {:>14.2} {:>9.0}x",
+            "{segments:>9} {:>10.2}mm {:>10.2} / {:>9.2} {:>7.0}x / {:>5.0}x",
             seg_len * 1e3,
-            t.as_secs_f64() * 1e6 / substeps,
-            rtf
+            best.as_secs_f64() * 1e6 / substeps,
+            med.as_secs_f64() * 1e6 / substeps,
+            CONTROL / best.as_secs_f64(),
+            CONTROL / med.as_secs_f64(),
         );
     }
     {
@@ -109,42 +114,44 @@ fn summary() {
         let mut sim = Sim::new(Scene::sample_layout(3, &mut rng), 7).expect("bench scene");
         sim.step_for(0.5);
         let substeps = (CONTROL / sim.substep()).round();
-        let t = median(41, || sim.step_for(CONTROL));
+        let (best, med) = timings(41, || sim.step_for(CONTROL));
         println!(
-            "{:>9} {:>10.2}mm {:>14.2} {:>9.0}x   (cord at rest on the table, gripper away)",
+            "{:>9} {:>10.2}mm {:>10.2} / {:>9.2} {:>7.0}x / {:>5.0}x   (cord at rest on the table, gripper away)",
             sim.cable().len() - 1,
             sim.cable().rest * 1e3,
-            t.as_secs_f64() * 1e6 / substeps,
-            CONTROL / t.as_secs_f64()
+            best.as_secs_f64() * 1e6 / substeps,
+            med.as_secs_f64() * 1e6 / substeps,
+            CONTROL / best.as_secs_f64(),
+            CONTROL / med.as_secs_f64(),
         );
     }
     println!("rendering (wrist45 view; the top camera is twice the wrist resolution):");
-    println!("{:>9} {:>12}", "pixels", "ms/frame");
+    println!("{:>9} {:>22}", "pixels", "ms/frame best/med");
     for res in [64, 128, 256] {
         let mut sim = sim_with(80, res);
         let mut img = tether_sim::Image::new(res, res);
-        let t = median(31, || sim.render_into(CameraId::Wrist45, &mut img));
+        let (best, med) = timings(31, || sim.render_into(CameraId::Wrist45, &mut img));
         println!(
-            "{:>9} {:>12.3}",
+            "{:>9} {:>10.3} / {:>9.3}",
             format!("{res}x{res}"),
-            t.as_secs_f64() * 1e3
+            best.as_secs_f64() * 1e3,
+            med.as_secs_f64() * 1e3
         );
     }
     let mut sim = sim_with(80, 128);
     let mut k = 0;
-    let t = median(15, || {
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let (t, tm) = timings(15, || {
         control_step(&mut sim, &mut k);
         black_box(sim.render_all());
     });
-    let phys = median(15, || control_step(&mut sim, &mut k));
-    let cams = median(15, || {
+    let (phys, physm) = timings(15, || control_step(&mut sim, &mut k));
+    let (cams, camsm) = timings(15, || {
         black_box(sim.render_all());
     });
     println!(
-        "one 0.2 s control step + four cameras (128 wrist/side, 256 top): {:.2} ms (physics {:.2} ms, cameras {:.2} ms)",
-        t.as_secs_f64() * 1e3,
-        phys.as_secs_f64() * 1e3,
-        cams.as_secs_f64() * 1e3
+        "one 0.2 s control step + four cameras (128 wrist/side, 256 top): best {:.2} ms (physics {:.2}, cameras {:.2}), median {:.2} ms (physics {:.2}, cameras {:.2})",
+        ms(t), ms(phys), ms(cams), ms(tm), ms(physm), ms(camsm)
     );
 }
 

@@ -356,38 +356,47 @@ impl Rasterizer {
         for tri in layers.iter().flat_map(|l| l.iter()) {
             self.draw_tri(&grid, tri, &to_cam, Pass::Surface);
         }
-        if !shadows.is_empty() {
+        let shadowed = !shadows.is_empty();
+        if shadowed {
             self.shadowed.clear();
             self.shadowed.resize(n, false);
             for tri in shadows {
                 self.draw_tri(&grid, tri, &to_cam, Pass::Shadow);
             }
-            for (c, _) in self
-                .colour
-                .iter_mut()
-                .zip(&self.shadowed)
-                .filter(|(_, s)| **s)
-            {
-                *c = std::array::from_fn(|i| c[i] * style.shadow_keep[i]);
-            }
         }
-        self.resolve(&grid, ss, style, img);
+        self.resolve(&grid, ss, style, shadowed, img);
     }
 
-    /// Averages each pixel's samples, adds the sensor noise and writes 8-bit RGB.
-    fn resolve(&self, grid: &Grid, ss: usize, style: &FrameStyle, img: &mut Image) {
+    /// Averages each pixel's samples (darkened where `shadowed` marked them), adds the sensor
+    /// noise and writes 8-bit RGB.
+    fn resolve(&self, grid: &Grid, ss: usize, style: &FrameStyle, shadowed: bool, img: &mut Image) {
         let scale = 255.0 / (ss * ss) as f32;
         // A sum of two uniform bytes is triangular with standard deviation 255 / sqrt(6).
         let noise_scale = style.noise * 6f32.sqrt() / 255.0;
+        let keep = style.shadow_keep;
         for py in 0..img.height {
             for px in 0..img.width {
                 let mut sum = [0.0f32; 3];
                 for sy in 0..ss {
                     let row = (py * ss + sy) * grid.width + px * ss;
-                    for c in &self.colour[row..row + ss] {
-                        sum[0] += c[0];
-                        sum[1] += c[1];
-                        sum[2] += c[2];
+                    let samples = &self.colour[row..row + ss];
+                    if shadowed {
+                        for (c, &dark) in samples.iter().zip(&self.shadowed[row..row + ss]) {
+                            let c = if dark {
+                                std::array::from_fn(|i| c[i] * keep[i])
+                            } else {
+                                *c
+                            };
+                            sum[0] += c[0];
+                            sum[1] += c[1];
+                            sum[2] += c[2];
+                        }
+                    } else {
+                        for c in samples {
+                            sum[0] += c[0];
+                            sum[1] += c[1];
+                            sum[2] += c[2];
+                        }
                     }
                 }
                 let i = py * img.width + px;
@@ -514,30 +523,47 @@ impl Rasterizer {
             let mut b1 = e[1][0] + e[1][1] * fx + e[1][2] * fy;
             let mut z = b0 * iz[0] + b1 * iz[1] + (1.0 - b0 - b1) * iz[2];
             let dz = e[0][1] * (iz[0] - iz[2]) + e[1][1] * (iz[1] - iz[2]);
-            let row = py * width;
-            for idx in row + pa..=row + pb {
-                let zf = z as f32;
-                if zf > self.inv_depth[idx] {
-                    match pass {
-                        Pass::Surface => {
-                            self.inv_depth[idx] = zf;
-                            self.colour[idx] = if flat {
-                                rgb[0]
-                            } else {
-                                let (w0, w1) = (b0 as f32, b1 as f32);
-                                let w2 = 1.0 - w0 - w1;
-                                std::array::from_fn(|k| {
-                                    (rgb[0][k] * w0 + rgb[1][k] * w1 + rgb[2][k] * w2).max(0.0)
-                                })
-                            };
+            // The span's slices: no bounds check and no branch on the pass or the shading in
+            // the sample loop (the values and their order are those of a plain indexed loop).
+            let span = py * width + pa..=py * width + pb;
+            let depth = &mut self.inv_depth[span.clone()];
+            let (step0, step1) = (e[0][1], e[1][1]);
+            match pass {
+                Pass::Surface if flat => {
+                    for (d, c) in depth.iter_mut().zip(&mut self.colour[span]) {
+                        let zf = z as f32;
+                        if zf > *d {
+                            *d = zf;
+                            *c = rgb[0];
                         }
-                        // Only where a surface was drawn: the background takes no shadow.
-                        Pass::Shadow => self.shadowed[idx] |= self.inv_depth[idx] > 0.0,
+                        z += dz;
                     }
                 }
-                b0 += e[0][1];
-                b1 += e[1][1];
-                z += dz;
+                Pass::Surface => {
+                    for (d, c) in depth.iter_mut().zip(&mut self.colour[span]) {
+                        let zf = z as f32;
+                        if zf > *d {
+                            *d = zf;
+                            let (w0, w1) = (b0 as f32, b1 as f32);
+                            let w2 = 1.0 - w0 - w1;
+                            *c = std::array::from_fn(|k| {
+                                (rgb[0][k] * w0 + rgb[1][k] * w1 + rgb[2][k] * w2).max(0.0)
+                            });
+                        }
+                        b0 += step0;
+                        b1 += step1;
+                        z += dz;
+                    }
+                }
+                // Only where a surface was drawn: the background takes no shadow.
+                Pass::Shadow => {
+                    for (d, s) in depth.iter().zip(&mut self.shadowed[span]) {
+                        if z as f32 > *d {
+                            *s |= *d > 0.0;
+                        }
+                        z += dz;
+                    }
+                }
             }
         }
     }
