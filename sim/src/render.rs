@@ -380,23 +380,18 @@ impl Rasterizer {
                 for sy in 0..ss {
                     let row = (py * ss + sy) * grid.width + px * ss;
                     let samples = &self.colour[row..row + ss];
+                    let mut add = |c: [f32; 3]| (0..3).for_each(|k| sum[k] += c[k]);
+                    // The shadow test stays out of the unshadowed frame's sample loop.
                     if shadowed {
                         for (c, &dark) in samples.iter().zip(&self.shadowed[row..row + ss]) {
-                            let c = if dark {
+                            add(if dark {
                                 std::array::from_fn(|i| c[i] * keep[i])
                             } else {
                                 *c
-                            };
-                            sum[0] += c[0];
-                            sum[1] += c[1];
-                            sum[2] += c[2];
+                            });
                         }
                     } else {
-                        for c in samples {
-                            sum[0] += c[0];
-                            sum[1] += c[1];
-                            sum[2] += c[2];
-                        }
+                        samples.iter().for_each(|c| add(*c));
                     }
                 }
                 let i = py * img.width + px;
