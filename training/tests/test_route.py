@@ -237,6 +237,24 @@ def test_keypoint_features_append_coordinates_and_export(tiny_dataset, tmp_path)
     assert np.all(np.abs(feats[:, 8 * TINY.width:]) <= 1.0 + 1e-6)
 
 
+def test_keypoints_of_an_earlier_stage_read_its_finer_map_and_export(tiny_dataset, tmp_path):
+    # Stage 2 of a 32 x 32 image is 4 x 4 (1/8), where the last map is 1 x 1: one position,
+    # so last-stage keypoints cannot say where anything is.
+    cfg = TINY.with_overrides(steps=2, spatial="keypoints", keypoints=3, keypoint_stage=2, augment=False)
+    enc = RoutePolicy(cfg, (32, 32)).encoder
+    assert enc.keypoints.pos.shape == (16, 2)
+    assert RoutePolicy(cfg.with_overrides(keypoint_stage=4), (32, 32)).encoder.keypoints.pos.shape == (1, 2)
+    out = tmp_path / "stage2"
+    train_route(tiny_dataset, out, cfg, seed=0, threads=1)
+    s = ort.InferenceSession(str(out / "encoder.onnx"))
+    x = np.random.rand(2, 3, 32, 32).astype(np.float32)
+    feats = s.run(None, {"image": x})[0]
+    assert feats.shape == (2, 8 * TINY.width + 6)
+    assert np.all(np.abs(feats[:, 8 * TINY.width:]) <= 1.0 + 1e-6)
+    with pytest.raises(ValueError, match="stage"):
+        RoutePolicy(cfg.with_overrides(keypoint_stage=5))
+
+
 def test_keypoints_need_at_least_one():
     with pytest.raises(ValueError, match="keypoint"):
         RoutePolicy(TINY.with_overrides(spatial="keypoints", keypoints=0))

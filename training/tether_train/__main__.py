@@ -23,6 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--steps", type=int, help="override the config's number of steps")
     r.add_argument("--spatial", choices=SPATIAL,
                    help="override how image features are pooled (keypoints: averaged plus learned keypoints' coordinates)")
+    r.add_argument("--keypoint-stage", type=int, choices=[1, 2, 3, 4],
+                   help="with --spatial keypoints: the ResNet stage whose map they read (default 4, the last; 2: 16 x 16 at 128 px)")
     r.add_argument("--threads", type=int, default=2,
                    help="torch intra-op threads (default 2: the same command gives the same model only at the same count)")
     r.add_argument("--max-episodes", type=int, help="use only the first N episodes")
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             from .train_route import train_route
 
             cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial,
-                                                      action_norm=args.action_norm, nll_beta=args.nll_beta)
+                                                      keypoint_stage=args.keypoint_stage, action_norm=args.action_norm, nll_beta=args.nll_beta)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             if args.side_camera:

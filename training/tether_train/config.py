@@ -26,6 +26,11 @@ class RouteConfig:
     # Learned keypoints (spatial softmax) appended to the averaged features with spatial =
     # "keypoints" (robomimic's and Diffusion Policy's ResNet pooling; 32 is their default).
     keypoints: int = 32
+    # Which ResNet stage's map the keypoints read (1-4; 4: the last, 1/32 of the image: 4 x 4 at
+    # 128 px). An earlier, finer map (2: 16 x 16) localises what the aim needs: where the cord
+    # crosses the slot, a few pixels in the wrist views (docs/experiments.md, "Where the
+    # learned route aims").
+    keypoint_stage: int = 4
     z_dim: int = 128  # z through a linear layer to 128 (issue #4; the authors' code uses 64)
     hidden: int = 256
     # Optimiser: Adam with decoupled weight decay, cosine decay to zero.

@@ -55,12 +55,14 @@ class Encoder(nn.Module):
     averaged with the coordinates of learned keypoints appended."""
 
     def __init__(self, width: int = 64, groups: int = 32, spatial: str = "average",
-                 image_size: tuple[int, int] = (128, 128), keypoints: int = 32):
+                 image_size: tuple[int, int] = (128, 128), keypoints: int = 32, keypoint_stage: int = 4):
         super().__init__()
         if spatial not in SPATIAL:
             raise ValueError(f"spatial aggregation {spatial!r}: expected one of {SPATIAL}")
         if spatial == "keypoints" and keypoints < 1:
             raise ValueError(f"spatial aggregation 'keypoints' needs at least one keypoint, got {keypoints}")
+        if keypoint_stage not in (1, 2, 3, 4):
+            raise ValueError(f"keypoint stage {keypoint_stage}: expected 1-4 (the ResNet stage whose map they read)")
         self.spatial = spatial
         w = width
         self.stem = nn.Sequential(
@@ -85,16 +87,26 @@ class Encoder(nn.Module):
             self.out_dim *= grid[0] * grid[1]
         elif spatial == "keypoints":
             # Averaging keeps what is seen (the selector reads these features too); the
-            # keypoints add where, finer than the grid's cells (a softmax's expectation).
-            self.keypoints = SpatialSoftmax(8 * w, keypoints, grid)
+            # keypoints add where, finer than the grid's cells (a softmax's expectation), read
+            # from the last map or an earlier, finer one (stage s: 1/2^(s+1) of the image).
+            scale = 2 ** (keypoint_stage + 1)
+            kgrid = (math.ceil(image_size[0] / scale), math.ceil(image_size[1] / scale))
+            self.keypoints = SpatialSoftmax(w * 2 ** (keypoint_stage - 1), keypoints, kgrid)
             self.out_dim += 2 * keypoints
+        # The block after which the keypoints' map is ready (each stage is two blocks).
+        self.keypoint_block = 2 * keypoint_stage - 1
 
     def forward(self, image):
-        x = self.layers(self.stem(image))
+        x = self.stem(image)
+        if self.spatial == "keypoints":
+            for i, block in enumerate(self.layers):
+                x = block(x)
+                if i == self.keypoint_block:
+                    points = self.keypoints(x)
+            return torch.cat([x.mean(dim=(2, 3)), points], dim=1)
+        x = self.layers(x)
         if self.spatial == "flatten":
             return x.flatten(1)
-        if self.spatial == "keypoints":
-            return torch.cat([x.mean(dim=(2, 3)), self.keypoints(x)], dim=1)
         return x.mean(dim=(2, 3))
 
 
@@ -131,13 +143,13 @@ class RoutePolicy(nn.Module):
         self.cameras = list(cfg.cameras)
         self.shared = cfg.shared_encoder
         if self.shared:
-            self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints)
+            self.encoder = Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints, cfg.keypoint_stage)
             out_dim = self.encoder.out_dim
         else:
             # Created only for this ablation, so that the shared policy draws its initial
             # weights exactly as before and old runs reproduce bit for bit.
             self.encoders = nn.ModuleList(
-                Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints) for _ in self.cameras)
+                Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints, cfg.keypoint_stage) for _ in self.cameras)
             out_dim = self.encoders[0].out_dim
         self.head = RouteHead(out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
                               cfg.log_std_min, cfg.log_std_max)
