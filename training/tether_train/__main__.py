@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .checkpoint import CheckpointError
-from .config import CONFIGS, SELECTOR_CONFIGS, SPATIAL
+from .config import AUGMENT_OPS, CONFIGS, SELECTOR_CONFIGS, SPATIAL
 from .data import DatasetError
 
 
@@ -29,6 +29,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="torch intra-op threads (default 2: the same command gives the same model only at the same count)")
     r.add_argument("--max-episodes", type=int, help="use only the first N episodes")
     r.add_argument("--no-augment", action="store_true", help="ablation: no RandAugment")
+    r.add_argument("--augment-ops", choices=AUGMENT_OPS,
+                   help="RandAugment's ops to draw from (default all, the paper; photometric: no shear, translation or rotation)")
     r.add_argument("--side-camera", action="store_true", help="ablation: the side camera instead of the wrist cameras")
     r.add_argument("--no-recovery", action="store_true", help="ablation: drop the recovery demonstrations")
     r.add_argument("--separate-encoders", action="store_true",
@@ -85,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
             from .train_route import train_route
 
             cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial,
-                                                      keypoint_stage=args.keypoint_stage, action_norm=args.action_norm, nll_beta=args.nll_beta)
+                                                      keypoint_stage=args.keypoint_stage, augment_ops=args.augment_ops,
+                                                      action_norm=args.action_norm, nll_beta=args.nll_beta)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             if args.side_camera:

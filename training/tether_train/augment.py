@@ -6,6 +6,8 @@ from contextlib import contextmanager
 
 import torch
 
+from .config import AUGMENT_OPS
+
 
 @contextmanager
 def one_intra_op_thread():
@@ -18,12 +20,27 @@ def one_intra_op_thread():
         torch.set_num_threads(n)
 
 
-def randaugment(ops: int, magnitude: int):
-    """torchvision's RandAugment with `ops` ops a draw at `magnitude`: the one construction both
-    trainers use."""
+# RandAugment's ops that move pixels (the rest change their values only).
+GEOMETRIC = ("ShearX", "ShearY", "TranslateX", "TranslateY", "Rotate")
+
+def randaugment(ops: int, magnitude: int, which: str = "all"):
+    """torchvision's RandAugment with `ops` ops a draw at `magnitude`, from all its ops or only
+    the photometric ones: the one construction both trainers use."""
     from torchvision.transforms import v2
 
-    return v2.RandAugment(num_ops=ops, magnitude=magnitude)
+    if which not in AUGMENT_OPS:
+        raise ValueError(f"augmentation ops {which!r}: expected one of {AUGMENT_OPS}")
+    if which == "all":
+        return v2.RandAugment(num_ops=ops, magnitude=magnitude)
+
+    class PhotometricRandAugment(v2.RandAugment):
+        """RandAugment without shears, translations and rotations: at magnitude 9 a translation
+        moves a 128 px image by 17 px, several times the few pixels that tell the route's lateral
+        aim (docs/experiments.md)."""
+
+        _AUGMENTATION_SPACE = {k: v for k, v in v2.RandAugment._AUGMENTATION_SPACE.items() if k not in GEOMETRIC}
+
+    return PhotometricRandAugment(num_ops=ops, magnitude=magnitude)
 
 
 def randaugment_each(augment, x: torch.Tensor) -> torch.Tensor:

@@ -9,6 +9,9 @@ from dataclasses import dataclass
 # How the encoder may pool its last feature map (RouteConfig.spatial).
 SPATIAL = ("average", "flatten", "keypoints")
 
+# Which of RandAugment's ops a run draws from (RouteConfig.augment_ops).
+AUGMENT_OPS = ("all", "photometric")
+
 
 @dataclass(frozen=True)
 class RouteConfig:
@@ -44,6 +47,9 @@ class RouteConfig:
     augment: bool = True
     randaugment_ops: int = 2
     randaugment_magnitude: int = 9
+    # RandAugment's ops drawn from: "all" (the paper) or "photometric" (no shear, translation
+    # or rotation: the image positions that tell where things are survive).
+    augment_ops: str = "all"
     cameras: tuple[str, ...] = ("wrist45", "wrist225")
     # One encoder for every camera (the paper's shared ResNet) or one per camera (its "no
     # shared ResNet" ablation).

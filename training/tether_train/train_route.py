@@ -43,7 +43,7 @@ class Batcher:
         self.scale = np.asarray(scale, dtype=np.float32)
         self.augment = None
         if cfg.augment:
-            self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude)
+            self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude, cfg.augment_ops)
 
     def images(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
         out = []
