@@ -32,7 +32,7 @@ fn main() {
                 let Ok(mut b) = start_backend(scene, &task, i, start, None) else {
                     continue;
                 };
-                let d = demonstrate(&mut b, 0, kind, &mut rng);
+                let d = demonstrate(&mut b, 0, kind, Default::default(), &mut rng);
                 if args.iter().any(|a| a == "why") && !d.success {
                     let t = tether_cable::sim_backend::sim_of(&b)
                         .expect("simulator")

@@ -141,6 +141,12 @@ fn main() {
         .map(|f| tether_cable::cell::load(std::path::Path::new(&f)).expect("layout file"));
     let release = std::env::var("RELEASE").is_ok_and(|v| v == "1");
     let trace = std::env::var("TRACE").is_ok_and(|v| v == "1");
+    // HOOK=always: the teacher's insertion hooks on every try (`tether collect route --hook
+    // always`); staging the clips before K is the same either way.
+    let hook = match std::env::var("HOOK").as_deref() {
+        Ok("always") => tether_cable::demonstrator::Hook::Always,
+        _ => tether_cable::demonstrator::Hook::Steep,
+    };
     println!(
         "seed,clip,success,outcome,ticks,line_vs_axis_deg,line_vs_prev_axis_deg,dist_m,tcp_x,tcp_y,tcp_yaw_vs_axis_deg,end_cross_y,end_cross_z,slack_m,routed,end_tcp_x,end_tcp_y,end_tcp_z,held{}{}",
         if release { ",latched,axis_z,routed_after_release,axis_z_after" } else { "" },
@@ -227,11 +233,12 @@ fn main() {
         // TRACE=1: the TCP at every step (the teacher's) or tick (the learned route's).
         let mut path: Vec<[f64; 4]> = Vec::new();
         let (outcome, ticks) = match &perception {
-            None if trace => {
+            None if trace || hook != tether_cable::demonstrator::Hook::Steep => {
                 let demo = tether_cable::demonstrator::demonstrate(
                     &mut ctx,
                     k,
                     tether_cable::demonstrator::DemoKind::Insertion,
+                    hook,
                     &mut rng,
                 );
                 path.extend(demo.steps.iter().map(|s| s.tcp));

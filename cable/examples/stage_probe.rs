@@ -38,6 +38,7 @@ fn main() {
                     &mut ctx,
                     k,
                     tether_cable::demonstrator::DemoKind::Insertion,
+                    Default::default(),
                     &mut rng,
                 );
                 let sim = sim_of(&ctx).expect("simulator");

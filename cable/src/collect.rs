@@ -18,7 +18,7 @@ use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
 use crate::attempts::in_order;
-use crate::demonstrator::{demonstrate, Demo, DemoKind, ACTION_SCALE, CAMERAS};
+use crate::demonstrator::{demonstrate, Demo, DemoKind, Hook, ACTION_SCALE, CAMERAS};
 use crate::expert::Roles;
 use crate::single_clip::{start_backend, task_for, CordMode, Look};
 use crate::stage::{StageError, Stager};
@@ -155,6 +155,8 @@ pub struct RouteOptions<'a> {
     pub jobs: usize,
     /// Takeover demonstrations (layout scenes only).
     pub takeover: Option<Takeover<'a>>,
+    /// When the demonstrator hooks the cord.
+    pub hook: Hook,
 }
 
 impl RouteOptions<'_> {
@@ -172,6 +174,9 @@ impl RouteOptions<'_> {
         }
         if self.look != Look::Randomised {
             c += &format!(" --look {}", self.look.name());
+        }
+        if self.hook != Hook::default() {
+            c += &format!(" --hook {}", self.hook.name());
         }
         if let Some(t) = self.takeover {
             c += &format!(
@@ -353,6 +358,7 @@ pub fn collect_route(
         scenes,
         jobs,
         takeover,
+        hook,
     } = *options;
     if let Some(t) = takeover {
         // A takeover runs the task's learned route in a layout episode; single-clip scenes
@@ -459,7 +465,7 @@ pub fn collect_route(
             let _span = tracing::info_span!("demonstration", attempt).entered();
             match scenes {
                 Scenes::SingleClip => {
-                    single_clip_attempt(cord, look, trial_seed, &mut rng, recovery_fraction)
+                    single_clip_attempt(cord, look, trial_seed, &mut rng, (recovery_fraction, hook))
                 }
                 Scenes::Layouts {
                     registry, clips, ..
@@ -472,6 +478,7 @@ pub fn collect_route(
                     &mut rng,
                     Kinds {
                         recovery: recovery_fraction,
+                        hook,
                         takeover: takeover.zip(*perception).map(|(t, p)| (t.fraction, p)),
                     },
                 ),
@@ -570,6 +577,8 @@ struct Kinds<'a> {
     recovery: f64,
     /// Share of takeovers, and the learned route's models.
     takeover: Option<(f64, &'a Perception)>,
+    /// When the demonstrator hooks.
+    hook: Hook,
 }
 
 /// The kind of the next demonstration. Without takeovers it draws exactly what collections
@@ -597,7 +606,7 @@ fn single_clip_attempt(
     look: Look,
     trial_seed: u64,
     rng: &mut ChaCha8Rng,
-    recovery_fraction: f64,
+    (recovery_fraction, hook): (f64, Hook),
 ) -> Result<Tried, CollectError> {
     let kind = draw_kind(rng, recovery_fraction, None);
     let shape = if rng.gen_bool(0.5) {
@@ -615,7 +624,7 @@ fn single_clip_attempt(
         task_for(&clip, toml::Table::new()).map_err(crate::single_clip::ProtocolError::from)?;
     Ok(match start_backend(scene, &task, trial_seed, start, None) {
         Ok(mut b) => Tried {
-            demos: vec![(0, demonstrate(&mut b, 0, kind, rng))],
+            demos: vec![(0, demonstrate(&mut b, 0, kind, hook, rng))],
             ..Tried::default()
         },
         Err(e) => {
@@ -701,7 +710,7 @@ fn layout_attempt(
             tried.learner_routed += 1;
             true
         } else {
-            let demo = demonstrate(&mut stager.ctx, clip, kind, rng);
+            let demo = demonstrate(&mut stager.ctx, clip, kind, kinds.hook, rng);
             let success = demo.success;
             tried.demos.push((clip, demo));
             success
@@ -730,7 +739,23 @@ mod tests {
             scenes,
             jobs: 1,
             takeover,
+            hook: Hook::Steep,
         }
+    }
+
+    #[test]
+    fn the_recorded_command_names_the_hook_rule_only_when_it_is_not_the_default() {
+        let steep = options(Scenes::SingleClip, None);
+        assert!(!steep.command().contains("--hook"), "{}", steep.command());
+        let always = RouteOptions {
+            hook: Hook::Always,
+            ..steep
+        };
+        assert!(
+            always.command().contains(" --hook always"),
+            "{}",
+            always.command()
+        );
     }
 
     #[test]

@@ -151,6 +151,43 @@ const AIM_MAX: f64 = 0.03;
 /// across it from a clip to one side: the demonstrator then hooks it (see [`insertion_plan`]).
 const HOOK_FROM: f64 = 0.005;
 
+/// With [`Hook::Always`], how far off the slot axis every press lands at the least (m).
+const HOOK_ALWAYS_AIM: f64 = 0.006;
+
+/// When the demonstrator hooks the cord into the slot (see [`insertion_plan`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Hook {
+    /// Only where the cord meets the slot steeply: the aim more than 5 mm off the axis.
+    #[default]
+    Steep,
+    /// On every try: an aim nearer the axis than 6 mm is pushed out to 6 mm on the side away
+    /// from where the cord crosses the slot line, so every press hooks. The teacher routes
+    /// more often so (docs/experiments.md, session 30), and its demonstrations show one motion
+    /// instead of two chosen by a few millimetres of the cord's crossing.
+    Always,
+}
+
+impl Hook {
+    /// The name `tether collect route --hook` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Hook::Steep => "steep",
+            Hook::Always => "always",
+        }
+    }
+}
+
+/// The press's aim sideways of the slot axis (m, clip frame) from the previous aim and where
+/// the cord crosses the slot line (`off`): shifted so that the cord crosses it, and with
+/// [`Hook::Always`] kept at least 6 mm off the axis, on the side away from the cord.
+fn aim_for(aim: f64, off: f64, hook: Hook) -> f64 {
+    let aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
+    match hook {
+        Hook::Always if aim.abs() < HOOK_ALWAYS_AIM => -HOOK_ALWAYS_AIM.copysign(off),
+        _ => aim,
+    }
+}
+
 /// Where the hook's sweep ends (m): this far past the slot axis, on the side the cord comes
 /// from.
 const HOOK_PAST: f64 = 0.003;
@@ -166,6 +203,8 @@ struct Session {
     clip: usize,
     /// Whether each step's camera frames are kept (not when the insertion only sets a scene up).
     images: bool,
+    /// When it hooks.
+    hook: Hook,
 }
 
 /// Where the cord crosses clip `clip`'s slot line, sideways from the slot axis (m, clip
@@ -290,9 +329,15 @@ pub fn demonstrate(
     backend: &mut HostContext,
     clip: usize,
     kind: DemoKind,
+    hook: Hook,
     rng: &mut impl Rng,
 ) -> Demo {
-    run(backend, Session { clip, images: true }, kind, rng)
+    let session = Session {
+        clip,
+        images: true,
+        hook,
+    };
+    run(backend, session, kind, rng)
 }
 
 /// An insertion into clip `clip` as [`demonstrate`] makes it, without camera frames: for
@@ -303,6 +348,7 @@ pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> boo
         Session {
             clip,
             images: false,
+            hook: Hook::Steep,
         },
         DemoKind::Insertion,
         rng,
@@ -370,7 +416,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
                 break;
             }
             if let Some(off) = cord_offset(backend, clip) {
-                aim = (aim - AIM_GAIN * off).clamp(-AIM_MAX, AIM_MAX);
+                aim = aim_for(aim, off, session.hook);
             }
         }
         let insertion = insertion_plan(px, aim, (px + DRAW + dx2).max(DRAW_END_MIN));
@@ -500,6 +546,26 @@ mod tests {
         (backend, rng)
     }
 
+    #[test]
+    fn always_hooking_presses_at_least_6_mm_off_the_axis_away_from_the_cord() {
+        // A cord crossing 1 mm to the left: the steep rule presses 1 mm right, straight.
+        assert!((aim_for(0.0, 0.001, Hook::Steep) + 0.001).abs() < 1e-12);
+        assert!(insertion_plan(0.028, aim_for(0.0, 0.001, Hook::Steep), 0.06).len() == 2);
+        // Always: pushed out to 6 mm on the same side, and the plan sweeps back past the axis.
+        for (off, side) in [(0.001, -1.0), (-0.002, 1.0), (0.0, -1.0)] {
+            let aim = aim_for(0.0, off, Hook::Always);
+            assert!((aim - side * 0.006).abs() < 1e-12, "off {off}: aim {aim}");
+            let plan = insertion_plan(0.028, aim, 0.06);
+            assert_eq!(plan.len(), 3, "off {off}: a hook has a sweep");
+            assert!(plan[1].at.y * aim < 0.0, "the sweep ends past the axis");
+        }
+        // An aim already further out is the steep rule's.
+        assert_eq!(
+            aim_for(0.0, 0.01, Hook::Always),
+            aim_for(0.0, 0.01, Hook::Steep)
+        );
+    }
+
     /// The `route` plugin's success check relies on this: the demonstrations hold still only
     /// once the cord is in, for their last `HOLD_IN` steps.
     #[test]
@@ -515,7 +581,7 @@ mod tests {
         .enumerate()
         {
             let (mut backend, mut rng) = demo_start(40 + i as u64);
-            let demo = demonstrate(&mut backend, 0, kind, &mut rng);
+            let demo = demonstrate(&mut backend, 0, kind, Hook::Steep, &mut rng);
             let still: Vec<bool> = demo
                 .steps
                 .iter()
@@ -556,7 +622,7 @@ mod tests {
             let low = frame.to_world(&Vec3::new(0.04, 0.004, 0.008));
             let pose = tether_skill_api::Pose::from_xyz_yaw(low.x, low.y, low.z, frame.yaw);
             backend.move_to(pose).expect("a pose inside the box");
-            let demo = demonstrate(&mut backend, 0, DemoKind::Takeover, &mut rng);
+            let demo = demonstrate(&mut backend, 0, DemoKind::Takeover, Hook::Steep, &mut rng);
             let first = demo
                 .steps
                 .iter()
@@ -591,7 +657,7 @@ mod tests {
         for i in 0..6u64 {
             let (mut backend, mut rng) = demo_start(70 + i);
             let frame = sim(&backend).truth().clips[0];
-            let demo = demonstrate(&mut backend, 0, DemoKind::Insertion, &mut rng);
+            let demo = demonstrate(&mut backend, 0, DemoKind::Insertion, Hook::Steep, &mut rng);
             if !demo.success {
                 continue;
             }

@@ -256,6 +256,11 @@ enum CollectWhat {
         /// of the learner's own states). Layout scenes only.
         #[arg(long, value_name = "MODELS", conflicts_with = "single_clip")]
         takeover: Option<PathBuf>,
+        /// When the demonstrator hooks the cord into the slot: only where the cord meets it
+        /// steeply (aim more than 5 mm off the axis), or on every try (pressed at least 6 mm to
+        /// the side away from the cord, then swept back past the axis).
+        #[arg(long, value_enum, default_value_t = HookArg::Steep)]
+        hook: HookArg,
         /// Share of all demonstrations that are takeovers (with --takeover); --recovery-fraction
         /// is then the share of recoveries among the rest.
         #[arg(long, default_value_t = 0.3, requires = "takeover")]
@@ -453,6 +458,7 @@ fn main() -> ExitCode {
                     jobs,
                     takeover,
                     takeover_fraction,
+                    hook,
                 },
         } => collect(
             &cli.plugin_dir,
@@ -465,6 +471,7 @@ fn main() -> ExitCode {
                 layouts: (!*single_clip).then_some((task.as_deref(), *clips)),
                 jobs: usize::from(*jobs),
                 takeover: takeover.as_deref().map(|m| (m, *takeover_fraction)),
+                hook: (*hook).into(),
             },
             out,
             if *resume {
@@ -594,6 +601,24 @@ impl From<LookArg> for tether_cable::single_clip::Look {
     }
 }
 
+/// `--hook`: when the route demonstrator hooks the cord.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum HookArg {
+    /// Only where the cord meets the slot steeply.
+    Steep,
+    /// On every try.
+    Always,
+}
+
+impl From<HookArg> for tether_cable::demonstrator::Hook {
+    fn from(h: HookArg) -> Self {
+        match h {
+            HookArg::Steep => Self::Steep,
+            HookArg::Always => Self::Always,
+        }
+    }
+}
+
 fn collect_selector(
     dirs: &[PathBuf],
     options: tether_cable::collect_selector::Options,
@@ -675,6 +700,8 @@ struct RouteArgs<'a> {
     jobs: usize,
     /// The learned route's models and the share of takeover demonstrations.
     takeover: Option<(&'a Path, f64)>,
+    /// When the demonstrator hooks.
+    hook: tether_cable::demonstrator::Hook,
 }
 
 fn collect(
@@ -693,6 +720,7 @@ fn collect(
         layouts,
         jobs,
         takeover,
+        hook,
     } = args;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -758,6 +786,7 @@ fn collect(
             models,
             perceptions: &perceptions,
         }),
+        hook,
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);
