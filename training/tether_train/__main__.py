@@ -89,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
             cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial,
                                                       keypoint_stage=args.keypoint_stage, augment_ops=args.augment_ops,
                                                       action_norm=args.action_norm, nll_beta=args.nll_beta)
+            if args.keypoint_stage is not None and cfg.spatial != "keypoints":
+                p.error("--keypoint-stage needs --spatial keypoints (it says which map the keypoints read)")
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             if args.side_camera:
