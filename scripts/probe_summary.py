@@ -71,8 +71,13 @@ def aim(prefix: str, teacher: dict[str, tuple[float, float]]) -> str:
     my = np.array([mine[s][1] for s in seeds])
     corr = np.corrcoef(ty, my)[0, 1]
     slope = np.polyfit(ty, my, 1)[0]
+    # The side matters more than the millimetres for a hook: it catches the cord only from the
+    # side away from where the cord crosses the slot line.
+    sided = abs(ty) >= 3
+    same = int(np.sum(np.sign(ty[sided]) == np.sign(my[sided])))
     return (f"  first press vs the teacher's, {len(seeds)} scenes: lateral aim correlation {corr:.2f}, "
-            f"slope {slope:.2f}; median |aim| teacher {np.median(abs(ty)):.1f} mm, this run "
+            f"slope {slope:.2f}; same side as the teacher's aim >= 3 mm: {same}/{int(sided.sum())}\n    "
+            f"median |aim| teacher {np.median(abs(ty)):.1f} mm, this run "
             f"{np.median(abs(my)):.1f} mm; median distance past the clip teacher "
             f"{np.median([teacher[s][0] for s in seeds]):.1f} mm, this run {np.median([mine[s][0] for s in seeds]):.1f} mm")
 

@@ -463,10 +463,13 @@ pub fn collect_route(
             let trial_seed = seed.wrapping_mul(0x9e37_79b9).wrapping_add(attempt as u64);
             let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
             let _span = tracing::info_span!("demonstration", attempt).entered();
+            let kinds = Kinds {
+                recovery: recovery_fraction,
+                hook,
+                takeover: takeover.zip(*perception).map(|(t, p)| (t.fraction, p)),
+            };
             match scenes {
-                Scenes::SingleClip => {
-                    single_clip_attempt(cord, look, trial_seed, &mut rng, (recovery_fraction, hook))
-                }
+                Scenes::SingleClip => single_clip_attempt(cord, look, trial_seed, &mut rng, kinds),
                 Scenes::Layouts {
                     registry, clips, ..
                 } => layout_attempt(
@@ -476,11 +479,7 @@ pub fn collect_route(
                     look,
                     trial_seed,
                     &mut rng,
-                    Kinds {
-                        recovery: recovery_fraction,
-                        hook,
-                        takeover: takeover.zip(*perception).map(|(t, p)| (t.fraction, p)),
-                    },
+                    kinds,
                 ),
             }
         };
@@ -606,9 +605,10 @@ fn single_clip_attempt(
     look: Look,
     trial_seed: u64,
     rng: &mut ChaCha8Rng,
-    (recovery_fraction, hook): (f64, Hook),
+    kinds: Kinds<'_>,
 ) -> Result<Tried, CollectError> {
-    let kind = draw_kind(rng, recovery_fraction, None);
+    // Takeovers are refused for single-clip scenes before any attempt runs.
+    let kind = draw_kind(rng, kinds.recovery, None);
     let shape = if rng.gen_bool(0.5) {
         CordShape::Easy
     } else {
@@ -624,7 +624,7 @@ fn single_clip_attempt(
         task_for(&clip, toml::Table::new()).map_err(crate::single_clip::ProtocolError::from)?;
     Ok(match start_backend(scene, &task, trial_seed, start, None) {
         Ok(mut b) => Tried {
-            demos: vec![(0, demonstrate(&mut b, 0, kind, hook, rng))],
+            demos: vec![(0, demonstrate(&mut b, 0, kind, kinds.hook, rng))],
             ..Tried::default()
         },
         Err(e) => {
