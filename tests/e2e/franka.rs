@@ -160,13 +160,31 @@ fn wait_exit(mut child: std::process::Child, secs: u64, what: &str) -> std::proc
     child.wait_with_output().expect("output")
 }
 
-/// Waits until `fake` has had `n` pose targets.
-fn wait_for_targets(fake: &tether_franka::fake::FakeSerl, n: usize) {
+/// Waits until `fake` has had `n` pose targets from `child`; panics with the run's own output
+/// if it ended first.
+fn wait_for_targets(
+    fake: &tether_franka::fake::FakeSerl,
+    n: usize,
+    child: &mut std::process::Child,
+) {
+    // Generous: a debug build starting beside the suite's other runs on two cores takes tens
+    // of seconds to load its models and reach the first target.
     let t0 = Instant::now();
     while fake.calls().iter().filter(|c| c.pose.is_some()).count() < n {
+        if let Some(status) = child.try_wait().expect("wait") {
+            use std::io::Read;
+            let (mut o, mut e) = (String::new(), String::new());
+            if let Some(mut s) = child.stdout.take() {
+                let _ = s.read_to_string(&mut o);
+            }
+            if let Some(mut s) = child.stderr.take() {
+                let _ = s.read_to_string(&mut e);
+            }
+            panic!("the run ended ({status}) before the arm had {n} targets: {o}\n{e}");
+        }
         assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "the arm was never commanded"
+            t0.elapsed() < Duration::from_secs(240),
+            "the arm was never commanded in 240 s"
         );
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -285,7 +303,7 @@ fn ctrl_c_stops_the_arm_within_one_control_period_and_keeps_the_record() {
     let rec = d.join("rec");
     // No operator at the end: the episode is left unjudged.
     let mut child = spawn_run(&path, &["--record".as_ref(), rec.as_os_str()]);
-    wait_for_targets(&fake, 5);
+    wait_for_targets(&fake, 5, &mut child);
     assert!(
         child.try_wait().expect("wait").is_none(),
         "the run ended before Ctrl-C"
@@ -444,12 +462,12 @@ fn a_fault_mid_episode_stops_the_arm_names_the_cause_and_keeps_the_record() {
             write_video(&d.join("cam.avi"), 12, [128, 128], [40, 110, 60]).expect("video");
         }
         let rec = d.join("rec");
-        let child = spawn_run(
+        let mut child = spawn_run(
             &path,
             &["--json".as_ref(), "--record".as_ref(), rec.as_os_str()],
         );
         if let Some(fault) = fault {
-            wait_for_targets(&fake, 5);
+            wait_for_targets(&fake, 5, &mut child);
             fake.set_fault(fault);
         }
         let out = wait_exit(child, 60, cause);
