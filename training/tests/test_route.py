@@ -291,3 +291,96 @@ def test_ablation_separate_encoders_exports_one_encoder_per_camera(tiny_dataset,
     # Two encoders, not one under two names.
     assert np.abs(outputs[0] - outputs[1]).max() > 1e-3
     assert set(report["files"]) >= {"encoder_wrist45.onnx", "encoder_wrist225.toml", "route_head.onnx"}
+
+
+def test_a_mixture_head_commits_to_one_side_where_one_gaussian_averages_the_two():
+    """Labels that go either way from the same input (the hook's press, to one side or the
+    other): one Gaussian's mean learns their average, which neither demonstration does; a
+    mixture's most probable component acts as one of them."""
+    from tether_train.models import RouteHead
+    from tether_train.train_route import nll
+
+    torch.manual_seed(0)
+    feats = [torch.randn(1, 8).expand(256, 8)]  # the same view for every label
+    z = torch.zeros(256, 1)
+    a = torch.zeros(256, 4)
+    a[:, 1] = torch.where(torch.arange(256) % 2 == 0, 0.6, -0.6)  # the lateral speed
+    aims = {}
+    for k in (1, 2):
+        torch.manual_seed(1)
+        head = RouteHead(8, 1, 4, 32, -5.0, 2.0, mixture=k)
+
+        class Policy(torch.nn.Module):
+            def __init__(self):
+                super().__init__()
+                self.head = head
+
+            def forward(self, images, z):
+                return self.head(images, z)
+
+            def components(self, images, z):
+                return self.head.components(images, z)
+
+        policy = Policy()
+        opt = torch.optim.Adam(head.parameters(), lr=3e-3)
+        for _ in range(400):
+            loss, _ = nll(policy, feats, z, a, beta=0.5)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            aims[k] = torch.tanh(head(feats, z)[0][:, 1])
+    assert aims[1].abs().max() < 0.2, "one Gaussian: the average of the two sides"
+    assert (aims[2].abs() - 0.6).abs().max() < 0.1, "the mixture: one side, as a demonstration"
+
+
+def test_a_mixture_of_identical_components_has_the_likelihood_of_one_whatever_its_weights():
+    from tether_train.train_route import mixture_nll, nll
+
+    torch.manual_seed(0)
+    mean, log_std, a = torch.randn(5, 4), torch.randn(5, 4) * 0.3, torch.rand(5, 4) * 1.6 - 0.8
+    _, one = nll(lambda images, z: (mean, log_std), None, None, a)
+    two = torch.stack([mean, mean], dim=1), torch.stack([log_std, log_std], dim=1)
+    _, mixed = mixture_nll(*two, torch.randn(5, 2, 4), a)
+    assert torch.allclose(one, mixed, atol=1e-5)
+    # Its beta-NLL form pulls each component's mean as `nll` pulls the one (half each).
+    m2 = two[0].clone().requires_grad_(True)
+    loss, _ = mixture_nll(m2, two[1], torch.zeros(5, 2, 4), a, beta=0.5)
+    loss.backward()
+    m1 = mean.clone().requires_grad_(True)
+    nll(lambda images, z: (m1, log_std), None, None, a, 0.5)[0].backward()
+    assert torch.allclose(m2.grad[:, 0] * 2, m1.grad, atol=1e-5)
+
+
+def test_a_mixture_head_exports_its_most_probable_component(tiny_dataset, tmp_path):
+    out = tmp_path / "mixture"
+    cfg = TINY.with_overrides(steps=2, mixture=3, augment=False)
+    report = train_route(tiny_dataset, out, cfg, seed=0, threads=1, command="test")
+    assert report["config"]["mixture"] == 3
+    head = tomllib.loads((out / "route_head.toml").read_text())
+    # The host's contract is unchanged: one mean and one log-std of 4 each.
+    assert [o["name"] for o in head["outputs"]] == ["mean", "log_std"]
+    policy = RoutePolicy(cfg, (32, 32))
+    policy.load_state_dict(torch.load(out / "route_policy.pt")["state_dict"])
+    policy.eval()
+    d = policy.encoder.out_dim
+    feats = [np.random.rand(6, d).astype(np.float32) for _ in cfg.cameras]
+    z = (np.random.rand(6, 1) * 0.1).astype(np.float32)
+    s = ort.InferenceSession(str(out / "route_head.onnx"))
+    got_mean, got_log_std = s.run(None, {"features_wrist45": feats[0], "features_wrist225": feats[1], "z": z})
+    with torch.no_grad():
+        mean, log_std, logits = policy.head.components([torch.from_numpy(f) for f in feats], torch.from_numpy(z))
+    # Per dimension, the component of the largest weight.
+    pick = logits.argmax(dim=1, keepdim=True)
+    assert np.abs(got_mean - mean.gather(1, pick)[:, 0].numpy()).max() < 1e-4
+    assert np.abs(got_log_std - log_std.gather(1, pick)[:, 0].numpy()).max() < 1e-4
+
+
+def test_a_mixture_needs_a_component(tiny_dataset, tmp_path, capsys):
+    from tether_train.__main__ import main
+
+    with pytest.raises(SystemExit):
+        main(["route", "--data", str(tiny_dataset), "--out", str(tmp_path / "m"), "--mixture", "0"])
+    assert "--mixture 0" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="component"):
+        RoutePolicy(TINY.with_overrides(mixture=0))

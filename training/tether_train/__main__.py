@@ -39,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="per-dimension action scales from the dataset's stats.json (default) or its one fixed scale")
     r.add_argument("--nll-beta", type=float,
                    help="beta-NLL: weight each dimension's likelihood by its predicted variance^beta (default 0.5; 0: the paper's plain NLL)")
+    r.add_argument("--mixture", type=int, metavar="K",
+                   help="a mixture of K Gaussians in the head (default 1, the paper's); the policy acts on the most probable")
     r.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
                    help="save the run's state to OUT/checkpoint.pt every N steps (default 500; 0: never)")
     r.add_argument("--resume", action="store_true",
@@ -88,7 +90,10 @@ def main(argv: list[str] | None = None) -> int:
 
             cfg = CONFIGS[args.config].with_overrides(steps=args.steps, spatial=args.spatial,
                                                       keypoint_stage=args.keypoint_stage, augment_ops=args.augment_ops,
-                                                      action_norm=args.action_norm, nll_beta=args.nll_beta)
+                                                      action_norm=args.action_norm, nll_beta=args.nll_beta,
+                                                      mixture=args.mixture)
+            if cfg.mixture < 1:
+                p.error(f"--mixture {cfg.mixture}: a head needs at least one component")
             if args.keypoint_stage is not None and cfg.spatial != "keypoints":
                 p.error("--keypoint-stage needs --spatial keypoints (it says which map the keypoints read)")
             if args.no_augment:

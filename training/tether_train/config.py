@@ -65,6 +65,11 @@ class RouteConfig:
     # of the paper, with which lateral steering was not learned from randomised images (one
     # 1600-step run each: lateral R^2 0.00 with plain NLL, 0.57 with beta 0.5; ARCHITECTURE.md).
     nll_beta: float = 0.5
+    # Components of the head's Gaussian mixture (1: the paper's one Gaussian). Where the
+    # demonstrations go either way from what the cameras show (the hook presses to the side
+    # away from the cord's crossing), one Gaussian's mean averages the two; a mixture keeps
+    # both and the policy acts on the most probable one.
+    mixture: int = 1
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

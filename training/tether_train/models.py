@@ -112,27 +112,49 @@ class Encoder(nn.Module):
 
 class RouteHead(nn.Module):
     """Features of each camera and z -> mean and log-std of a Gaussian whose tanh is the
-    normalised 4-D twist."""
+    normalised 4-D twist. With `mixture` K > 1 each dimension is a mixture of K such
+    Gaussians, and the Gaussian it gives (forward, the exported graph) is, per dimension, the
+    component of the largest weight."""
 
     def __init__(self, feat_dim: int, n_cameras: int, z_dim: int, hidden: int,
-                 log_std_min: float, log_std_max: float):
+                 log_std_min: float, log_std_max: float, mixture: int = 1):
         super().__init__()
+        if mixture < 1:
+            raise ValueError(f"mixture {mixture}: a head needs at least one component")
+        self.mixture = mixture
         self.z = nn.Linear(1, z_dim)
+        # K = 1 keeps the paper's 8 outputs (and its initial weights); K > 1: K means,
+        # log-stds and logits for each of the 4 dimensions.
         self.mlp = nn.Sequential(
             nn.Linear(feat_dim * n_cameras + z_dim, hidden),
             nn.ReLU(),
             nn.Linear(hidden, hidden),
             nn.ReLU(),
-            nn.Linear(hidden, 8),
+            nn.Linear(hidden, 8 if mixture == 1 else 12 * mixture),
         )
         self.log_std_min = log_std_min
         self.log_std_max = log_std_max
 
-    def forward(self, features: list[torch.Tensor], z: torch.Tensor):
+    def components(self, features: list[torch.Tensor], z: torch.Tensor):
+        """Every component: means, log-stds and mixing logits, each (batch, K, 4)."""
         h = torch.cat(list(features) + [self.z(z)], dim=-1)
         out = self.mlp(h)
-        mean, log_std = out[:, :4], out[:, 4:]
-        return mean, torch.clamp(log_std, self.log_std_min, self.log_std_max)
+        k = self.mixture
+        if k == 1:
+            mean, log_std = out[:, None, :4], out[:, None, 4:]
+            logits = torch.zeros_like(mean)
+        else:
+            mean, log_std, logits = out.reshape(-1, 3, k, 4).unbind(dim=1)
+        return mean, torch.clamp(log_std, self.log_std_min, self.log_std_max), logits
+
+    def forward(self, features: list[torch.Tensor], z: torch.Tensor):
+        mean, log_std, logits = self.components(features, z)
+        if self.mixture == 1:
+            return mean[:, 0], log_std[:, 0]
+        # The most probable component: one side of a choice the demonstrations make both ways
+        # (a mean averaging them aims at neither).
+        pick = logits.argmax(dim=1, keepdim=True)
+        return mean.gather(1, pick)[:, 0], log_std.gather(1, pick)[:, 0]
 
 
 class RoutePolicy(nn.Module):
@@ -152,7 +174,7 @@ class RoutePolicy(nn.Module):
                 Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints, cfg.keypoint_stage) for _ in self.cameras)
             out_dim = self.encoders[0].out_dim
         self.head = RouteHead(out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
-                              cfg.log_std_min, cfg.log_std_max)
+                              cfg.log_std_min, cfg.log_std_max, cfg.mixture)
 
     def camera_encoders(self) -> list[tuple[str, "Encoder"]]:
         """The encoder of each camera, in camera order (the same module for all when shared)."""
@@ -171,6 +193,10 @@ class RoutePolicy(nn.Module):
     def forward(self, images: list[torch.Tensor], z: torch.Tensor):
         return self.head(self.features(images), z)
 
+    def components(self, images: list[torch.Tensor], z: torch.Tensor):
+        """The head's mixture components (RouteHead.components)."""
+        return self.head.components(self.features(images), z)
+
 
 ACTION_EPS = 0.99  # normalised actions are clipped to +-0.99 so that atanh stays finite
 
@@ -188,3 +214,10 @@ def tanh_gaussian_log_prob_per_dim(mean, log_std, action):
 def tanh_gaussian_log_prob(mean, log_std, action):
     """Log-density of `action` (in (-1, 1)) under tanh(Normal(mean, exp(log_std)))."""
     return tanh_gaussian_log_prob_per_dim(mean, log_std, action).sum(dim=-1)
+
+
+def mixture_log_prob(mean, log_std, logits, action):
+    """Log-density of `action` under the head's mixture: each dimension a mixture of
+    tanh-Gaussians (means, log-stds and logits (batch, K, 4)), the dimensions independent."""
+    per_dim = tanh_gaussian_log_prob_per_dim(mean, log_std, action[:, None, :])
+    return torch.logsumexp(torch.log_softmax(logits, dim=1) + per_dim, dim=1).sum(dim=-1)

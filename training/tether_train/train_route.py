@@ -19,7 +19,7 @@ from .augment import randaugment, randaugment_each
 from .config import RouteConfig
 from .data import RouteData, action_scale_from_stats, load_route, split_episodes
 from .export import export_route
-from .models import RoutePolicy, tanh_gaussian_log_prob, tanh_gaussian_log_prob_per_dim
+from .models import RoutePolicy, mixture_log_prob, tanh_gaussian_log_prob, tanh_gaussian_log_prob_per_dim
 
 log = logging.getLogger("tether_train")
 
@@ -67,6 +67,8 @@ class Batcher:
 def nll(policy, images, z, a, beta: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """The training loss (the mean negative log-likelihood, beta-weighted when beta > 0) and
     the plain mean negative log-likelihood (what the report shows)."""
+    if getattr(policy, "head", None) is not None and policy.head.mixture > 1:
+        return mixture_nll(*policy.components(images, z), a, beta)
     mean, log_std = policy(images, z)
     per_dim = tanh_gaussian_log_prob_per_dim(mean, log_std, a)
     plain = -per_dim.sum(dim=-1).mean()
@@ -76,8 +78,28 @@ def nll(policy, images, z, a, beta: float = 0.0) -> tuple[torch.Tensor, torch.Te
     return -(weight * per_dim).sum(dim=-1).mean(), plain
 
 
+def mixture_nll(mean, log_std, logits, a, beta: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """`nll` for a mixture head (components (batch, K, 4)): the loss and the plain mean
+    negative log-likelihood. The loss is one EM step per dimension: each component's
+    log-density (beta-weighted as in `nll`) weighted by its responsibility for the label under
+    equal weights, and the logits fitted to those responsibilities (cross-entropy); the
+    responsibilities are not differentiated. Why not the plain mixture likelihood: on labels
+    that go either way from one input (tests/test_route.py), the component that first fits the
+    other dimensions took every label and the other died at 2 of 3 seeds with learned weights
+    inside the responsibilities, at 1 of 4 with equal weights over the joint; with equal
+    weights per dimension the two sides separated at 8 of 8."""
+    per_dim = tanh_gaussian_log_prob_per_dim(mean, log_std, a[:, None, :])
+    plain = -torch.logsumexp(torch.log_softmax(logits, dim=1) + per_dim, dim=1).sum(dim=-1).mean()
+    resp = torch.softmax(per_dim, dim=1).detach()
+    weight = torch.exp(2.0 * beta * log_std).detach() if beta else 1.0
+    fit = -(resp * weight * per_dim).sum(dim=(1, 2)).mean()
+    choose = -(resp * torch.log_softmax(logits, dim=1)).sum(dim=(1, 2)).mean()
+    return fit + choose, plain
+
+
 def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> dict:
-    """Validation NLL and the mean absolute error of the deterministic action tanh(mean),
+    """Validation NLL and the mean absolute error of the deterministic action tanh(mean) (of
+    the most probable component, for a mixture head),
     overall, per action dimension, and near the table (z < 2 cm: the press and the draw); and
     per dimension the share of the labels' variance it explains (R^2: 0 for a policy that
     ignores what it sees, as a constant does)."""
@@ -89,7 +111,10 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
             r = rows[s : s + chunk]
             images, z, a = batcher.batch(r, augment=False)
             mean, log_std = policy(images, z)
-            total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
+            if policy.head.mixture > 1:
+                total += float(-mixture_log_prob(*policy.components(images, z), a).sum())
+            else:
+                total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
             errs.append((torch.tanh(mean) - a).abs())
             labs.append(a)
             lows.append(z.reshape(-1) < LOW_Z)
