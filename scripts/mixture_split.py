@@ -47,8 +47,9 @@ def main() -> int:
     images, z, a = batcher.batch(val, augment=False)
     d = args.dim
     with torch.no_grad():
-        mean, _, logits = policy.components(images, z)
-        mode = torch.tanh(policy(images, z)[0][:, d])
+        components = policy.components(images, z)
+        mode = torch.tanh(policy.head.pick(*components)[0][:, d])
+    mean, _, logits = components
     side = torch.tanh(mean[:, :, d])
     apart = ((side > 0.1).any(dim=1) & (side < -0.1).any(dim=1)).float().mean()
     weight = torch.softmax(logits[:, :, d], dim=1).max(dim=1).values.median()

@@ -148,13 +148,16 @@ class RouteHead(nn.Module):
         return mean, torch.clamp(log_std, self.log_std_min, self.log_std_max), logits
 
     def forward(self, features: list[torch.Tensor], z: torch.Tensor):
-        mean, log_std, logits = self.components(features, z)
+        return self.pick(*self.components(features, z))
+
+    def pick(self, mean, log_std, logits):
+        """The Gaussian the policy acts on, from `components`: per dimension the most probable
+        component (one side of a choice the demonstrations make both ways; a mean averaging
+        them aims at neither)."""
         if self.mixture == 1:
             return mean[:, 0], log_std[:, 0]
-        # The most probable component: one side of a choice the demonstrations make both ways
-        # (a mean averaging them aims at neither).
-        pick = logits.argmax(dim=1, keepdim=True)
-        return mean.gather(1, pick)[:, 0], log_std.gather(1, pick)[:, 0]
+        top = logits.argmax(dim=1, keepdim=True)
+        return mean.gather(1, top)[:, 0], log_std.gather(1, top)[:, 0]
 
 
 class RoutePolicy(nn.Module):

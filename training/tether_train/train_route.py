@@ -89,7 +89,7 @@ def mixture_nll(mean, log_std, logits, a, beta: float = 0.0) -> tuple[torch.Tens
     inside the responsibilities, at 1 of 4 with equal weights over the joint; with equal
     weights per dimension the two sides separated at 8 of 8."""
     per_dim = tanh_gaussian_log_prob_per_dim(mean, log_std, a[:, None, :])
-    plain = -torch.logsumexp(torch.log_softmax(logits, dim=1) + per_dim, dim=1).sum(dim=-1).mean()
+    plain = -mixture_log_prob(mean, log_std, logits, a).mean()
     resp = torch.softmax(per_dim, dim=1).detach()
     weight = torch.exp(2.0 * beta * log_std).detach() if beta else 1.0
     fit = -(resp * weight * per_dim).sum(dim=(1, 2)).mean()
@@ -110,9 +110,10 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
         for s in range(0, len(rows), chunk):
             r = rows[s : s + chunk]
             images, z, a = batcher.batch(r, augment=False)
-            mean, log_std = policy(images, z)
+            components = policy.components(images, z)  # one encoder pass for both uses
+            mean, log_std = policy.head.pick(*components)
             if policy.head.mixture > 1:
-                total += float(-mixture_log_prob(*policy.components(images, z), a).sum())
+                total += float(-mixture_log_prob(*components, a).sum())
             else:
                 total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
             errs.append((torch.tanh(mean) - a).abs())
