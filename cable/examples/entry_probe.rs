@@ -10,6 +10,8 @@
 //! TRACE=1 prints the TCP in the clip frame at every step (the teacher's) or tick (the
 //! route's) on stderr, and adds two columns: the presses (descents below 6 mm) and how far the
 //! TCP ranged sideways while low (a hook sweeps across the slot, a straight draw does not).
+//! STOP_AT=FILE (lines "SEED TICKS") stops the route on MODELS after that many ticks in that
+//! seed's scene, to read the state there (scripts/probe_side.py).
 //! `cargo run --release -p tether-cable --example entry_probe -- K [n] [first_seed] [MODELS]`
 
 use rand::{Rng, SeedableRng};
@@ -44,10 +46,11 @@ fn run_once(
     name: &str,
     ctx: &mut tether_runtime::context::HostContext,
     trace: Option<&mut Vec<[f64; 4]>>,
+    stop_after: Option<u32>,
 ) -> (u32, tether_runtime::outcome::Outcome) {
     let mut calls = Calls::start(deadline_of(task)).expect("plugin thread");
     let prim = create_primitive(registry, task, name, &mut calls, ctx).expect("plugin");
-    let budget = task.file.budgets.ticks_per_primitive;
+    let budget = stop_after.unwrap_or(task.file.budgets.ticks_per_primitive);
     let (tx, rx) = crossbeam_channel::unbounded();
     let record = trace.is_some().then_some(&tx);
     let out = run_primitive(&prim, name, budget, ctx, &mut calls, record);
@@ -141,6 +144,20 @@ fn main() {
         .map(|f| tether_cable::cell::load(std::path::Path::new(&f)).expect("layout file"));
     let release = std::env::var("RELEASE").is_ok_and(|v| v == "1");
     let trace = std::env::var("TRACE").is_ok_and(|v| v == "1");
+    // STOP_AT=FILE (lines "SEED TICKS"): the route on MODELS is stopped after that many ticks
+    // in that seed's scene, so that end_cross_y and end_tcp_y say where the cord crossed the
+    // slot line and where the TCP was then (scripts/probe_summary.py --stopped: the side the
+    // teacher's rule would press to from the learner's own hover).
+    let stop_at: std::collections::HashMap<u64, u32> = std::env::var("STOP_AT")
+        .ok()
+        .map(|f| std::fs::read_to_string(&f).expect("STOP_AT file"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.split_whitespace();
+            Some((w.next()?.parse().ok()?, w.next()?.parse().ok()?))
+        })
+        .collect();
     // HOOK=always: the teacher's insertion hooks on every try (`tether collect route --hook
     // always`); staging the clips before K is the same either way.
     let hook = match std::env::var("HOOK").as_deref() {
@@ -260,6 +277,7 @@ fn main() {
                     "route",
                     &mut ctx,
                     trace.then_some(&mut path),
+                    stop_at.get(&seed).copied(),
                 );
                 (format!("{outcome}").replace(',', ";"), ticks)
             }
@@ -317,7 +335,7 @@ fn main() {
                 let sim = sim_of(&ctx).expect("simulator");
                 (sim.latched()[k], lowest_crossing(sim, k))
             };
-            run_once(&registry, &task, "go_next", &mut ctx, None);
+            run_once(&registry, &task, "go_next", &mut ctx, None, None);
             let sim = sim_of(&ctx).expect("simulator");
             format!(
                 ",{},{:.4},{},{:.4}",
