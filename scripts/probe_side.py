@@ -18,12 +18,14 @@ or the other. Comparing with the teacher's separate run on the same scene (probe
 from __future__ import annotations
 
 import argparse
-import collections
 import csv
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from probe_summary import trace_ticks  # noqa: E402
 
 HIGH = 20.0  # mm: the hover is the last tick above this before the press
 LOW = 6.0  # mm: a press reaches below this
@@ -31,19 +33,12 @@ SIDED = 3.0  # mm: presses nearer the axis than this have no side
 AIM_MAX, HOOK_AIM = 30.0, 6.0  # mm: the demonstrator's AIM_MAX and HOOK_ALWAYS_AIM
 
 
-def hovers(trace: Path) -> dict[str, tuple[int, float]]:
+def hovers(prefix: str) -> dict[str, tuple[int, float]]:
     """Seed -> (ticks up to the last one above HIGH before the first press, the press's y in mm)."""
-    ticks = collections.defaultdict(list)
-    with open(trace) as f:
-        for line in f:
-            p = line.split()
-            # TRACE seed t at x y z moved dx dy dz yaw a
-            if len(p) >= 7 and p[0] == "TRACE":
-                ticks[p[1]].append((int(p[2]), float(p[5]), float(p[6])))
     out = {}
-    for seed, pts in ticks.items():
+    for seed, pts in trace_ticks(prefix).items():
         high = None
-        for t, y, z in pts:
+        for t, _, y, z in pts:
             if z > HIGH:
                 high = t
             if high is not None and z < LOW:
@@ -70,7 +65,7 @@ def main() -> int:
     p.add_argument("--probe", default="target/release/examples/entry_probe")
     p.add_argument("-v", "--verbose", action="store_true", help="one line per scene")
     args = p.parse_args()
-    found = hovers(Path(f"{args.prefix}.trace"))
+    found = hovers(args.prefix)
     if not found:
         print(f"{args.prefix}.trace: no press found (made with TRACE=1?)", file=sys.stderr)
         return 2

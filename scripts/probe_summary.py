@@ -29,19 +29,24 @@ def outcomes(prefix: str) -> dict[str, dict]:
         return {r["seed"]: r for r in csv.DictReader(f) if r.get("success") in ("0", "1")}
 
 
-def first_presses(prefix: str) -> dict[str, tuple[float, float]]:
-    """TCP (x, y) in mm, clip frame, at the first descent below 6 mm after being above 20 mm."""
+def trace_ticks(prefix: str) -> dict[str, list[tuple[int, float, float, float]]]:
+    """Seed -> (tick, x, y, z) of every TRACE line of PREFIX.trace (TCP in mm, clip frame)."""
     ticks = collections.defaultdict(list)
     with open(f"{prefix}.trace") as f:
         for line in f:
             p = line.split()
             # TRACE seed t at x y z moved dx dy dz yaw a
             if len(p) >= 7 and p[0] == "TRACE":
-                ticks[p[1]].append((float(p[4]), float(p[5]), float(p[6])))
+                ticks[p[1]].append((int(p[2]), float(p[4]), float(p[5]), float(p[6])))
+    return ticks
+
+
+def first_presses(prefix: str) -> dict[str, tuple[float, float]]:
+    """TCP (x, y) in mm, clip frame, at the first descent below 6 mm after being above 20 mm."""
     presses = {}
-    for seed, pts in ticks.items():
+    for seed, pts in trace_ticks(prefix).items():
         high = False
-        for x, y, z in pts:
+        for _, x, y, z in pts:
             high = high or z > 20
             if high and z < 6:
                 presses[seed] = (x, y)
