@@ -31,9 +31,8 @@ import torch.nn.functional as F
 from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "training"))
-from tether_train.config import CONFIGS  # noqa: E402
 from tether_train.data import action_scale_from_stats, episode_tables, read_info, split_episodes  # noqa: E402
-from tether_train.models import RoutePolicy  # noqa: E402
+from tether_train.train_route import load_policy  # noqa: E402
 
 HOVER_BELOW = 0.035  # m: the press phase starts at the first step below this
 LOW_BELOW = 0.012  # m: the sweep happens below this
@@ -55,16 +54,6 @@ def phases(z: np.ndarray, action: np.ndarray):
         return None
     side = -np.sign(action[sweep, 1].sum())
     return side, np.arange(hover[0], sweep[0]), sweep
-
-
-def load_run(run: Path):
-    ck = torch.load(run / "route_policy.pt")
-    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()}
-    cfg = CONFIGS[saved["name"]].with_overrides(**{k: v for k, v in saved.items() if k != "name"})
-    policy = RoutePolicy(cfg)
-    policy.load_state_dict(ck["state_dict"])
-    policy.eval()
-    return policy, cfg, ck["seed"]
 
 
 def readout(features: np.ndarray, side: np.ndarray, folds: int = 5, decay: float = 1e-2) -> float:
@@ -101,15 +90,21 @@ def main() -> int:
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    policy, cfg, seed = load_run(args.run)
+    policy, cfg, seed = load_policy(args.run)
     scale = np.asarray(action_scale_from_stats(args.data), dtype=np.float32)
     info = read_info(args.data)
     cols = [f"observation.images.{c}" for c in cfg.cameras]
-    need = cols + ["observation.z", "action", "recovery", "episode_index"]
+    need = cols + ["observation.z", "action", "recovery", "train"]
     rows = {"press": [], "sweep": []}
     first_features, first_side = [], []
-    episodes = []
-    for ep, path, t in episode_tables(args.data, info, need):
+    episodes, trained_on = [], []
+    for ep, _, t in episode_tables(args.data, info, need):
+        # The episodes the run's split was drawn from: those with a step it could train on.
+        train = np.asarray(t.column("train").to_pylist(), dtype=bool)
+        if not cfg.recovery:
+            train &= ~np.asarray(t.column("recovery").to_pylist(), dtype=bool)
+        if train.any():
+            trained_on.append(ep)
         if t.column("recovery")[0].as_py():
             continue
         z = np.asarray(t.column("observation.z").to_pylist(), dtype=np.float32)
@@ -134,10 +129,9 @@ def main() -> int:
     if not episodes:
         print(f"{args.data}: no hooked insertion found (collected with --hook always?)", file=sys.stderr)
         return 2
-    # The run's own split: its held-out episodes are drawn from every episode of the dataset.
-    all_eps = np.concatenate([np.asarray(t.column("episode_index").to_pylist()[:1]) for _, _, t in episode_tables(args.data, info, ["episode_index"])])
-    _, val = split_episodes(all_eps, seed, 0.05)
-    held_out = set(all_eps[val].tolist())
+    trained_on = np.asarray(trained_on)
+    _, val = split_episodes(trained_on, seed, 0.05)
+    held_out = set(trained_on[val].tolist())
     print(f"{args.run} on {args.data}: {len(episodes)} hooked insertions ({sum(e in held_out for e in episodes)} held out)")
     for phase, r in rows.items():
         r = np.array(r)

@@ -20,10 +20,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "training"))
-from tether_train.config import CONFIGS  # noqa: E402
 from tether_train.data import action_scale_from_stats, load_route, split_episodes  # noqa: E402
-from tether_train.models import RoutePolicy  # noqa: E402
-from tether_train.train_route import Batcher  # noqa: E402
+from tether_train.train_route import Batcher, load_policy  # noqa: E402
 
 
 def main() -> int:
@@ -32,18 +30,15 @@ def main() -> int:
     p.add_argument("data", type=Path, help="the dataset it was trained on")
     p.add_argument("--dim", type=int, default=1, choices=range(4), help="action dimension (default 1, vy)")
     args = p.parse_args()
-    ck = torch.load(args.run / "route_policy.pt")
-    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()}
-    cfg = CONFIGS[saved["name"]].with_overrides(**{k: v for k, v in saved.items() if k != "name"})
+    policy, cfg, seed = load_policy(args.run)
     if cfg.mixture < 2:
         print(f"{args.run}: a one-Gaussian head (mixture {cfg.mixture}); nothing to split", file=sys.stderr)
         return 2
     data = load_route(args.data, cfg.cameras, recovery=cfg.recovery)
-    _, val = split_episodes(data.episode, ck["seed"], 0.05)
+    if data.images[cfg.cameras[0]].shape[1:3] != (128, 128):
+        policy, cfg, seed = load_policy(args.run, data.images[cfg.cameras[0]].shape[1:3])
+    _, val = split_episodes(data.episode, seed, 0.05)
     batcher = Batcher(data, val, cfg, np.random.default_rng(0), action_scale_from_stats(args.data))
-    policy = RoutePolicy(cfg, data.images[cfg.cameras[0]].shape[1:3])
-    policy.load_state_dict(ck["state_dict"])
-    policy.eval()
     images, z, a = batcher.batch(val, augment=False)
     d = args.dim
     with torch.no_grad():

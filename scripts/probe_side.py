@@ -25,26 +25,16 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from probe_summary import trace_ticks  # noqa: E402
+from probe_summary import first_press, trace_ticks  # noqa: E402
 
-HIGH = 20.0  # mm: the hover is the last tick above this before the press
-LOW = 6.0  # mm: a press reaches below this
 SIDED = 3.0  # mm: presses nearer the axis than this have no side
 AIM_MAX, HOOK_AIM = 30.0, 6.0  # mm: the demonstrator's AIM_MAX and HOOK_ALWAYS_AIM
 
 
 def hovers(prefix: str) -> dict[str, tuple[int, float]]:
-    """Seed -> (ticks up to the last one above HIGH before the first press, the press's y in mm)."""
-    out = {}
-    for seed, pts in trace_ticks(prefix).items():
-        high = None
-        for t, _, y, z in pts:
-            if z > HIGH:
-                high = t
-            if high is not None and z < LOW:
-                out[seed] = (high, y)
-                break
-    return out
+    """Seed -> (the last tick above 20 mm before the first press, the press's y in mm)."""
+    found = {seed: first_press(pts) for seed, pts in trace_ticks(prefix).items()}
+    return {seed: (f[0], f[1][1]) for seed, f in found.items() if f is not None}
 
 
 def rule_side(tcp_y: float, cord_y: float) -> float:

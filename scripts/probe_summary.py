@@ -41,17 +41,22 @@ def trace_ticks(prefix: str) -> dict[str, list[tuple[int, float, float, float]]]
     return ticks
 
 
+def first_press(ticks: list[tuple[int, float, float, float]]):
+    """(the last tick above 20 mm before it, (x, y) in mm) of the first descent below 6 mm
+    after being above 20 mm; None if the path never presses."""
+    high = None
+    for t, x, y, z in ticks:
+        if z > 20:
+            high = t
+        if high is not None and z < 6:
+            return high, (x, y)
+    return None
+
+
 def first_presses(prefix: str) -> dict[str, tuple[float, float]]:
     """TCP (x, y) in mm, clip frame, at the first descent below 6 mm after being above 20 mm."""
-    presses = {}
-    for seed, pts in trace_ticks(prefix).items():
-        high = False
-        for _, x, y, z in pts:
-            high = high or z > 20
-            if high and z < 6:
-                presses[seed] = (x, y)
-                break
-    return presses
+    found = {seed: first_press(pts) for seed, pts in trace_ticks(prefix).items()}
+    return {seed: f[1] for seed, f in found.items() if f is not None}
 
 
 def summary(prefix: str) -> str:

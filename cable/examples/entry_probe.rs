@@ -146,8 +146,8 @@ fn main() {
     let trace = std::env::var("TRACE").is_ok_and(|v| v == "1");
     // STOP_AT=FILE (lines "SEED TICKS"): the route on MODELS is stopped after that many ticks
     // in that seed's scene, so that end_cross_y and end_tcp_y say where the cord crossed the
-    // slot line and where the TCP was then (scripts/probe_summary.py --stopped: the side the
-    // teacher's rule would press to from the learner's own hover).
+    // slot line and where the TCP was then (scripts/probe_side.py: the side the teacher's rule
+    // would press to from the learner's own hover).
     let stop_at: std::collections::HashMap<u64, u32> = std::env::var("STOP_AT")
         .ok()
         .map(|f| std::fs::read_to_string(&f).expect("STOP_AT file"))

@@ -16,7 +16,7 @@ import torch
 
 from . import checkpoint
 from .augment import randaugment, randaugment_each
-from .config import RouteConfig
+from .config import CONFIGS, RouteConfig
 from .data import RouteData, action_scale_from_stats, load_route, split_episodes
 from .export import export_route
 from .models import RoutePolicy, mixture_log_prob, tanh_gaussian_log_prob, tanh_gaussian_log_prob_per_dim
@@ -32,6 +32,20 @@ def seed_everything(seed: int) -> None:
     np.random.seed(seed)
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
+
+
+# A trained run's PyTorch weights, config and seed (for diagnostics; the host reads the ONNX files).
+POLICY_FILE = "route_policy.pt"
+
+
+def load_policy(run: Path, image_size: tuple[int, int] = (128, 128)) -> tuple[RoutePolicy, RouteConfig, int]:
+    """A trained run's policy from `run/route_policy.pt`, in eval mode, with its config and seed."""
+    ck = torch.load(Path(run) / POLICY_FILE)
+    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()}
+    cfg = CONFIGS[saved["name"]].with_overrides(**{k: v for k, v in saved.items() if k != "name"})
+    policy = RoutePolicy(cfg, image_size)
+    policy.load_state_dict(ck["state_dict"])
+    return policy.eval(), cfg, ck["seed"]
 
 
 class Batcher:
@@ -208,7 +222,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     train_seconds = run.seconds()
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in weight_args(sys.argv[1:]))
     files = export_route(policy, cfg, out, (h, w), scale, describe_dataset(data_dir, data), command)
-    torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / "route_policy.pt")
+    torch.save({"config": cfg.__dict__, "state_dict": policy.state_dict(), "seed": seed}, out / POLICY_FILE)
     report = {
         "config": config_json(cfg),
         "seed": seed,
