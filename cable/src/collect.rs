@@ -237,6 +237,10 @@ fn features(size: (u32, u32)) -> Vec<Feature> {
     f.push(Feature::new("observation.clip_index", FeatureKind::Int));
     f.push(Feature::new("observation.clip_count", FeatureKind::Int));
     f.push(Feature::new(
+        "observation.cord_from",
+        FeatureKind::Vector(names(&["x", "y"])),
+    ));
+    f.push(Feature::new(
         "action",
         FeatureKind::Vector(names(&["vx", "vy", "vz", "wz"])),
     ));
@@ -265,6 +269,9 @@ fn rows(demo: &Demo, clip: usize, clips: usize) -> Vec<Vec<Value>> {
             row.push(Value::Float(s.tcp[2] as f32));
             row.push(Value::Int(clip as i64));
             row.push(Value::Int(clips as i64));
+            row.push(Value::Vector(
+                s.cord_from.iter().map(|x| *x as f32).collect(),
+            ));
             row.push(Value::Vector(s.action.iter().map(|x| *x as f32).collect()));
             row.push(Value::Bool(s.train));
             row.push(Value::Bool(demo.kind == DemoKind::Recovery));

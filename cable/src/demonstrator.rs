@@ -67,6 +67,8 @@ pub struct DemoStep {
     pub images: Vec<Image>,
     /// TCP x, y, z, yaw (base frame).
     pub tcp: [f64; 4],
+    /// The way the cord comes into the clip, in the gripper frame ([`tether_skill_api::cord_from`]).
+    pub cord_from: [f64; 2],
     /// The twist commanded, in the gripper frame (m/s, rad/s).
     pub action: [f64; 4],
     /// Whether this step is demonstration to learn from (false while reaching a failure).
@@ -285,6 +287,11 @@ fn follow(
             Vec::new()
         };
         let pose = [tcp.position.x, tcp.position.y, tcp.position.z, tcp.yaw];
+        // From the clip estimates the learned route gets, not the truth.
+        let cord_from = backend.clip(session.clip).map_or([-1.0, 0.0], |here| {
+            let before = session.clip.checked_sub(1).and_then(|k| backend.clip(k));
+            tether_skill_api::cord_from(&here, before.as_ref(), tcp.yaw)
+        });
         let twist = Twist4 {
             vx: executed[0],
             vy: executed[1],
@@ -298,6 +305,7 @@ fn follow(
         steps.push(DemoStep {
             images,
             tcp: pose,
+            cord_from,
             action,
             train: wp.train,
         });

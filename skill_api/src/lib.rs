@@ -85,12 +85,14 @@
 // abi_stable's derives: unsafe code and impls in consts; this module only.
 #[doc(hidden)]
 pub mod abi;
+pub mod cord_from;
 pub mod host;
 pub mod plugin;
 pub mod start_box;
 pub mod testing;
 pub mod types;
 
+pub use cord_from::cord_from;
 pub use plugin::{
     Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status,
     PLUGIN_BACKTRACE_ENV,

@@ -267,21 +267,36 @@ print(json.dumps({"episodes": ds.num_episodes, "frames": ds.num_frames, "len": l
 }
 
 /// What the dataset at `dir` says about its scenes: the clip index and count columns'
-/// values, and the collection's metadata.
+/// values, the collection's metadata, and the way the cord comes in (`observation.cord_from`)
+/// turned back from the gripper frame into the table's by the TCP yaw: its largest distance
+/// from unit length, on the first clip its largest distance from -x (the fixed end's side),
+/// on later clips its largest x (the clip before lies behind, toward -x).
 fn scenes_of(dir: &Path) -> serde_json::Value {
     let script = r#"
-import json, sys
+import json, math, sys
 import pyarrow.parquet as pq
 from pathlib import Path
 root = Path(sys.argv[1])
 idx, cnt = set(), set()
+unit, first, later = 0.0, 0.0, -1.0
 for p in sorted((root / "data").glob("*/*.parquet")):
-    t = pq.read_table(p, columns=["observation.clip_index", "observation.clip_count"])
+    t = pq.read_table(p, columns=["observation.clip_index", "observation.clip_count",
+                                  "observation.cord_from", "observation.state"])
     idx |= set(t.column("observation.clip_index").to_pylist())
     cnt |= set(t.column("observation.clip_count").to_pylist())
+    for k, (gx, gy), s in zip(*(t.column(c).to_pylist() for c in
+                                ["observation.clip_index", "observation.cord_from", "observation.state"])):
+        c, n = math.cos(s[3]), math.sin(s[3])
+        wx, wy = c * gx - n * gy, n * gx + c * gy
+        unit = max(unit, abs(math.hypot(wx, wy) - 1.0))
+        if k == 0:
+            first = max(first, math.hypot(wx + 1.0, wy))
+        else:
+            later = max(later, wx)
 meta = json.loads((root / "meta" / "info.json").read_text())["tether"]
 print(json.dumps({"clip_index": sorted(idx), "clip_count": sorted(cnt),
-                  "scenes": meta["scenes"], "command": meta["command"]}))
+                  "scenes": meta["scenes"], "command": meta["command"],
+                  "cord_from": {"unit": unit, "first": first, "later_x": later}}))
 "#;
     let out = python(&["-c", script, dir.to_str().expect("utf8")]);
     assert!(out.status.success(), "{}", text(&out).1);
@@ -309,6 +324,11 @@ fn route_demonstrations_come_from_every_clip_of_a_layout() {
         .filter(|i| i.as_u64().unwrap_or(0) > 0)
         .count();
     assert!(later > 0, "no demonstration beyond the first clip: {seen}");
+    // Every row says where the cord comes from: behind, from the clip before (or the fixed end).
+    let cord = &seen["cord_from"];
+    assert!(cord["unit"].as_f64().expect("unit") < 1e-5, "{seen}");
+    assert!(cord["first"].as_f64().expect("first") < 1e-5, "{seen}");
+    assert!(cord["later_x"].as_f64().expect("later") < 0.0, "{seen}");
     assert_eq!(
         seen["command"],
         "tether collect route --episodes 8 --seed 9"

@@ -25,8 +25,9 @@ def _png(rng, size):
 
 
 def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32, drop: str | None = None,
-                  seed: int = 0) -> Path:
-    """Writes `episodes` random episodes; `drop` leaves one column out of the data files."""
+                  seed: int = 0, cord_from: bool = False) -> Path:
+    """Writes `episodes` random episodes; `drop` leaves one column out of the data files;
+    `cord_from` adds `observation.cord_from` (random unit vectors)."""
     rng = np.random.default_rng(seed)
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "data" / "chunk-000").mkdir(parents=True)
@@ -39,6 +40,8 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
         "recovery": {"dtype": "bool", "shape": [1]},
         "episode_index": {"dtype": "int64", "shape": [1]},
     })
+    if cord_from:
+        features["observation.cord_from"] = {"dtype": "float32", "shape": [2], "names": ["x", "y"]}
     info = {"codebase_version": "v3.0", "fps": 5, "total_episodes": episodes, "features": features,
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
             "tether": {"action_scale": [0.08, 0.08, 0.08, 0.5]}}
@@ -53,6 +56,9 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
         cols["train"] = [not (rec and t < 2) for t in range(steps)]
         cols["recovery"] = [rec] * steps
         cols["episode_index"] = [e] * steps
+        if cord_from:
+            angle = rng.uniform(-np.pi, np.pi, steps)
+            cols["observation.cord_from"] = [[float(np.cos(a)), float(np.sin(a))] for a in angle]
         if drop:
             cols.pop(drop)
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")

@@ -70,6 +70,11 @@ class RouteConfig:
     # away from the cord's crossing), one Gaussian's mean averages the two; a mixture keeps
     # both and the policy acts on the most probable one.
     mixture: int = 1
+    # The head also reads the way the cord comes into the clip (`observation.cord_from`: the
+    # unit vector toward the clip routed before, in the gripper frame), from the task's clip
+    # layout. Where the cord crosses a later clip's slot decides the hook's side, and the
+    # wrist images tell it little better than chance (docs/experiments.md, sessions 27-33).
+    cord_from: bool = False
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

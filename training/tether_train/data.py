@@ -26,6 +26,7 @@ class RouteData:
 
     images: dict[str, np.ndarray]  # camera -> uint8 [N, H, W, 3]
     z: np.ndarray  # float32 [N, 1]
+    cord_from: np.ndarray | None  # float32 [N, 2], when asked for
     action: np.ndarray  # float32 [N, 4], physical units
     episode: np.ndarray  # int64 [N]
     recovery: np.ndarray  # bool [N]
@@ -140,17 +141,23 @@ def _decode(cell, path: Path, column: str) -> np.ndarray:
 
 
 def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery: bool = True,
-               max_episodes: int | None = None) -> RouteData:
+               max_episodes: int | None = None, cord_from: bool = False) -> RouteData:
     """Loads the steps marked for training from every complete episode under `root`.
 
-    `recovery=False` drops the recovery demonstrations (the paper's ablation)."""
+    `recovery=False` drops the recovery demonstrations (the paper's ablation); `cord_from`
+    also reads `observation.cord_from` (datasets collected before it was recorded lack it)."""
     root = Path(root)
     info = read_info(root)
     scale = tuple(info.get("tether", {}).get("action_scale", DEFAULT_ACTION_SCALE))
     image_cols = [f"observation.images.{c}" for c in cameras]
     need = image_cols + ["observation.z", "action", "train", "recovery", "episode_index"]
+    if cord_from:
+        if "observation.cord_from" not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature 'observation.cord_from'; the dataset "
+                               "was collected before it was recorded: collect it again, or train without --cord-from")
+        need.append("observation.cord_from")
     images = {c: [] for c in cameras}
-    zs, actions, eps, recs = [], [], [], []
+    zs, cords, actions, eps, recs = [], [], [], [], []
     episodes = 0
     for _, path, t in episode_tables(root, info, need, max_episodes):
         episodes += 1
@@ -165,6 +172,11 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
             cells = t.column(col).to_pylist()
             images[cam].extend(_decode(cells[i], path, col) for i in keep)
         zs.append(np.asarray(t.column("observation.z").to_pylist(), dtype=np.float32)[keep])
+        if cord_from:
+            c = np.asarray(t.column("observation.cord_from").to_pylist(), dtype=np.float32)
+            if c.ndim != 2 or c.shape[1] != 2 or not np.all(np.isfinite(c)):
+                raise DatasetError(f"{path}: observation.cord_from must be finite and 2-D per step")
+            cords.append(c[keep])
         actions.append(np.asarray(t.column("action").to_pylist(), dtype=np.float32)[keep])
         eps.append(np.asarray(t.column("episode_index").to_pylist(), dtype=np.int64)[keep])
         recs.append(rec[keep])
@@ -176,6 +188,7 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
     return RouteData(
         images={c: np.stack(v) for c, v in images.items()},
         z=np.concatenate(zs).reshape(-1, 1),
+        cord_from=np.concatenate(cords) if cord_from else None,
         action=action,
         episode=np.concatenate(eps),
         recovery=np.concatenate(recs),

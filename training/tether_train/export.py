@@ -24,7 +24,8 @@ def write_manifest(path: Path, model: dict, inputs: list, outputs: list, tables:
 
 
 class _HeadGraph(nn.Module):
-    """The head with one named argument per camera, for export."""
+    """The head with one named argument per camera, then z (and `cord_from` where the head
+    reads it: a graph input of its own, so the host and plugins see what it is), for export."""
 
     def __init__(self, head, n_cameras: int):
         super().__init__()
@@ -32,7 +33,8 @@ class _HeadGraph(nn.Module):
         self.n = n_cameras
 
     def forward(self, *args):
-        return self.head(list(args[: self.n]), args[self.n])
+        low = torch.cat(args[self.n:], dim=-1) if len(args) > self.n + 1 else args[self.n]
+        return self.head(list(args[: self.n]), low)
 
 
 def _export(module: nn.Module, args: tuple, path: Path, input_names, output_names, varargs: bool = False) -> None:
@@ -81,14 +83,18 @@ def export_route(policy, cfg, out: Path, image_size: tuple[int, int], action_sca
             )
             files += [out / f"{name}.onnx", out / f"{name}.toml"]
         feats = tuple(torch.randn(2, d) for _ in cams)
-        _export(_HeadGraph(policy.head, len(cams)).eval(), feats + (torch.rand(2, 1) * 0.1,),
-                out / "route_head.onnx", [f"features_{c}" for c in cams] + ["z"], ["mean", "log_std"], varargs=True)
+        low = [("z", torch.rand(2, 1) * 0.1)]
+        if cfg.cord_from:
+            low.append(("cord_from", nn.functional.normalize(torch.randn(2, 2), dim=-1)))
+        _export(_HeadGraph(policy.head, len(cams)).eval(), feats + tuple(t for _, t in low),
+                out / "route_head.onnx", [f"features_{c}" for c in cams] + [n for n, _ in low], ["mean", "log_std"],
+                varargs=True)
     # The head names the encoder of its features: one name, or one per camera.
     encoder_ref = "encoder" if policy.shared else [name for name, _, _ in encoders]
     write_manifest(
         out / "route_head.toml",
         {"name": "route_head", "kind": "route_head", "file": "route_head.onnx", **provenance},
-        [(f"features_{c}", [-1, d]) for c in cams] + [("z", [-1, 1])],
+        [(f"features_{c}", [-1, d]) for c in cams] + [(n, [-1, t.shape[1]]) for n, t in low],
         [("mean", [-1, 4]), ("log_std", [-1, 4])],
         {"head": {"encoder": encoder_ref, "cameras": cams, "action_scale": [float(s) for s in action_scale]}},
     )

@@ -69,7 +69,10 @@ class Batcher:
         return out
 
     def batch(self, rows: np.ndarray, augment: bool):
-        z = torch.from_numpy(self.data.z[rows])
+        z = self.data.z[rows]
+        if self.cfg.cord_from:
+            z = np.concatenate([z, self.data.cord_from[rows]], axis=1)
+        z = torch.from_numpy(z)
         a = torch.from_numpy(np.clip(self.data.action[rows] / self.scale, -1.0, 1.0))
         return self.images(rows, augment), z, a
 
@@ -132,7 +135,7 @@ def evaluate(policy, batcher: Batcher, rows: np.ndarray, chunk: int = 256) -> di
                 total += float(-tanh_gaussian_log_prob(mean, log_std, a).sum())
             errs.append((torch.tanh(mean) - a).abs())
             labs.append(a)
-            lows.append(z.reshape(-1) < LOW_Z)
+            lows.append(z[:, 0] < LOW_Z)
             n += len(r)
     policy.train()
     if n == 0:
@@ -166,7 +169,8 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
         torch.set_num_threads(threads)
     seed_everything(seed)
     t0 = time.time()
-    data = load_route(data_dir, cfg.cameras, recovery=cfg.recovery, max_episodes=max_episodes)
+    data = load_route(data_dir, cfg.cameras, recovery=cfg.recovery, max_episodes=max_episodes,
+                      cord_from=cfg.cord_from)
     log.info("loaded %d steps from %d episodes in %.1f s", len(data), data.episodes, time.time() - t0)
     if cfg.action_norm == "stats":
         scale = action_scale_from_stats(data_dir)

@@ -2,8 +2,9 @@
 //! runs the route head through the host on the TCP height (the host binds the encoder
 //! features of the head's cameras from its blackboard, so they never cross the plugin
 //! boundary), and sends the tanh-Gaussian's mean (or a
-//! sample) as a gripper-frame twist. It stops when its own check says the cord is in; it never
-//! asks for simulator truth.
+//! sample) as a gripper-frame twist. A head whose graph takes `cord_from` also gets the way the
+//! cord comes into the clip, from the task's clip estimates ([`tether_skill_api::cord_from`]).
+//! It stops when its own check says the cord is in; it never asks for simulator truth.
 
 use serde::Deserialize;
 use tether_skill_api::{
@@ -55,7 +56,18 @@ impl Default for Config {
 #[derive(Debug, Clone, Deserialize)]
 struct HeadManifest {
     head: HeadTable,
+    #[serde(default)]
+    inputs: Vec<InputSpec>,
 }
+
+/// One graph input of the head's manifest (`[[inputs]]`): only its name matters here.
+#[derive(Debug, Clone, Deserialize)]
+struct InputSpec {
+    name: String,
+}
+
+/// The graph input of the cord's direction (2-D, gripper frame).
+const CORD_FROM: &str = "cord_from";
 
 #[derive(Debug, Clone, Deserialize)]
 struct HeadTable {
@@ -67,6 +79,8 @@ struct HeadTable {
 pub struct Route {
     config: Config,
     head: Option<HeadTable>,
+    /// Whether the head's graph takes [`CORD_FROM`].
+    cord_from: bool,
     clip: Option<ClipEstimate>,
     ticks: u32,
     in_for: u32,
@@ -102,6 +116,7 @@ impl Primitive for Route {
         Ok(Self {
             config,
             head: None,
+            cord_from: false,
             clip: None,
             ticks: 0,
             in_for: 0,
@@ -123,6 +138,7 @@ impl Primitive for Route {
             )));
         }
         self.head = Some(m.head);
+        self.cord_from = m.inputs.iter().any(|i| i.name == CORD_FROM);
         self.clip = hw.clip(hw.current_clip());
         self.ticks = 0;
         self.in_for = 0;
@@ -138,8 +154,25 @@ impl Primitive for Route {
             return Ok(Status::Failed(format!("not in after {} ticks", self.ticks)));
         }
         self.ticks += 1;
-        let z = hw.tcp_pose().position[2] as f32;
-        let out = hw.infer_head(&self.config.model, vec![Tensor::new("z", &[1, 1], vec![z])])?;
+        let tcp = hw.tcp_pose();
+        let mut inputs = vec![Tensor::new("z", &[1, 1], vec![tcp.position[2] as f32])];
+        if self.cord_from {
+            let here = self.clip.ok_or_else(|| {
+                SkillError::unavailable(format!(
+                    "route: {:?} reads the way the cord comes in, and the task has no clip {}",
+                    self.config.model,
+                    hw.current_clip()
+                ))
+            })?;
+            let before = hw.current_clip().checked_sub(1).and_then(|k| hw.clip(k));
+            let v = tether_skill_api::cord_from(&here, before.as_ref(), tcp.yaw());
+            inputs.push(Tensor::new(
+                CORD_FROM,
+                &[1, 2],
+                vec![v[0] as f32, v[1] as f32],
+            ));
+        }
+        let out = hw.infer_head(&self.config.model, inputs)?;
         let get = |name: &str| -> Result<Vec<f32>, SkillError> {
             out.iter()
                 .find(|t| t.name.as_str() == name)
@@ -198,5 +231,75 @@ mod tests {
             .err()
             .expect("unknown key");
         assert!(e.to_string().contains("temperature"), "{e}");
+    }
+
+    /// A route head's manifest, with `cord_from` among its graph inputs or not.
+    fn manifest(cord_from: bool) -> String {
+        let extra = if cord_from {
+            "[[inputs]]\nname = \"cord_from\"\nshape = [-1, 2]\n"
+        } else {
+            ""
+        };
+        format!(
+            "[[inputs]]\nname = \"z\"\nshape = [-1, 1]\n{extra}\
+             [head]\ncameras = [\"wrist45\"]\naction_scale = [0.1, 0.1, 0.1, 0.5]\n"
+        )
+    }
+
+    /// The head's answer: vy = the y of `cord_from` where given (else 0), so the twist shows
+    /// what the plugin passed.
+    fn echo(inputs: &[Tensor]) -> Vec<Tensor> {
+        let vy = inputs
+            .iter()
+            .find(|t| t.name.as_str() == CORD_FROM)
+            .map_or(0.0, |t| t.data[1]);
+        vec![
+            Tensor::new("mean", &[1, 4], vec![0.0, vy.atanh(), 0.0, 0.0]),
+            Tensor::new("log_std", &[1, 4], vec![-1.0; 4]),
+        ]
+    }
+
+    fn first_vy(cord_from: bool, current_clip: usize, tcp_yaw: f64) -> f64 {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
+        let clip = |x: f64, y: f64| ClipEstimate {
+            position: [x, y, 0.0],
+            yaw: 0.0,
+            marker: [0, 0, 0],
+        };
+        let mut hw = FakeHardware::default();
+        // The clip before is behind and to the left (+y) of clip 1.
+        hw.clips = vec![clip(0.0, 0.1), clip(0.1, 0.0)];
+        hw.current_clip = current_clip;
+        hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, tcp_yaw);
+        hw.models = vec![FakeModel {
+            name: "route_head".into(),
+            manifest: manifest(cord_from),
+            run: echo,
+        }];
+        let mut h = PrimitiveHandle::in_process(
+            tether_skill_api::testing::build_primitive::<Route>("").expect("defaults"),
+        );
+        h.start(&mut hw).expect("start");
+        h.tick(&mut hw).expect("tick");
+        match hw.commands.first() {
+            Some(Command::Twist(t)) => t.vy / 0.1,
+            other => panic!("no twist: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_cords_direction_reaches_a_head_that_takes_it_in_the_gripper_frame() {
+        // Clip 1: the clip before lies behind and to the left: +y in a gripper facing +x ...
+        let vy = first_vy(true, 1, 0.0);
+        assert!((vy - 0.1 / 0.1f64.hypot(0.1)).abs() < 1e-5, "{vy}");
+        // ... and to its right once the gripper faces -y (turned 90 degrees right): behind it
+        // lies +y, and -x of the table on its right.
+        let vy = first_vy(true, 1, -std::f64::consts::FRAC_PI_2);
+        assert!((vy + 0.1 / 0.1f64.hypot(0.1)).abs() < 1e-5, "{vy}");
+        // The first clip: the cord comes from -x of the table, straight behind.
+        assert!(first_vy(true, 0, 0.0).abs() < 1e-6);
+        // A head without the input gets none (its graph would refuse it).
+        assert_eq!(first_vy(false, 1, 0.0), 0.0);
     }
 }
