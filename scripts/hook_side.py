@@ -94,7 +94,7 @@ def main() -> int:
     scale = np.asarray(action_scale_from_stats(args.data), dtype=np.float32)
     info = read_info(args.data)
     cols = [f"observation.images.{c}" for c in cfg.cameras]
-    need = cols + ["observation.z", "action", "recovery", "train"]
+    need = cols + ["observation.z", "action", "recovery", "train"] + (["observation.cord_from"] if cfg.cord_from else [])
     rows = {"press": [], "sweep": []}
     first_features, first_side = [], []
     episodes, trained_on = [], []
@@ -107,9 +107,11 @@ def main() -> int:
             trained_on.append(ep)
         if t.column("recovery")[0].as_py():
             continue
-        z = np.asarray(t.column("observation.z").to_pylist(), dtype=np.float32)
+        z = np.asarray(t.column("observation.z").to_pylist(), dtype=np.float32)[:, None]
+        if cfg.cord_from:  # the head's low-dimensional input: z, then the cord's direction
+            z = np.hstack([z, np.asarray(t.column("observation.cord_from").to_pylist(), dtype=np.float32)])
         action = np.asarray(t.column("action").to_pylist(), dtype=np.float32)
-        found = phases(z, action)
+        found = phases(z[:, 0], action)
         if found is None:
             continue
         side, press, sweep = found
@@ -118,7 +120,7 @@ def main() -> int:
                                for i in steps]).permute(0, 3, 1, 2).float() / 255.0 for c in cols]
         with torch.no_grad():
             features = policy.features(images)
-            mean, log_std = policy.head.pick(*policy.head.components(features, torch.from_numpy(z[steps, None])))
+            mean, log_std = policy.head.pick(*policy.head.components(features, torch.from_numpy(z[steps])))
         if args.readout:
             first_features.append(torch.cat([f[0] for f in features]).numpy())
             first_side.append(side)

@@ -34,7 +34,7 @@ def main() -> int:
     if cfg.mixture < 2:
         print(f"{args.run}: a one-Gaussian head (mixture {cfg.mixture}); nothing to split", file=sys.stderr)
         return 2
-    data = load_route(args.data, cfg.cameras, recovery=cfg.recovery)
+    data = load_route(args.data, cfg.cameras, recovery=cfg.recovery, cord_from=cfg.cord_from)
     if data.images[cfg.cameras[0]].shape[1:3] != (128, 128):
         policy, cfg, seed = load_policy(args.run, data.images[cfg.cameras[0]].shape[1:3])
     _, val = split_episodes(data.episode, seed, 0.05)
