@@ -288,10 +288,9 @@ fn follow(
         };
         let pose = [tcp.position.x, tcp.position.y, tcp.position.z, tcp.yaw];
         // From the clip estimates the learned route gets, not the truth.
-        let cord_from = backend.clip(session.clip).map_or([-1.0, 0.0], |here| {
-            let before = session.clip.checked_sub(1).and_then(|k| backend.clip(k));
-            tether_skill_api::cord_from(&here, before.as_ref(), tcp.yaw)
-        });
+        let cord_from =
+            tether_skill_api::cord_from_clip(|k| backend.clip(k), session.clip, tcp.yaw)
+                .unwrap_or([-1.0, 0.0]);
         let twist = Twist4 {
             vx: executed[0],
             vy: executed[1],

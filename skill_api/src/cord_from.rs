@@ -27,6 +27,18 @@ pub fn cord_from(here: &ClipEstimate, before: Option<&ClipEstimate>, tcp_yaw: f6
     [c * dx + s * dy, -s * dx + c * dy]
 }
 
+/// [`cord_from`] for clip `index` of a layout whose estimates `clip` gives (the clip before it
+/// is `index - 1`); None if the layout has no clip `index`.
+pub fn cord_from_clip(
+    clip: impl Fn(usize) -> Option<ClipEstimate>,
+    index: usize,
+    tcp_yaw: f64,
+) -> Option<[f64; 2]> {
+    let here = clip(index)?;
+    let before = index.checked_sub(1).and_then(&clip);
+    Some(cord_from(&here, before.as_ref(), tcp_yaw))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -45,7 +57,8 @@ mod tests {
         // The clip before straight behind: -x in a gripper facing +x.
         let v = cord_from(&here, Some(&clip(0.0, 0.0)), 0.0);
         assert!((v[0] + 1.0).abs() < 1e-12 && v[1].abs() < 1e-12, "{v:?}");
-        // The same clip before, the gripper turned 90 degrees left: it lies to the gripper's right.
+        // The same clip before, the gripper turned 90 degrees left (facing +y): -x of the
+        // table is on its left.
         let v = cord_from(&here, Some(&clip(0.0, 0.0)), std::f64::consts::FRAC_PI_2);
         assert!(v[0].abs() < 1e-12 && (v[1] - 1.0).abs() < 1e-12, "{v:?}");
         // A clip before to the left (+y) and behind: the vector has a positive y, unit length.

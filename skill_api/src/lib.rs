@@ -92,7 +92,7 @@ pub mod start_box;
 pub mod testing;
 pub mod types;
 
-pub use cord_from::cord_from;
+pub use cord_from::{cord_from, cord_from_clip};
 pub use plugin::{
     Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status,
     PLUGIN_BACKTRACE_ENV,
@@ -278,7 +278,13 @@ mod boundary {
     #[test]
     fn no_abi_stable_type_in_a_plugin_facing_signature() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-        for file in ["plugin.rs", "types.rs", "start_box.rs", "testing.rs"] {
+        for file in [
+            "plugin.rs",
+            "types.rs",
+            "start_box.rs",
+            "testing.rs",
+            "cord_from.rs",
+        ] {
             let text = std::fs::read_to_string(dir.join(file)).expect("source");
             // The glue below `GuardedPrimitive` is hidden and implements the ABI side.
             let public = text.split("#[doc(hidden)]").next().unwrap_or("");

@@ -55,6 +55,8 @@ class Batcher:
                  scale: tuple[float, ...]):
         self.data, self.idx, self.cfg, self.rng = data, idx, cfg, rng
         self.scale = np.asarray(scale, dtype=np.float32)
+        # The head's low-dimensional input: z, then the cord's direction where it reads it.
+        self.low = np.concatenate([data.z, data.cord_from], axis=1) if cfg.cord_from else data.z
         self.augment = None
         if cfg.augment:
             self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude, cfg.augment_ops)
@@ -69,10 +71,7 @@ class Batcher:
         return out
 
     def batch(self, rows: np.ndarray, augment: bool):
-        z = self.data.z[rows]
-        if self.cfg.cord_from:
-            z = np.concatenate([z, self.data.cord_from[rows]], axis=1)
-        z = torch.from_numpy(z)
+        z = torch.from_numpy(self.low[rows])
         a = torch.from_numpy(np.clip(self.data.action[rows] / self.scale, -1.0, 1.0))
         return self.images(rows, augment), z, a
 

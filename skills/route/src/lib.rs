@@ -157,15 +157,15 @@ impl Primitive for Route {
         let tcp = hw.tcp_pose();
         let mut inputs = vec![Tensor::new("z", &[1, 1], vec![tcp.position[2] as f32])];
         if self.cord_from {
-            let here = self.clip.ok_or_else(|| {
-                SkillError::unavailable(format!(
-                    "route: {:?} reads the way the cord comes in, and the task has no clip {}",
-                    self.config.model,
-                    hw.current_clip()
-                ))
-            })?;
-            let before = hw.current_clip().checked_sub(1).and_then(|k| hw.clip(k));
-            let v = tether_skill_api::cord_from(&here, before.as_ref(), tcp.yaw());
+            let k = hw.current_clip();
+            let v = tether_skill_api::cord_from_clip(|i| hw.clip(i), k, tcp.yaw()).ok_or_else(
+                || {
+                    SkillError::unavailable(format!(
+                        "route: {:?} reads the way the cord comes in, and the task has no clip {k}",
+                        self.config.model
+                    ))
+                },
+            )?;
             inputs.push(Tensor::new(
                 CORD_FROM,
                 &[1, 2],
