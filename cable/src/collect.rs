@@ -12,13 +12,14 @@ use serde_json::json;
 use tether_dataset::{DatasetWriter, EpisodeSummary, Feature, FeatureKind, Value};
 use tether_sim::{CordShape, Scene};
 
+use tether_runtime::context::HostContext;
 use tether_runtime::perception::Perception;
 use tether_runtime::registry::Registry;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
 use crate::attempts::in_order;
-use crate::demonstrator::{demonstrate, Demo, DemoKind, Hook, ACTION_SCALE, CAMERAS};
+use crate::demonstrator::{self, demonstrate, Demo, DemoKind, Hook, ACTION_SCALE, CAMERAS};
 use crate::expert::Roles;
 use crate::single_clip::{start_backend, task_for, CordMode, Look};
 use crate::stage::{StageError, Stager};
@@ -124,12 +125,38 @@ impl Scenes<'_> {
 /// approach to the press through three of its press-and-draw cycles (about 13 ticks each).
 pub const LEARNER_TICKS: std::ops::RangeInclusive<u32> = 4..=40;
 
+/// Where the teacher takes over from a learned route.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Handover {
+    /// After a number of ticks drawn from [`LEARNER_TICKS`]: the teacher lifts (not for
+    /// training) and tries anew from its own hover.
+    #[default]
+    Ticks,
+    /// As the learner begins to press ([`demonstrator::pressing`], within the last of
+    /// [`LEARNER_TICKS`]): the teacher's rule applied from the learner's own position, every
+    /// step for training ([`demonstrator::take_over_at_press`]). A learner that never gets
+    /// that low is taken over as with [`Handover::Ticks`].
+    Press,
+}
+
+impl Handover {
+    /// The name `tether collect route --takeover-at` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Handover::Ticks => "ticks",
+            Handover::Press => "press",
+        }
+    }
+}
+
 /// Demonstrations that start where a learned route left the arm ([`DemoKind::Takeover`]):
 /// the teacher's labels on the learner's own states, as in DAgger.
 #[derive(Clone, Copy)]
 pub struct Takeover<'a> {
     /// Share of all demonstrations that are takeovers.
     pub fraction: f64,
+    /// Where the teacher takes over.
+    pub at: Handover,
     /// The learned route's models directory (recorded in the dataset).
     pub models: &'a Path,
     /// Its models loaded, one copy per job (at least one).
@@ -184,6 +211,9 @@ impl RouteOptions<'_> {
                 t.models.display(),
                 t.fraction
             );
+            if t.at != Handover::default() {
+                c += &format!(" --takeover-at {}", t.at.name());
+            }
         }
         match self.scenes {
             Scenes::SingleClip => c += " --single-clip",
@@ -406,6 +436,7 @@ pub fn collect_route(
         "takeover": takeover.map(|t| json!({
             "models": t.models,
             "fraction": t.fraction,
+            "at": t.at.name(),
             "learner_ticks": [LEARNER_TICKS.start(), LEARNER_TICKS.end()],
         })),
     });
@@ -473,7 +504,9 @@ pub fn collect_route(
             let kinds = Kinds {
                 recovery: recovery_fraction,
                 hook,
-                takeover: takeover.zip(*perception).map(|(t, p)| (t.fraction, p)),
+                takeover: takeover
+                    .zip(*perception)
+                    .map(|(t, p)| (t.fraction, t.at, p)),
             };
             match scenes {
                 Scenes::SingleClip => single_clip_attempt(cord, look, trial_seed, &mut rng, kinds),
@@ -581,8 +614,8 @@ struct Tried {
 struct Kinds<'a> {
     /// Share of recovery demonstrations among those that are not takeovers.
     recovery: f64,
-    /// Share of takeovers, and the learned route's models.
-    takeover: Option<(f64, &'a Perception)>,
+    /// Share of takeovers, where they hand over, and the learned route's models.
+    takeover: Option<(f64, Handover, &'a Perception)>,
     /// When the demonstrator hooks.
     hook: Hook,
 }
@@ -681,7 +714,7 @@ fn layout_attempt(
         Err(e) => Err(fatal(e)),
     };
     for clip in 0..clips {
-        let kind = draw_kind(rng, kinds.recovery, kinds.takeover.map(|(f, _)| f));
+        let kind = draw_kind(rng, kinds.recovery, kinds.takeover.map(|(f, ..)| f));
         let _span = tracing::info_span!("clip", index = clip, kind = kind.name()).entered();
         if !staged(stager.pickup(clip), &mut tried)? {
             break;
@@ -698,26 +731,38 @@ fn layout_attempt(
             tried.missed = true;
             break;
         }
-        let learner_routed = match kinds.takeover {
-            Some((_, perception)) if kind == DemoKind::Takeover => {
-                let ticks = rng.gen_range(LEARNER_TICKS);
+        // Whether the learned route routed the cord itself, and whether it stopped pressing.
+        let (learner_routed, at_press) = match kinds.takeover {
+            Some((_, at, perception)) if kind == DemoKind::Takeover => {
+                let ticks = match at {
+                    Handover::Ticks => rng.gen_range(LEARNER_TICKS),
+                    Handover::Press => *LEARNER_TICKS.end(),
+                };
+                let mut until =
+                    |ctx: &HostContext| at == Handover::Press && demonstrator::pressing(ctx, clip);
                 stager.ctx.set_perception(Some(perception));
-                let ran = stager.run(registry, &task, "route", ticks);
+                let ran = stager.run_until(registry, &task, "route", ticks, &mut until);
                 stager.ctx.set_perception(None);
-                let outcome = ran.map_err(fatal)?;
-                tracing::debug!(ticks, %outcome, "learned route ran; the teacher takes over");
-                stager
+                let (ran, outcome) = ran.map_err(fatal)?;
+                tracing::debug!(ran, %outcome, "learned route ran; the teacher takes over");
+                let routed = stager
                     .ctx
                     .judge()
-                    .is_some_and(|r| r.get(clip).copied().unwrap_or(false))
+                    .is_some_and(|r| r.get(clip).copied().unwrap_or(false));
+                let at_press = at == Handover::Press && demonstrator::pressing(&stager.ctx, clip);
+                (routed, at_press)
             }
-            _ => false,
+            _ => (false, false),
         };
         let success = if learner_routed {
             tried.learner_routed += 1;
             true
         } else {
-            let demo = demonstrate(&mut stager.ctx, clip, kind, kinds.hook, rng);
+            let demo = if at_press {
+                demonstrator::take_over_at_press(&mut stager.ctx, clip, kinds.hook, rng)
+            } else {
+                demonstrate(&mut stager.ctx, clip, kind, kinds.hook, rng)
+            };
             let success = demo.success;
             tried.demos.push((clip, demo));
             success
@@ -772,6 +817,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let takeover = Takeover {
             fraction: 0.5,
+            at: Handover::Ticks,
             models: Path::new("models/route"),
             perceptions: &[],
         };

@@ -207,6 +207,9 @@ struct Session {
     images: bool,
     /// When it hooks.
     hook: Hook,
+    /// Whether the first try presses from where the arm is, without a lift or a hover of its
+    /// own: a takeover from a learned route stopped as it was about to press.
+    from_here: bool,
 }
 
 /// Where the cord crosses clip `clip`'s slot line, sideways from the slot axis (m, clip
@@ -343,8 +346,38 @@ pub fn demonstrate(
         clip,
         images: true,
         hook,
+        from_here: false,
     };
     run(backend, session, kind, rng)
+}
+
+/// Height over the clip (m) below which a learned route counts as pressing: the handover
+/// point of [`take_over_at_press`], where `scripts/probe_summary.py` puts a press's start.
+pub const PRESS_FROM: f64 = 0.02;
+
+/// Whether the TCP is lower than [`PRESS_FROM`] over clip `clip`'s true frame: a learned
+/// route on its way down to press.
+pub fn pressing(backend: &HostContext, clip: usize) -> bool {
+    sim(backend).truth().clips.get(clip).is_some() && tcp_in_clip(backend, clip).z < PRESS_FROM
+}
+
+/// A takeover ([`DemoKind::Takeover`]) from a learned route stopped as it began to press
+/// (see [`pressing`]): the teacher's first try applies its aim rule from the learner's own
+/// position, where the cord crosses the slot line seen from there, and presses from there;
+/// every step is for training. Later tries lift and hover as after any failed try.
+pub fn take_over_at_press(
+    backend: &mut HostContext,
+    clip: usize,
+    hook: Hook,
+    rng: &mut impl Rng,
+) -> Demo {
+    let session = Session {
+        clip,
+        images: true,
+        hook,
+        from_here: true,
+    };
+    run(backend, session, DemoKind::Takeover, rng)
 }
 
 /// An insertion into clip `clip` as [`demonstrate`] makes it, without camera frames: for
@@ -356,6 +389,7 @@ pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> boo
             clip,
             images: false,
             hook: Hook::Steep,
+            from_here: false,
         },
         DemoKind::Insertion,
         rng,
@@ -403,7 +437,14 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         // Each retry presses a little closer to the clip.
         let px = PRESS_X + dx - RETRY_CLOSER * attempt as f64;
         let press_on = partial && attempt == 0;
-        if !press_on && (attempt > 0 || kind != DemoKind::Insertion) {
+        let from_here = session.from_here && attempt == 0;
+        if from_here {
+            // The learner's own state, labelled: the teacher's rule as if it had hovered here.
+            aim = tcp_in_clip(backend, clip).y;
+            if let Some(off) = cord_offset(backend, clip) {
+                aim = aim_for(aim, off, session.hook);
+            }
+        } else if !press_on && (attempt > 0 || kind != DemoKind::Insertion) {
             // Lift clear of the clip, then aim so that the cord crosses the slot. A takeover's
             // first lift is not learned from: the learned route may have been anywhere in its
             // press or draw, where the teacher itself would not lift.
@@ -415,7 +456,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
                 break;
             }
         }
-        if !press_on {
+        if !press_on && !from_here {
             // Hover over the slot, look where the cord crosses it, and aim to pull it across.
             let hover = [Waypoint::new(Vec3::new(px, aim, 0.03), true, 0)];
             ok = follow(backend, session, &hover, &mut steps, rng);
@@ -653,6 +694,51 @@ mod tests {
             kept += usize::from(demo.success);
         }
         assert!(kept >= 2, "only {kept} of 4 takeovers succeeded");
+    }
+
+    /// A takeover at the press labels the learner's own state: no lift, the first step is for
+    /// training, starts where the learner was and goes down, and the press lands on the side
+    /// the teacher's rule gives from there.
+    #[test]
+    fn a_takeover_at_the_press_labels_the_learners_own_state() {
+        let mut kept = 0;
+        for i in 0..4u64 {
+            let (mut backend, mut rng) = demo_start(110 + i);
+            assert!(!pressing(&backend, 0), "a route start is not a press");
+            let frame = sim(&backend).truth().clips[0];
+            let side = if i % 2 == 0 { 0.005 } else { -0.005 };
+            let low = frame.to_world(&Vec3::new(0.04, side, 0.018));
+            let pose = tether_skill_api::Pose::from_xyz_yaw(low.x, low.y, low.z, frame.yaw);
+            backend.move_to(pose).expect("a pose inside the box");
+            assert!(pressing(&backend, 0), "18 mm over the clip is pressing");
+            let off = cord_offset(&backend, 0).expect("the cord crosses the slot line");
+            let aim = aim_for(tcp_in_clip(&backend, 0).y, off, Hook::Always);
+            let demo = take_over_at_press(&mut backend, 0, Hook::Always, &mut rng);
+            let first = &demo.steps[0];
+            assert!(
+                first.train,
+                "takeover {i}: the learner's state is not labelled"
+            );
+            let at = frame.to_local(&Vec3::new(first.tcp[0], first.tcp[1], first.tcp[2]));
+            assert!(
+                (at.z - 0.018).abs() < 0.002 && (at.y - side).abs() < 0.002,
+                "takeover {i}: the first step is at {at:?}, not where the learner stopped"
+            );
+            assert!(first.action[2] < 0.0, "takeover {i}: the first label lifts");
+            let press = demo
+                .steps
+                .iter()
+                .map(|s| frame.to_local(&Vec3::new(s.tcp[0], s.tcp[1], s.tcp[2])))
+                .find(|q| q.z < 0.006)
+                .expect("the takeover presses");
+            assert!(
+                press.y * aim > 0.0 && (press.y - aim).abs() < 0.004,
+                "takeover {i}: pressed at {:.4}, the rule's aim is {aim:.4}",
+                press.y
+            );
+            kept += usize::from(demo.success);
+        }
+        assert!(kept >= 1, "no takeover at the press succeeded");
     }
 
     /// A policy that imitates the demonstrations must end where the `route` plugin's own

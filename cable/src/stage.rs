@@ -7,7 +7,9 @@ use rand::Rng;
 use tether_runtime::context::HostContext;
 use tether_runtime::outcome::Outcome;
 use tether_runtime::registry::Registry;
-use tether_runtime::scheduler::{create_primitive, deadline_of, run_primitive, Calls, RunError};
+use tether_runtime::scheduler::{
+    create_primitive, deadline_of, run_primitive, run_primitive_until, Calls, RunError,
+};
 use tether_runtime::task::Task;
 use tether_runtime::watchdog::Shared;
 use tether_sim::Scene;
@@ -119,16 +121,26 @@ impl Stager {
     }
 
     /// Runs `task`'s primitive `name` from here for at most `ticks` ticks, as an episode runs
-    /// it (a fresh instance each call).
-    pub fn run(
+    /// it (a fresh instance each call), ended early after the first tick at which `until`
+    /// holds; the ticks it ran and how it ended.
+    pub fn run_until(
         &mut self,
         registry: &Registry,
         task: &Task,
         name: &str,
         ticks: u32,
-    ) -> Result<Outcome, StageError> {
+        until: &mut dyn FnMut(&HostContext) -> bool,
+    ) -> Result<(u32, Outcome), StageError> {
         let p = create_primitive(registry, task, name, &mut self.calls, &mut self.ctx)?;
-        Ok(run_primitive(&p, name, ticks, &mut self.ctx, &mut self.calls, None).1)
+        Ok(run_primitive_until(
+            &p,
+            name,
+            ticks,
+            &mut self.ctx,
+            &mut self.calls,
+            None,
+            until,
+        ))
     }
 
     /// Releases the cord and moves on from clip `clip`; missed unless it succeeds with every

@@ -265,6 +265,11 @@ enum CollectWhat {
         /// is then the share of recoveries among the rest.
         #[arg(long, default_value_t = 0.3, requires = "takeover")]
         takeover_fraction: f64,
+        /// Where the teacher takes over (with --takeover): after 4-40 ticks, lifting first (not
+        /// for training), or as the learned route begins to press (below 2 cm over the clip),
+        /// applying its aim rule from the learner's own position, every step for training.
+        #[arg(long, value_enum, default_value_t = HandoverArg::Ticks, requires = "takeover")]
+        takeover_at: HandoverArg,
     },
     /// High-level demonstrations: a simulated expert that sees the truth triggers one
     /// primitive at a time on layouts of the paper's distribution; writes OUT/selector (one
@@ -458,6 +463,7 @@ fn main() -> ExitCode {
                     jobs,
                     takeover,
                     takeover_fraction,
+                    takeover_at,
                     hook,
                 },
         } => collect(
@@ -470,7 +476,9 @@ fn main() -> ExitCode {
                 look: (*look).into(),
                 layouts: (!*single_clip).then_some((task.as_deref(), *clips)),
                 jobs: usize::from(*jobs),
-                takeover: takeover.as_deref().map(|m| (m, *takeover_fraction)),
+                takeover: takeover
+                    .as_deref()
+                    .map(|m| (m, *takeover_fraction, (*takeover_at).into())),
                 hook: (*hook).into(),
             },
             out,
@@ -610,6 +618,24 @@ enum HookArg {
     Always,
 }
 
+/// `--takeover-at`: where the teacher takes over from the learned route.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum HandoverArg {
+    /// After 4-40 ticks.
+    Ticks,
+    /// As it begins to press.
+    Press,
+}
+
+impl From<HandoverArg> for tether_cable::collect::Handover {
+    fn from(h: HandoverArg) -> Self {
+        match h {
+            HandoverArg::Ticks => Self::Ticks,
+            HandoverArg::Press => Self::Press,
+        }
+    }
+}
+
 impl From<HookArg> for tether_cable::demonstrator::Hook {
     fn from(h: HookArg) -> Self {
         match h {
@@ -698,8 +724,9 @@ struct RouteArgs<'a> {
     layouts: Option<(Option<&'a Path>, usize)>,
     /// Threads running attempts.
     jobs: usize,
-    /// The learned route's models and the share of takeover demonstrations.
-    takeover: Option<(&'a Path, f64)>,
+    /// The learned route's models, the share of takeover demonstrations and where they hand
+    /// over.
+    takeover: Option<(&'a Path, f64, tether_cable::collect::Handover)>,
     /// When the demonstrator hooks.
     hook: tether_cable::demonstrator::Hook,
 }
@@ -759,7 +786,7 @@ fn collect(
     };
     // One copy of the learned route's models per thread, as `collect selector` loads them.
     let mut perceptions = Vec::new();
-    if let Some((models, fraction)) = takeover {
+    if let Some((models, fraction, _)) = takeover {
         anyhow::ensure!(
             (0.0..=1.0).contains(&fraction),
             "--takeover-fraction {fraction}: must be between 0 and 1"
@@ -781,8 +808,9 @@ fn collect(
         look,
         scenes,
         jobs,
-        takeover: takeover.map(|(models, fraction)| tether_cable::collect::Takeover {
+        takeover: takeover.map(|(models, fraction, at)| tether_cable::collect::Takeover {
             fraction,
+            at,
             models,
             perceptions: &perceptions,
         }),

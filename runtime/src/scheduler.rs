@@ -690,7 +690,8 @@ pub fn run_episode(
     Ok(result)
 }
 
-/// Starts and ticks one primitive; returns the ticks used and its outcome.
+/// Starts and ticks one primitive until it ends, the budget runs out or `until` says so;
+/// returns the ticks used and its outcome.
 fn run_ticks(
     prim: &Shared<PrimitiveHandle>,
     name: &str,
@@ -698,6 +699,7 @@ fn run_ticks(
     ctx: &mut HostContext,
     calls: &mut Calls,
     record: Option<&Sender<Event>>,
+    until: &mut dyn FnMut(&HostContext) -> bool,
 ) -> (u32, Outcome) {
     let refusals = ctx.refusals();
     let refused = |ctx: &HostContext, e: &SkillError| {
@@ -731,6 +733,7 @@ fn run_ticks(
         }
         Err(e) => return (0, timeout(e)),
     }
+    let mut used = tick_budget;
     for tick in 0..tick_budget {
         let _t = tracing::trace_span!("tick", n = tick).entered();
         let deadline = ctx.now() + ctx.control_period();
@@ -759,6 +762,10 @@ fn run_ticks(
         }
         let ticks = tick + 1;
         match status {
+            Ok(Status::Running) if until(ctx) => {
+                used = ticks;
+                break;
+            }
             Ok(Status::Running) => continue,
             Ok(_) if ctx.refusals() > refusals => {
                 // A command was refused during the run: whatever the plugin says, it did not
@@ -790,7 +797,7 @@ fn run_ticks(
         }
     }
     ctx.stop_arm();
-    (tick_budget, Outcome::TickBudget)
+    (used, Outcome::TickBudget)
 }
 
 /// How a run ended, as plugins hear it (`None` for a timeout: the plugin is not called again).
@@ -816,7 +823,22 @@ pub fn run_primitive(
     calls: &mut Calls,
     record: Option<&Sender<Event>>,
 ) -> (u32, Outcome) {
-    let (ticks, outcome) = run_ticks(prim, name, tick_budget, ctx, calls, record);
+    run_primitive_until(prim, name, tick_budget, ctx, calls, record, &mut |_| false)
+}
+
+/// [`run_primitive`], ended early as if its tick budget had run out after the first tick at
+/// which `until` holds for the context (a running primitive only): a teacher taking over from
+/// a learned primitive at a state of its choosing.
+pub fn run_primitive_until(
+    prim: &Shared<PrimitiveHandle>,
+    name: &str,
+    tick_budget: u32,
+    ctx: &mut HostContext,
+    calls: &mut Calls,
+    record: Option<&Sender<Event>>,
+    until: &mut dyn FnMut(&HostContext) -> bool,
+) -> (u32, Outcome) {
+    let (ticks, outcome) = run_ticks(prim, name, tick_budget, ctx, calls, record, until);
     if matches!(outcome, Outcome::Timeout { .. }) {
         return (ticks, outcome);
     }
@@ -1024,22 +1046,41 @@ mod tests {
         assert!(matches!(outcome, Outcome::Refused { .. }), "{outcome:?}");
     }
 
+    /// Runs forever, doing nothing.
+    struct Idle;
+    impl Primitive for Idle {
+        const NAME: &'static str = "idle";
+        const DESCRIPTION: &'static str = "runs forever, doing nothing";
+        type Config = ();
+        fn new(_: ()) -> Result<Self, SkillError> {
+            Ok(Idle)
+        }
+        fn tick(&mut self, _: &mut Hardware<'_>) -> Result<Status, SkillError> {
+            Ok(Status::Running)
+        }
+    }
+
+    #[test]
+    fn a_run_ended_by_its_caller_counts_the_ticks_it_ran() {
+        let mut ctx = HostContext::new(Box::new(NullBackend::default()), &task(), 0);
+        let mut calls = Calls::start(Duration::from_secs(1)).expect("worker");
+        let prim = Arc::new(Mutex::new(PrimitiveHandle::in_process(Idle)));
+        let t0 = ctx.now();
+        let mut asked = 0;
+        let mut until = |c: &HostContext| {
+            asked += 1;
+            c.now() - t0 > 6.5 * CONTROL_PERIOD_S
+        };
+        let (ticks, outcome) =
+            run_primitive_until(&prim, "idle", 20, &mut ctx, &mut calls, None, &mut until);
+        assert_eq!((ticks, outcome), (7, Outcome::TickBudget));
+        assert_eq!(asked, 7, "asked once per running tick");
+    }
+
     #[test]
     fn ticks_hold_for_the_control_period() {
         let mut ctx = HostContext::new(Box::new(NullBackend::default()), &task(), 0);
         let mut calls = Calls::start(Duration::from_secs(1)).expect("worker");
-        struct Idle;
-        impl Primitive for Idle {
-            const NAME: &'static str = "idle";
-            const DESCRIPTION: &'static str = "runs forever, doing nothing";
-            type Config = ();
-            fn new(_: ()) -> Result<Self, SkillError> {
-                Ok(Idle)
-            }
-            fn tick(&mut self, _: &mut Hardware<'_>) -> Result<Status, SkillError> {
-                Ok(Status::Running)
-            }
-        }
         let prim = Arc::new(Mutex::new(PrimitiveHandle::in_process(Idle)));
         let t0 = ctx.now();
         let (ticks, outcome) = run_primitive(&prim, "idle", 20, &mut ctx, &mut calls, None);

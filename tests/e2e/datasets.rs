@@ -370,6 +370,69 @@ fn route_demonstrations_come_from_every_clip_of_a_layout() {
     assert!(text(&out).1.contains("--fixed-cord"), "{}", text(&out).1);
 }
 
+/// `--takeover-at press` hands over as the learned route begins to press: the teacher's first
+/// step is the learner's own low state and is for training, as is every later step.
+#[test]
+fn takeovers_at_the_press_label_the_learned_routes_own_state() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let data = tmp.path().join("press");
+    let models = root().join("models/route");
+    let out = tether(&[
+        "collect",
+        "route",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--recovery-fraction",
+        "0",
+        "--takeover",
+        models.to_str().expect("utf8"),
+        "--takeover-fraction",
+        "1",
+        "--takeover-at",
+        "press",
+        "--out",
+        data.to_str().expect("utf8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq
+from pathlib import Path
+from tether_train.data import read_info, episode_files
+root = Path(sys.argv[1])
+info = read_info(root)
+eps = []
+for _, p in episode_files(root, info):
+    t = pq.read_table(p, columns=["observation.z", "train"])
+    eps.append({"z0": t.column("observation.z")[0].as_py(), "train": t.column("train").to_pylist()})
+print(json.dumps({"eps": eps, "command": info["tether"]["command"], "at": info["tether"]["takeover"]["at"]}))
+"#;
+    let out = python(&["-c", script, data.to_str().expect("utf8")]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let seen: serde_json::Value = serde_json::from_str(text(&out).0.trim()).expect("json");
+    assert_eq!(seen["at"], "press", "{seen}");
+    assert!(
+        seen["command"]
+            .as_str()
+            .is_some_and(|c| c.contains("--takeover-at press")),
+        "{seen}"
+    );
+    let eps = seen["eps"].as_array().expect("episodes");
+    let mut at_press = 0;
+    for ep in eps {
+        let train: Vec<bool> = serde_json::from_value(ep["train"].clone()).expect("bools");
+        if train[0] {
+            at_press += 1;
+            assert!(train.iter().all(|t| *t), "a step after the press handover is left out: {ep}");
+            let z0 = ep["z0"].as_f64().expect("z");
+            assert!(z0 < 0.021, "the first labelled step is {z0} m high, not the learner's press");
+        }
+    }
+    assert!(at_press >= 2, "{at_press} of {} takeovers handed over at the press", eps.len());
+}
+
 /// `--takeover MODELS` records the teacher taking over from where the learned route left the
 /// arm: the kind is in the episode metadata and the command, the handover lift is not for
 /// training, and models that are not there are refused before anything is written.
