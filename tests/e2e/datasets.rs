@@ -425,12 +425,22 @@ print(json.dumps({"eps": eps, "command": info["tether"]["command"], "at": info["
         let train: Vec<bool> = serde_json::from_value(ep["train"].clone()).expect("bools");
         if train[0] {
             at_press += 1;
-            assert!(train.iter().all(|t| *t), "a step after the press handover is left out: {ep}");
+            assert!(
+                train.iter().all(|t| *t),
+                "a step after the press handover is left out: {ep}"
+            );
             let z0 = ep["z0"].as_f64().expect("z");
-            assert!(z0 < 0.021, "the first labelled step is {z0} m high, not the learner's press");
+            assert!(
+                z0 < 0.021,
+                "the first labelled step is {z0} m high, not the learner's press"
+            );
         }
     }
-    assert!(at_press >= 2, "{at_press} of {} takeovers handed over at the press", eps.len());
+    assert!(
+        at_press >= 2,
+        "{at_press} of {} takeovers handed over at the press",
+        eps.len()
+    );
 }
 
 /// `--takeover MODELS` records the teacher taking over from where the learned route left the
