@@ -6,8 +6,9 @@
 //!
 //! - `DIR/selector`: one row per decision (the three cameras the paper's selector sees, the
 //!   TCP, the history of at most six primitive tokens of the current clip, right-aligned with
-//!   0 as padding, the clip index and count, the label), each preceded by the 3-5 frames just
-//!   before it, relabelled with the same label and flagged (the paper's relabelling);
+//!   0 as padding, and how each of them ended, the clip index and count, the label), each
+//!   preceded by the 3-5 frames just before it, relabelled with the same label and flagged
+//!   (the paper's relabelling);
 //! - `DIR/flat`: every 5 Hz step of the episode, blocking moves included: images, TCP pose,
 //!   gripper, and the gripper-frame twist plus gripper command that take it to the next step
 //!   (for the flat baselines).
@@ -28,10 +29,10 @@ use tether_runtime::outcome::EpisodeResult;
 use tether_runtime::perception::Perception;
 use tether_runtime::record::{Proposal, Verdict};
 use tether_runtime::registry::Registry;
-use tether_runtime::scheduler::{run_episode, Hooks, Oracle};
+use tether_runtime::scheduler::{ending_of, run_episode, Hooks, Oracle};
 use tether_runtime::tap::{Tap, TapFrame, TapLog};
 use tether_runtime::task::{Task, TaskError};
-use tether_skill_api::{GripperCommand, Image};
+use tether_skill_api::{outcome_tokens, Ending, GripperCommand, Image};
 
 use crate::attempts::in_order;
 use crate::collect::CollectError;
@@ -80,6 +81,8 @@ pub struct DecisionRecord {
     pub clip: usize,
     /// The history of the clip at the decision, oldest first.
     pub history: Vec<String>,
+    /// How each primitive of `history` ended.
+    pub outcomes: Vec<Ending>,
     /// What ran.
     pub chosen: String,
 }
@@ -138,6 +141,7 @@ impl Oracle for Recorder {
                 before,
                 clip: p.clip,
                 history: p.history.clone(),
+                outcomes: p.outcomes.iter().map(ending_of).collect(),
                 chosen,
             }),
             Some(Err(e)) => {
@@ -179,7 +183,8 @@ pub fn selector_features(size: (u32, u32)) -> Vec<Feature> {
         Feature::new("observation.state", vector(&["x", "y", "z", "yaw"])),
         Feature::new("observation.z", FeatureKind::Float),
         Feature::new("observation.holding", FeatureKind::Bool),
-        Feature::new("observation.history", FeatureKind::Vector(history)),
+        Feature::new("observation.history", FeatureKind::Vector(history.clone())),
+        Feature::new("observation.history_outcome", FeatureKind::Vector(history)),
         Feature::new("observation.clip_index", FeatureKind::Int),
         Feature::new("observation.clip_count", FeatureKind::Int),
         Feature::new("action", FeatureKind::Int),
@@ -244,6 +249,7 @@ pub fn selector_rows(roles: &Roles, clips: usize, decisions: &[DecisionRecord]) 
     for (i, d) in decisions.iter().enumerate() {
         let label = roles.token(&d.chosen) - 1;
         let history = Value::Vector(history_tokens(roles, &d.history));
+        let outcomes = Value::Vector(outcome_tokens(&d.outcomes, HISTORY));
         for (frame, relabelled) in d
             .before
             .iter()
@@ -256,6 +262,7 @@ pub fn selector_rows(roles: &Roles, clips: usize, decisions: &[DecisionRecord]) 
                 Value::Float(frame.tcp.position[2] as f32),
                 Value::Bool(frame.holding),
                 history.clone(),
+                outcomes.clone(),
                 Value::Int(d.clip as i64),
                 Value::Int(clips as i64),
                 Value::Int(label),
@@ -513,6 +520,7 @@ pub fn collect_selector(
     let mut sel_extra = common.clone();
     sel_extra["kind"] = json!("selector_decisions");
     sel_extra["history"] = json!({"length": HISTORY, "alignment": "right (the last primitive in the last slot), 0 = padding"});
+    sel_extra["history_outcome"] = json!("how each primitive of observation.history ended, aligned with it: 1 = succeeded, 2 = did not, 0 = padding");
     sel_extra["label"] = json!("action = token - 1 (index into vocabulary)");
     sel_extra["relabel"] = json!({"frames_before_each_decision": [RELABEL.start(), RELABEL.end()], "flag": "relabelled"});
     let mut flat_extra = common;

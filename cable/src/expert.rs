@@ -149,11 +149,7 @@ impl Oracle for Expert {
                 .unwrap_or(false),
             holding: ctx.backend().holding(),
         };
-        let last = p
-            .history
-            .last()
-            .map(String::as_str)
-            .zip(p.last_outcome.as_ref());
+        let last = p.history.last().map(String::as_str).zip(p.last_outcome());
         let pick = self.choose(p.clip, last, seen);
         if pick == p.proposed {
             Verdict::Accept

@@ -162,10 +162,17 @@ pub struct Proposal {
     pub clip: usize,
     /// History for this clip.
     pub history: Vec<String>,
+    /// How each primitive of `history` ended, in the same order.
+    pub outcomes: Vec<Outcome>,
     /// What the selector wants to run.
     pub proposed: String,
+}
+
+impl Proposal {
     /// How the last primitive on this clip ended (`None` at the start of a clip).
-    pub last_outcome: Option<Outcome>,
+    pub fn last_outcome(&self) -> Option<&Outcome> {
+        self.outcomes.last()
+    }
 }
 
 /// The operator's answer.
@@ -283,8 +290,7 @@ impl Answers for Terminal {
             return Verdict::Accept;
         }
         let last = p
-            .last_outcome
-            .as_ref()
+            .last_outcome()
             .map(|o| format!(" (last {o})"))
             .unwrap_or_default();
         eprint!("clip {} after {:?}{last}: selector proposes {:?} [enter: accept | o NAME: override | s: stop] ", p.clip, p.history, p.proposed);
@@ -440,8 +446,8 @@ mod tests {
         let p = Proposal {
             clip: 0,
             history: vec![],
+            outcomes: vec![],
             proposed: "route".into(),
-            last_outcome: None,
         };
         let (link, h) = spawn_operator(Scripted(
             vec![Verdict::Override("pickup".into())],

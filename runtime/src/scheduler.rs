@@ -392,7 +392,8 @@ pub fn run_episode(
     let mut primitive_runs = 0u32;
     let mut actions = 0u32;
     let mut at_advance: Vec<Option<bool>> = vec![None; clip_count];
-    let mut last_outcome: Option<Outcome> = None;
+    // How each primitive of `history` ended.
+    let mut outcomes: Vec<Outcome> = Vec::new();
     ctx.set_current_clip(0);
 
     let end = (|| -> End {
@@ -504,8 +505,8 @@ pub fn run_episode(
             let proposal = Proposal {
                 clip,
                 history: history.clone(),
+                outcomes: outcomes.clone(),
                 proposed: proposed.clone(),
-                last_outcome: last_outcome.clone(),
             };
             let verdict = match (hooks.oracle.as_deref_mut(), hooks.operator) {
                 (Some(oracle), _) => Some(oracle.decide(ctx, &proposal)),
@@ -601,10 +602,11 @@ pub fn run_episode(
             }
             per_clip += 1;
             primitive_runs += 1;
-            last_outcome = Some(outcome.clone());
             history.push(name.clone());
+            outcomes.push(outcome.clone());
             if history.len() > HISTORY_LEN {
                 history.remove(0);
+                outcomes.remove(0);
             }
             if advance_on.contains(&name) {
                 if let (Some(routed), Some(slot)) = (ctx.judge(), at_advance.get_mut(clip)) {
@@ -616,7 +618,7 @@ pub fn run_episode(
                 clip += 1;
                 per_clip = 0;
                 history.clear();
-                last_outcome = None;
+                outcomes.clear();
                 ctx.set_current_clip(clip);
                 drop(clip_span);
                 clip_span = tracing::info_span!("clip", index = clip).entered();

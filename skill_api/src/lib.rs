@@ -94,7 +94,7 @@ pub mod types;
 
 pub use cord_from::{cord_from, cord_from_clip};
 pub use plugin::{
-    Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status,
+    outcome_tokens, Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status,
     PLUGIN_BACKTRACE_ENV,
 };
 pub use start_box::StartBox;

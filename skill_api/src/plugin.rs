@@ -56,10 +56,30 @@ pub enum Ending {
     OperatorStop,
 }
 
+/// How the last `length` primitives of a clip ended, as a selector head reads them beside the
+/// history's tokens: [`Ending::token`] each, right-aligned (the last primitive in the last slot),
+/// 0 = padding.
+pub fn outcome_tokens(endings: &[Ending], length: usize) -> Vec<f32> {
+    let recent = &endings[endings.len().saturating_sub(length)..];
+    let mut t = vec![0.0; length - recent.len()];
+    t.extend(recent.iter().map(Ending::token));
+    t
+}
+
 impl Ending {
     /// Whether the primitive succeeded.
     pub fn succeeded(&self) -> bool {
         matches!(self, Ending::Succeeded)
+    }
+
+    /// Its token in a selector head's `history_outcome` input: 1 if it succeeded, 2 if not
+    /// (0 is padding).
+    pub fn token(&self) -> f32 {
+        if self.succeeded() {
+            1.0
+        } else {
+            2.0
+        }
     }
 
     /// The reason, if the ending has one.
@@ -510,6 +530,26 @@ impl<S: Selector> SelectorAbi for GuardedSelector<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn outcome_tokens_are_right_aligned_and_keep_the_last_ones() {
+        let f = || Ending::Failed("not in".into());
+        assert_eq!(outcome_tokens(&[], 6), [0.0; 6]);
+        assert_eq!(
+            outcome_tokens(&[Ending::Succeeded, f()], 6),
+            [0.0, 0.0, 0.0, 0.0, 1.0, 2.0]
+        );
+        let long = [
+            f(),
+            Ending::Succeeded,
+            Ending::TickBudget,
+            f(),
+            f(),
+            f(),
+            f(),
+        ];
+        assert_eq!(outcome_tokens(&long, 6), [1.0, 2.0, 2.0, 2.0, 2.0, 2.0]);
+    }
 
     #[test]
     fn a_guarded_panic_says_where_and_what_and_the_thread_goes_on() {

@@ -121,7 +121,7 @@ for f in sorted((root / "selector/data").glob("*/*.parquet")):
         run = list(range(prev + 1, i))
         assert len(run) <= 5, (f, i, run)
         for j in run:
-            for k in ("action", "observation.history", "observation.clip_index"):
+            for k in ("action", "observation.history", "observation.history_outcome", "observation.clip_index"):
                 assert t[k][j] == t[k][i], (f, j, k)
         prev = i
         c = t["observation.clip_index"][i]
@@ -130,6 +130,11 @@ for f in sorted((root / "selector/data").glob("*/*.parquet")):
         # Right-aligned, 0 = padding: the last slot is the latest primitive on this clip.
         want = ([0] * 6 + [v + 1 for v in seen])[-6:]
         assert tokens == want, (f, i, tokens, want)
+        # How each of them ended, in the same slots: 1 succeeded, 2 not, 0 padding.
+        ended = [int(x) for x in t["observation.history_outcome"][i]]
+        assert [e == 0 for e in ended] == [h == 0 for h in tokens], (f, i, ended, tokens)
+        assert set(ended) <= {0, 1, 2}, (f, i, ended)
+        summary["outcomes"] = summary.get("outcomes", 0) + sum(e != 0 for e in ended)
         seen.append(t["action"][i])
         assert 0 <= t["action"][i] < 4
     labels = [voc[t["action"][i]] for i in decisions]
@@ -241,67 +246,81 @@ fn collect_train_and_run_the_learned_hierarchy() {
     let data = tmp.path().join("hl");
     let out = collect(&data, 2, 7);
     assert!(out.status.success(), "{}", text(&out).1);
-    let models = tmp.path().join("models");
     let encoder = root().join("models/route");
-    let train = python(&[
-        "-m",
-        "tether_train",
-        "selector",
-        "--data",
-        data.join("selector").to_str().expect("utf8"),
-        "--encoder",
-        encoder.to_str().expect("utf8"),
-        "--out",
-        models.to_str().expect("utf8"),
-        "--config",
-        "tiny",
-        "--threads",
-        "1",
-    ]);
-    assert!(train.status.success(), "{}", text(&train).1);
-    for f in [
-        "selector_head.onnx",
-        "selector_head.toml",
-        "encoder.onnx",
-        "encoder.toml",
-        "route_head.onnx",
-    ] {
-        assert!(
-            models.join(f).is_file(),
-            "{f} missing from the models directory"
+    let selector_data = data.join("selector");
+    // The paper's head, and one that also reads how the history's primitives ended.
+    for (i, extra) in [&[][..], &["--outcomes"][..]].into_iter().enumerate() {
+        let models = tmp.path().join(format!("models-{i}"));
+        let mut args = vec![
+            "-m",
+            "tether_train",
+            "selector",
+            "--data",
+            selector_data.to_str().expect("utf8"),
+            "--encoder",
+            encoder.to_str().expect("utf8"),
+            "--out",
+            models.to_str().expect("utf8"),
+            "--config",
+            "tiny",
+            "--threads",
+            "1",
+        ];
+        args.extend(extra);
+        let train = python(&args);
+        assert!(train.status.success(), "{}", text(&train).1);
+        for f in [
+            "selector_head.onnx",
+            "selector_head.toml",
+            "encoder.onnx",
+            "encoder.toml",
+            "route_head.onnx",
+        ] {
+            assert!(
+                models.join(f).is_file(),
+                "{f} missing from the models directory"
+            );
+        }
+        let manifest = std::fs::read_to_string(models.join("selector_head.toml")).expect("read");
+        assert_eq!(
+            manifest.contains("\"history_outcome\""),
+            !extra.is_empty(),
+            "{extra:?}: {manifest}"
         );
-    }
-    check_refuses_models_that_do_not_fit(&models, tmp.path());
-    // The host loads the directory (both heads, one encoder for the three cameras) and the
-    // learned selector drives a whole episode with the learned route.
-    let task = root().join("configs/tasks/one_clip_a.toml");
-    let run = tether(&[
-        "run",
-        task.to_str().expect("utf8"),
-        "--selector",
-        "learned",
-        "--models",
-        models.to_str().expect("utf8"),
-        "--seed",
-        "1",
-        "--json",
-    ]);
-    let (stdout, stderr) = text(&run);
-    assert!(
-        matches!(run.status.code(), Some(0 | 1)),
-        "the episode ran: {stderr}"
-    );
-    let record: serde_json::Value =
-        serde_json::from_str(stdout.trim().lines().last().unwrap_or("")).expect("json");
-    assert_eq!(record["selector"], "learned", "{record}");
-    let ran = record["primitives"].as_array().cloned().unwrap_or_default();
-    assert!(!ran.is_empty(), "{record}");
-    for p in &ran {
-        let name = p["name"].as_str().unwrap_or("");
+        if i == 0 {
+            check_refuses_models_that_do_not_fit(&models, tmp.path());
+        }
+        // The host loads the directory (both heads, one encoder for the three cameras) and the
+        // learned selector drives a whole episode with the learned route.
+        let task = root().join("configs/tasks/one_clip_a.toml");
+        let run = tether(&[
+            "run",
+            task.to_str().expect("utf8"),
+            "--selector",
+            "learned",
+            "--models",
+            models.to_str().expect("utf8"),
+            "--seed",
+            "1",
+            "--json",
+        ]);
+        let (stdout, stderr) = text(&run);
         assert!(
-            ["pickup", "route", "perturb", "go_next"].contains(&name),
-            "{name} from {record}"
+            matches!(run.status.code(), Some(0 | 1)),
+            "{extra:?}: the episode ran: {stderr}"
         );
+        let record: serde_json::Value =
+            serde_json::from_str(stdout.trim().lines().last().unwrap_or("")).expect("json");
+        assert_eq!(record["selector"], "learned", "{record}");
+        let ran = record["primitives"].as_array().cloned().unwrap_or_default();
+        assert!(!ran.is_empty(), "{record}");
+        for p in &ran {
+            let name = p["name"].as_str().unwrap_or("");
+            assert!(
+                ["pickup", "route", "perturb", "go_next"].contains(&name),
+                "{name} from {record}"
+            );
+        }
     }
 }
 

@@ -82,9 +82,12 @@ VOCABULARY = ["pickup", "route", "perturb", "go_next"]
 NEXT_AFTER = {0: 0, 1: 1, 2: 3, 3: 0, 4: 0}
 
 
-def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, size: int = 32, seed: int = 0) -> Path:
+def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, size: int = 32, seed: int = 0,
+                           outcomes: bool = False) -> Path:
     """Random images; each label follows from the last history token alone (`NEXT_AFTER`), so
-    a head learns it from the history and cannot from the images."""
+    a head learns it from the history and cannot from the images. With `outcomes`, each history
+    slot also has a random ending (observation.history_outcome: 1 succeeded, 2 not), and after a
+    primitive that did not succeed the label is perturb."""
     rng = np.random.default_rng(seed)
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "data" / "chunk-000").mkdir(parents=True)
@@ -93,6 +96,7 @@ def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, si
     features.update({
         "observation.z": {"dtype": "float32", "shape": [1]},
         "observation.history": {"dtype": "float32", "shape": [6]},
+        **({"observation.history_outcome": {"dtype": "float32", "shape": [6]}} if outcomes else {}),
         "action": {"dtype": "int64", "shape": [1]},
         "relabelled": {"dtype": "bool", "shape": [1]},
         "episode_index": {"dtype": "int64", "shape": [1]},
@@ -106,14 +110,19 @@ def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, si
         for _ in range(decisions):
             n = int(rng.integers(0, 7))
             hist = [0] * (6 - n) + [int(t) for t in rng.integers(1, 5, n)]
+            ended = [0] * (6 - n) + [int(t) for t in rng.integers(1, 3, n)]
             label = NEXT_AFTER[hist[-1]]
+            if outcomes and ended[-1] == 2:
+                label = 2  # perturb after a primitive that did not succeed
             for relabelled in (True, False):
-                rows.append((hist, label, relabelled))
+                rows.append((hist, label, relabelled, ended))
         cols = {f"observation.images.{c}": [{"bytes": _png(rng, size), "path": None} for _ in rows] for c in CAMERAS}
         cols["observation.z"] = rng.uniform(0.0, 0.1, len(rows)).astype(np.float32)
-        cols["observation.history"] = [list(map(float, h)) for h, _, _ in rows]
-        cols["action"] = [lab for _, lab, _ in rows]
-        cols["relabelled"] = [r for _, _, r in rows]
+        cols["observation.history"] = [list(map(float, h)) for h, _, _, _ in rows]
+        if outcomes:
+            cols["observation.history_outcome"] = [list(map(float, o)) for _, _, _, o in rows]
+        cols["action"] = [lab for _, lab, _, _ in rows]
+        cols["relabelled"] = [r for _, _, r, _ in rows]
         cols["episode_index"] = [e] * len(rows)
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")
     pq.write_table(pa.table({"episode_index": list(range(episodes)), "data/chunk_index": [0] * episodes,

@@ -46,6 +46,57 @@ def test_the_head_learns_what_only_the_history_says_and_cannot_without_it(tmp_pa
     assert (tmp_path / "h" / "selector_report.png").is_file()
 
 
+def test_the_head_reads_how_the_history_ended_and_cannot_without_it(tmp_path, tiny_encoder):
+    """After a primitive that did not succeed the label repeats it, after one that did it is
+    the next: with --outcomes the head learns that, with the history alone it cannot."""
+    data = write_selector_dataset(tmp_path / "s", episodes=20, decisions=12, outcomes=True)
+    # Wider than the history test's head: the rule joins two inputs, and 16 units memorise the
+    # noise images first (0.81 held out with 10 episodes).
+    cfg = SELECTOR_TINY.with_overrides(steps=300, eval_every=100, batch=32, lr=3e-3, augment=False, val_fraction=0.3,
+                                       hidden=32)
+    with_o = train_selector(data, tiny_encoder, tmp_path / "o", cfg.with_overrides(outcomes=True), seed=0, threads=1,
+                            command="test")
+    without = train_selector(data, tiny_encoder, tmp_path / "h", cfg, seed=0, threads=1, command="test")
+    acc = with_o["history"]["val_decision_accuracy"][-1]
+    acc_h = without["history"]["val_decision_accuracy"][-1]
+    assert acc > 0.95, with_o["history"]["val_decision_accuracy"]
+    assert acc_h < 0.8, without["history"]["val_decision_accuracy"]
+
+
+def test_a_dataset_without_the_endings_is_refused_for_outcomes(tmp_path):
+    with pytest.raises(DatasetError, match="info.json.*history_outcome.*collect it again"):
+        load_selector(write_selector_dataset(tmp_path / "s", episodes=2, decisions=3), ("wrist45",), outcomes=True)
+
+
+def test_the_exported_head_with_outcomes_gives_pytorchs_logits(tmp_path, tiny_encoder):
+    data = write_selector_dataset(tmp_path / "s", episodes=3, decisions=4, outcomes=True)
+    out = tmp_path / "m"
+    cfg = SELECTOR_TINY.with_overrides(outcomes=True)
+    train_selector(data, tiny_encoder, out, cfg, seed=1, threads=1, command="test")
+    m = tomllib.loads((out / "selector_head.toml").read_text())
+    names = [i["name"] for i in m["inputs"]]
+    assert names == ["features_wrist45", "features_wrist225", "features_side", "history", "z", "history_outcome"]
+    assert "outcome_tokens" in m["selector"]
+    saved = torch.load(out / "selector_head.pt", weights_only=False)
+    head = SelectorHead(m["inputs"][0]["shape"][1], 3, 4, cfg)
+    head.load_state_dict(saved["state_dict"])
+    head.eval()
+    rng = np.random.default_rng(0)
+    d = m["inputs"][0]["shape"][1]
+    feats = [rng.standard_normal((4, d)).astype(np.float32) for _ in range(3)]
+    hist = np.array([[0, 0, 0, 0, 1, 2]] * 4, dtype=np.float32)
+    ended = np.array([[0, 0, 0, 0, 1, 1], [0, 0, 0, 0, 1, 2], [0, 0, 0, 0, 2, 1], [0, 0, 0, 0, 2, 2]], dtype=np.float32)
+    z = np.full((4, 1), 0.05, dtype=np.float32)
+    s = ort.InferenceSession(str(out / "selector_head.onnx"))
+    got = s.run(None, dict(zip(names, feats + [hist, z, ended])))[0]
+    with torch.no_grad():
+        want = head([torch.from_numpy(f) for f in feats], torch.from_numpy(hist), torch.from_numpy(z),
+                    torch.from_numpy(ended)).numpy()
+    assert np.abs(got - want).max() < 1e-4
+    # The same history with other endings gives other logits: the input is read.
+    assert np.abs(got[0] - got[1]).max() > 1e-6
+
+
 def test_the_exported_head_gives_pytorchs_logits(tmp_path, tiny_encoder):
     data = write_selector_dataset(tmp_path / "s", episodes=3, decisions=4)
     out = tmp_path / "m"

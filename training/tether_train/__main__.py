@@ -59,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--steps", type=int, help="override the config's number of steps")
     s.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     s.add_argument("--no-history", action="store_true", help="ablation: no primitive history input (the paper's Table V)")
+    s.add_argument("--outcomes", action="store_true",
+                   help="also read how each primitive of the history ended (observation.history_outcome; not the paper's)")
     s.add_argument("--no-augment", action="store_true", help="no RandAugment before the frozen encoder")
     s.add_argument("--augment-variants", type=int, metavar="K",
                    help="RandAugment variants per image encoded once (0: fresh at every step, the paper; cpu config: 8)")
@@ -118,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
             cfg = SELECTOR_CONFIGS[args.config].with_overrides(steps=args.steps, augment_variants=args.augment_variants)
             if args.no_history:
                 cfg = cfg.with_overrides(history=False)
+            if args.outcomes:
+                if args.no_history:
+                    p.error("--outcomes says how the history's primitives ended: it needs the history (drop --no-history)")
+                cfg = cfg.with_overrides(outcomes=True)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
             train_selector(args.data, args.encoder, args.out, cfg, args.seed, threads=args.threads,

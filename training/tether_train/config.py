@@ -108,6 +108,10 @@ class SelectorConfig:
     embed_dim: int = 4
     z_dim: int = 64
     history: bool = True
+    # Not the paper's: how each primitive of the history ended (1 succeeded, 2 not, 0 padding),
+    # embedded beside its token. The paper's selector saw the clip from the side camera; ours
+    # cannot resolve a cord in the clip from it (docs/experiments.md, session 35).
+    outcomes: bool = False
     # Optimiser: the paper's table (Adam with weight decay, cosine decay to zero).
     lr: float = 3e-4
     weight_decay: float = 0.05

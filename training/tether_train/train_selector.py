@@ -36,6 +36,7 @@ class SelectorData:
     images: dict[str, np.ndarray]  # camera -> uint8 [N, H, W, 3]
     z: np.ndarray  # float32 [N, 1]
     history: np.ndarray  # int64 [N, 6], right-aligned tokens, 0 = padding
+    outcome: np.ndarray | None  # int64 [N, 6], how each ended: 1 succeeded, 2 not, 0 padding
     label: np.ndarray  # int64 [N], index into vocabulary
     relabelled: np.ndarray  # bool [N]
     episode: np.ndarray  # int64 [N]
@@ -46,8 +47,9 @@ class SelectorData:
         return len(self.label)
 
 
-def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> SelectorData:
-    """Loads every decision row of every complete episode under `root`."""
+def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str], outcomes: bool = False) -> SelectorData:
+    """Loads every decision row of every complete episode under `root`; with `outcomes`, also how
+    each primitive of the history ended (datasets collected before it was recorded lack it)."""
     root = Path(root)
     info = read_info(root)
     extra = info.get("tether", {})
@@ -57,6 +59,11 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> Sel
                            f"selector`: tether.kind 'selector_decisions' with a vocabulary)")
     image_cols = [f"observation.images.{c}" for c in cameras]
     need = image_cols + ["observation.z", "observation.history", "action", "relabelled", "episode_index"]
+    if outcomes:
+        if "observation.history_outcome" not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature 'observation.history_outcome'; the dataset "
+                               "was collected before it was recorded: collect it again, or train without --outcomes")
+        need.append("observation.history_outcome")
     images = {c: [] for c in cameras}
     cols = {k: [] for k in need[len(image_cols):]}
     episodes = 0
@@ -71,6 +78,12 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> Sel
     history = np.asarray(cols["observation.history"], dtype=np.float32)
     if history.ndim != 2 or history.shape[1] != HISTORY:
         raise DatasetError(f"{root}: observation.history must hold {HISTORY} tokens per row, found shape {history.shape}")
+    outcome = None
+    if outcomes:
+        outcome = np.asarray(cols["observation.history_outcome"], dtype=np.float32)
+        if outcome.shape != history.shape or not np.isin(outcome, (0, 1, 2)).all():
+            raise DatasetError(f"{root}: observation.history_outcome must hold {HISTORY} tokens of 0, 1 or 2 per row")
+        outcome = outcome.astype(np.int64)
     label = np.asarray(cols["action"], dtype=np.int64)
     if label.min() < 0 or label.max() >= len(vocabulary):
         raise DatasetError(f"{root}: labels outside the vocabulary {vocabulary}")
@@ -78,6 +91,7 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str]) -> Sel
         images={c: np.stack(v) for c, v in images.items()},
         z=np.asarray(cols["observation.z"], dtype=np.float32).reshape(-1, 1),
         history=history.astype(np.int64),
+        outcome=outcome,
         label=label,
         relabelled=np.asarray(cols["relabelled"], dtype=bool),
         episode=np.asarray(cols["episode_index"], dtype=np.int64),
@@ -92,21 +106,31 @@ class SelectorHead(nn.Module):
     def __init__(self, feat_dim: int, n_cameras: int, n_primitives: int, cfg: SelectorConfig):
         super().__init__()
         self.use_history = cfg.history
+        self.use_outcomes = cfg.history and cfg.outcomes
         self.image = nn.Sequential(nn.Linear(feat_dim * n_cameras, cfg.hidden), nn.ReLU())
         width = cfg.hidden
         if self.use_history:
             # Token 0 is padding; the rest are the primitives, so n + 1 embeddings.
             self.embed = nn.Embedding(n_primitives + 1, cfg.embed_dim)
-            self.history = nn.Sequential(nn.Linear(HISTORY * cfg.embed_dim, cfg.hidden), nn.ReLU())
+            per_slot = cfg.embed_dim
+            if self.use_outcomes:
+                # Padding, succeeded, did not: each slot's ending beside its primitive.
+                self.outcome_embed = nn.Embedding(3, cfg.embed_dim)
+                per_slot += cfg.embed_dim
+            self.history = nn.Sequential(nn.Linear(HISTORY * per_slot, cfg.hidden), nn.ReLU())
             width += cfg.hidden
         self.z = nn.Linear(1, cfg.z_dim)
         self.mlp = nn.Sequential(nn.Linear(width + cfg.z_dim, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, n_primitives))
 
-    def forward(self, features: list[torch.Tensor], history: torch.Tensor, z: torch.Tensor):
+    def forward(self, features: list[torch.Tensor], history: torch.Tensor, z: torch.Tensor,
+                outcome: torch.Tensor | None = None):
         parts = [self.image(torch.cat(list(features), dim=-1))]
         if self.use_history:
             # Tokens arrive as floats (the host's tensors are float32) and index the table.
-            parts.append(self.history(self.embed(history.round().long()).flatten(1)))
+            slots = self.embed(history.round().long())
+            if self.use_outcomes:
+                slots = torch.cat([slots, self.outcome_embed(outcome.round().long())], dim=-1)
+            parts.append(self.history(slots.flatten(1)))
         parts.append(self.z(z))
         return self.mlp(torch.cat(parts, dim=-1))
 
@@ -229,9 +253,11 @@ class Batcher:
         return list(self.encoder(torch.cat(batches, dim=0)).split(len(rows), dim=0))
 
     def batch(self, rows: np.ndarray, augment: bool):
+        """Features, history, z, label and (None unless loaded) the history's endings of `rows`."""
         d = self.data
+        outcome = None if d.outcome is None else torch.from_numpy(d.outcome[rows].astype(np.float32))
         return (self.features(rows, augment), torch.from_numpy(d.history[rows].astype(np.float32)),
-                torch.from_numpy(d.z[rows]), torch.from_numpy(d.label[rows]))
+                torch.from_numpy(d.z[rows]), torch.from_numpy(d.label[rows]), outcome)
 
     def sample(self, idx: np.ndarray):
         rows = self.rng.choice(idx, size=min(self.cfg.batch, len(idx)), replace=len(idx) < self.cfg.batch)
@@ -247,8 +273,8 @@ def evaluate(head: SelectorHead, batcher: Batcher, rows: np.ndarray, n_classes: 
     with torch.no_grad():
         for s in range(0, len(rows), chunk):
             r = rows[s : s + chunk]
-            f, h, z, y = batcher.batch(r, augment=False)
-            logits = head(f, h, z)
+            f, h, z, y, o = batcher.batch(r, augment=False)
+            logits = head(f, h, z, o)
             total += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
             preds.append(logits.argmax(-1))
             labels.append(y)
@@ -280,7 +306,7 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     t0 = time.time()
     encoder = FrozenEncoder(encoder_dir, threads)
     enc_meta = encoder.meta
-    data = load_selector(data_dir, cfg.cameras)
+    data = load_selector(data_dir, cfg.cameras, outcomes=cfg.history and cfg.outcomes)
     log.info("loaded %d rows (%d decisions) from %d episodes in %.1f s", len(data), int((~data.relabelled).sum()),
              data.episodes, time.time() - t0)
     n_classes = len(data.vocabulary)
@@ -298,8 +324,8 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     run = checkpoint.Progress(out, key, head, opt, sched, rng, history, cfg.steps, resume, log)
     history = run.history
     for step in run.steps():
-        f, h, z, y = batcher.sample(train_rows)
-        loss = nn.functional.cross_entropy(head(f, h, z), y)
+        f, h, z, y, o = batcher.sample(train_rows)
+        loss = nn.functional.cross_entropy(head(f, h, z, o), y)
         if not torch.isfinite(loss):
             raise FloatingPointError(f"training diverged at step {step} (loss {float(loss)})")
         opt.zero_grad(set_to_none=True)
@@ -355,14 +381,16 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
 
 
 class _SelectorGraph(nn.Module):
-    """The head with one named argument per camera, then history and z, for export."""
+    """The head with one named argument per camera, then history, z and (when the head reads
+    them) the history's endings, for export."""
 
     def __init__(self, head: SelectorHead, n_cameras: int):
         super().__init__()
         self.head, self.n = head, n_cameras
 
     def forward(self, *args):
-        return self.head(list(args[: self.n]), args[self.n], args[self.n + 1])
+        outcome = args[self.n + 2] if self.head.use_outcomes else None
+        return self.head(list(args[: self.n]), args[self.n], args[self.n + 1], outcome)
 
 
 def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim: int, vocabulary: list[str],
@@ -372,18 +400,26 @@ def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim
     cams = list(cfg.cameras)
     feats = tuple(torch.randn(2, feat_dim) for _ in cams)
     hist = torch.tensor([[0, 0, 0, 0, 1, 2], [1, 2, 2, 3, 1, 2]], dtype=torch.float32)
+    args, names = feats + (hist, torch.rand(2, 1) * 0.1), [f"features_{c}" for c in cams] + ["history", "z"]
+    inputs = [(f"features_{c}", [-1, feat_dim]) for c in cams] + [("history", [-1, HISTORY]), ("z", [-1, 1])]
+    if head.use_outcomes:
+        args += (torch.tensor([[0, 0, 0, 0, 1, 2], [2, 1, 2, 2, 1, 1]], dtype=torch.float32),)
+        names.append("history_outcome")
+        inputs.append(("history_outcome", [-1, HISTORY]))
     with torch.no_grad():
-        _export(_SelectorGraph(head, len(cams)).eval(), feats + (hist, torch.rand(2, 1) * 0.1),
-                out / "selector_head.onnx", [f"features_{c}" for c in cams] + ["history", "z"], ["logits"], varargs=True)
+        _export(_SelectorGraph(head, len(cams)).eval(), args, out / "selector_head.onnx", names, ["logits"],
+                varargs=True)
     write_manifest(
         out / "selector_head.toml",
         {"name": "selector_head", "kind": "selector_head", "file": "selector_head.onnx", "version": version,
          "dataset": dataset, "trained_with": command, "config": cfg.name},
-        [(f"features_{c}", [-1, feat_dim]) for c in cams] + [("history", [-1, HISTORY]), ("z", [-1, 1])],
+        inputs,
         [("logits", [-1, len(vocabulary)])],
         {"head": {"encoder": "encoder", "cameras": cams},
          "selector": {"vocabulary": vocabulary, "history_length": HISTORY, "history_uses": cfg.history,
                       "tokens": "vocabulary index + 1, right-aligned, 0 = padding",
+                      **({"outcome_tokens": "how each history slot's primitive ended: 1 = succeeded, 2 = did not, "
+                                            "0 = padding"} if head.use_outcomes else {}),
                       "encoder_sha256": encoder["sha256"], "encoder_dir": encoder["dir"]}},
     )
     return [out / "selector_head.onnx", out / "selector_head.toml"]

@@ -1,14 +1,16 @@
 //! `learned`: the paper's high-level policy. At each decision it runs the selector head
 //! through the host: the host binds the encoder features of the head's cameras from its
 //! blackboard; the plugin adds the history of at most six primitives of the current clip (as
-//! tokens, right-aligned, 0 = padding, from the head's vocabulary) and the TCP height. It
+//! tokens, right-aligned, 0 = padding, from the head's vocabulary) and the TCP height, and to
+//! a head whose graph takes `history_outcome` how each of those primitives ended. It
 //! picks the most likely primitive (or samples with a temperature). The paper's rule: it
 //! advances with `go_next`, and `go_next` at the last clip ends the episode (the host's stage
 //! bookkeeping); after `decisions_per_clip` decisions on one clip it moves on.
 
 use serde::Deserialize;
 use tether_skill_api::{
-    export_plugin, Decision, Hardware, Selector, SelectorView, SkillError, Tensor,
+    export_plugin, outcome_tokens, Decision, Ending, Hardware, Selector, SelectorView, SkillError,
+    Tensor,
 };
 
 /// Configuration (`[selector.config]` when the task's selector is `learned`).
@@ -46,14 +48,29 @@ struct SelectorTable {
 #[derive(Debug, Clone, Deserialize)]
 struct HeadManifest {
     selector: SelectorTable,
+    #[serde(default)]
+    inputs: Vec<InputSpec>,
 }
+
+/// One graph input of the head's manifest (`[[inputs]]`): only its name matters here.
+#[derive(Debug, Clone, Deserialize)]
+struct InputSpec {
+    name: String,
+}
+
+/// The graph input of how each primitive of the history ended (`tether_skill_api::outcome_tokens`).
+const HISTORY_OUTCOME: &str = "history_outcome";
 
 /// The learned selector.
 pub struct Learned {
     config: Config,
     table: Option<SelectorTable>,
+    /// Whether the head's graph takes `history_outcome`.
+    outcomes: bool,
     clip: usize,
     decisions: usize,
+    /// How each primitive run on the current clip ended, oldest first.
+    endings: Vec<Ending>,
 }
 
 impl Learned {
@@ -120,6 +137,7 @@ impl Learned {
                 self.config.model
             )));
         }
+        self.outcomes = m.inputs.iter().any(|i| i.name == HISTORY_OUTCOME);
         self.table = Some(m.selector.clone());
         Ok(m.selector)
     }
@@ -145,15 +163,22 @@ impl Selector for Learned {
         Ok(Self {
             config,
             table: None,
+            outcomes: false,
             clip: 0,
             decisions: 0,
+            endings: Vec::new(),
         })
     }
 
     fn reset(&mut self, _task: &tether_skill_api::TaskInfo) -> Result<(), SkillError> {
         self.clip = 0;
         self.decisions = 0;
+        self.endings.clear();
         Ok(())
+    }
+
+    fn observe_outcome(&mut self, _primitive: &str, ending: &Ending) {
+        self.endings.push(ending.clone());
     }
 
     fn decide(
@@ -164,6 +189,7 @@ impl Selector for Learned {
         if view.clip_index != self.clip {
             self.clip = view.clip_index;
             self.decisions = 0;
+            self.endings.clear();
         }
         self.decisions += 1;
         if self.decisions > self.config.decisions_per_clip {
@@ -176,10 +202,24 @@ impl Selector for Learned {
         let table = self.table(hw)?;
         let history: Vec<&str> = view.history().collect();
         let tokens = Self::tokens(&table.vocabulary, table.history_length, &history);
-        let inputs = vec![
+        let mut inputs = vec![
             Tensor::new("history", &[1, table.history_length as i64], tokens),
             Tensor::new("z", &[1, 1], vec![view.tcp_z as f32]),
         ];
+        if self.outcomes {
+            // The host's history holds the clip's last primitives, each of which this selector
+            // was told the ending of; the endings it keeps are aligned with it from the right.
+            let n = history.len().min(self.endings.len());
+            let ended = outcome_tokens(
+                &self.endings[self.endings.len() - n..],
+                table.history_length,
+            );
+            inputs.push(Tensor::new(
+                HISTORY_OUTCOME,
+                &[1, table.history_length as i64],
+                ended,
+            ));
+        }
         let out = hw.infer_head(&self.config.model, inputs)?;
         let logits = out
             .iter()
@@ -314,6 +354,77 @@ mod tests {
         assert_eq!(run(&["pickup", "route", "route"], 0), "go_next");
         // A new clip starts a new budget.
         assert_eq!(run(&[], 1), "pickup");
+    }
+
+    const MANIFEST_OUTCOMES: &str = "[model]\nname = \"selector_head\"\n[[inputs]]\nname = \"history\"\nshape = [-1, 6]\n[[inputs]]\nname = \"history_outcome\"\nshape = [-1, 6]\n[selector]\nvocabulary = [\"pickup\", \"route\", \"perturb\", \"go_next\"]\nhistory_length = 6\n";
+
+    /// A head that reads how the history ended: routes again after a route that failed, moves
+    /// on after one that succeeded, picks up first. Without the input it says perturb.
+    fn outcome_head(inputs: &[Tensor]) -> Vec<Tensor> {
+        let last = |name: &str| {
+            inputs
+                .iter()
+                .find(|t| t.name.as_str() == name)
+                .map(|t| (t.data.last().copied().unwrap_or(-1.0), t.data.len()))
+        };
+        let best = match (last("history"), last("history_outcome")) {
+            (Some((h, 6)), Some((o, 6))) => match (h as i32, o as i32) {
+                (0, 0) => 0,
+                (2, 2) | (1, 1) => 1,
+                (2, 1) => 3,
+                _ => 2,
+            },
+            _ => 2,
+        };
+        let mut logits = vec![-1.0f32; 4];
+        logits[best] = 1.0;
+        vec![Tensor::new("logits", &[1, 4], logits)]
+    }
+
+    #[test]
+    fn a_head_that_reads_the_endings_gets_them_aligned_with_the_history() {
+        use tether_skill_api::host::SelectorHandle;
+        use tether_skill_api::testing::{build_selector, FakeHardware, FakeModel};
+        let run_with = |manifest: &str| {
+            let mut h = SelectorHandle::in_process(build_selector::<Learned>("").expect("config"));
+            let mut hw = FakeHardware::default();
+            hw.models = vec![FakeModel {
+                name: "selector_head".into(),
+                manifest: manifest.into(),
+                run: outcome_head,
+            }];
+            let mut picks = Vec::new();
+            let mut history: Vec<String> = Vec::new();
+            let mut clip = 0;
+            let endings = [
+                Ending::Succeeded,
+                Ending::Failed("not in".into()),
+                Ending::Succeeded,
+                Ending::Succeeded,
+                Ending::Succeeded,
+            ];
+            for ending in endings {
+                let pick = match h.decide(clip, 2, &history, 0.1, &mut hw).expect("decides") {
+                    Decision::Run(n) => n,
+                    other => panic!("{other:?}"),
+                };
+                h.observe_outcome(&pick, &ending);
+                history.push(pick.clone());
+                if pick == "go_next" {
+                    clip += 1;
+                    history.clear();
+                }
+                picks.push(pick);
+            }
+            picks
+        };
+        // pickup ok, route failed, route ok, go_next: the next clip starts with no endings.
+        assert_eq!(
+            run_with(MANIFEST_OUTCOMES),
+            ["pickup", "route", "route", "go_next", "pickup"]
+        );
+        // A head without the input is not given one.
+        assert_eq!(run_with(MANIFEST), ["perturb"; 5]);
     }
 
     #[test]
