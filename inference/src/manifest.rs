@@ -125,6 +125,10 @@ pub struct SelectorSpec {
     /// How the tokens are laid out, in words.
     #[serde(default)]
     pub tokens: String,
+    /// How the `history_outcome` input's tokens read, in words (heads trained with
+    /// `--outcomes`; empty otherwise).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub outcome_tokens: String,
     /// SHA-256 of the encoder graph whose features it was trained on.
     #[serde(default)]
     pub encoder_sha256: String,
