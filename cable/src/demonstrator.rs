@@ -210,14 +210,43 @@ struct Session {
     /// Whether the first try presses from where the arm is, without a lift or a hover of its
     /// own: a takeover from a learned route stopped as it was about to press.
     from_here: bool,
+    /// Which pose of the clip it aims in.
+    frame: ClipFrame,
+}
+
+/// Which pose of the clip the demonstrator aims its waypoints in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ClipFrame {
+    /// The simulator's true pose: the teacher of the route data.
+    #[default]
+    Truth,
+    /// The estimate the host hands to primitives (a detector's error, the task's
+    /// `[estimation]`): what a route without privileged pose knows of the clip before it
+    /// looks. The cord and the verdict it still sees as they are.
+    Estimate,
+}
+
+/// Clip `clip`'s pose as `frame` says.
+fn clip_pose(backend: &HostContext, clip: usize, frame: ClipFrame) -> Option<tether_sim::Pose4> {
+    match frame {
+        ClipFrame::Truth => sim(backend).truth().clips.get(clip).copied(),
+        ClipFrame::Estimate => backend
+            .clip(clip)
+            .map(|c| tether_sim::Pose4::new(c.position[0], c.position[1], 0.0, c.yaw)),
+    }
 }
 
 /// Where the cord crosses clip `clip`'s slot line, sideways from the slot axis (m, clip
 /// frame): what the operator sees when the cord misses.
 fn cord_offset(backend: &HostContext, clip: usize) -> Option<f64> {
-    let truth = sim(backend).truth();
-    let clip = *truth.clips.get(clip)?;
-    truth
+    cord_offset_in(backend, clip, ClipFrame::Truth)
+}
+
+/// [`cord_offset`] in the clip's pose as `frame` says.
+fn cord_offset_in(backend: &HostContext, clip: usize, frame: ClipFrame) -> Option<f64> {
+    let clip = clip_pose(backend, clip, frame)?;
+    sim(backend)
+        .truth()
         .cord
         .iter()
         .map(|p| clip.to_local(p))
@@ -235,7 +264,7 @@ fn follow(
     steps: &mut Vec<DemoStep>,
     rng: &mut impl Rng,
 ) -> bool {
-    let Some(&clip) = sim(backend).truth().clips.get(session.clip) else {
+    let Some(clip) = clip_pose(backend, session.clip, session.frame) else {
         return false;
     };
     let noise = Normal::new(0.0, 0.006).expect("positive sigma");
@@ -317,12 +346,13 @@ fn follow(
 
 /// Where the TCP is in the true frame of clip `clip` (m).
 fn tcp_in_clip(backend: &HostContext, clip: usize) -> Vec3 {
+    tcp_in(backend, clip, ClipFrame::Truth)
+}
+
+/// [`tcp_in_clip`] in the clip's pose as `frame` says.
+fn tcp_in(backend: &HostContext, clip: usize, frame: ClipFrame) -> Vec3 {
     let tcp = sim(backend).tcp_pose().position;
-    sim(backend)
-        .truth()
-        .clips
-        .get(clip)
-        .map_or(tcp, |c| c.to_local(&tcp))
+    clip_pose(backend, clip, frame).map_or(tcp, |c| c.to_local(&tcp))
 }
 
 fn routed(backend: &HostContext, clip: usize) -> bool {
@@ -347,6 +377,7 @@ pub fn demonstrate(
         images: true,
         hook,
         from_here: false,
+        frame: ClipFrame::Truth,
     };
     run(backend, session, kind, rng)
 }
@@ -376,6 +407,7 @@ pub fn take_over_at_press(
         images: true,
         hook,
         from_here: true,
+        frame: ClipFrame::Truth,
     };
     run(backend, session, DemoKind::Takeover, rng)
 }
@@ -383,6 +415,16 @@ pub fn take_over_at_press(
 /// An insertion into clip `clip` as [`demonstrate`] makes it, without camera frames: for
 /// setting up a scene (the clips before the one demonstrated on). Whether the cord ended in.
 pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> bool {
+    insert_in(backend, clip, ClipFrame::Truth, rng)
+}
+
+/// [`insert`] aiming in the clip's pose as `frame` says.
+pub fn insert_in(
+    backend: &mut HostContext,
+    clip: usize,
+    frame: ClipFrame,
+    rng: &mut impl Rng,
+) -> bool {
     run(
         backend,
         Session {
@@ -390,6 +432,7 @@ pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> boo
             images: false,
             hook: Hook::Steep,
             from_here: false,
+            frame,
         },
         DemoKind::Insertion,
         rng,
@@ -440,15 +483,15 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         let from_here = session.from_here && attempt == 0;
         if from_here {
             // The learner's own state, labelled: the teacher's rule as if it had hovered here.
-            aim = tcp_in_clip(backend, clip).y;
-            if let Some(off) = cord_offset(backend, clip) {
+            aim = tcp_in(backend, clip, session.frame).y;
+            if let Some(off) = cord_offset_in(backend, clip, session.frame) {
                 aim = aim_for(aim, off, session.hook);
             }
         } else if !press_on && (attempt > 0 || kind != DemoKind::Insertion) {
             // Lift clear of the clip, then aim so that the cord crosses the slot. A takeover's
             // first lift is not learned from: the learned route may have been anywhere in its
             // press or draw, where the teacher itself would not lift.
-            let here = tcp_in_clip(backend, clip);
+            let here = tcp_in(backend, clip, session.frame);
             let handover = kind == DemoKind::Takeover && attempt == 0;
             let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), !handover, 0)];
             ok = follow(backend, session, &lift, &mut steps, rng);
@@ -463,7 +506,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
             if !ok {
                 break;
             }
-            if let Some(off) = cord_offset(backend, clip) {
+            if let Some(off) = cord_offset_in(backend, clip, session.frame) {
                 aim = aim_for(aim, off, session.hook);
             }
         }
@@ -509,7 +552,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         // that "done" is always drawn past the clip, where the route primitive's success check
         // looks (`success_past`, 5 cm): held still at the press point, a policy learns to stop
         // there (docs/experiments.md, "The layout route retrained on the hook's data").
-        let here = tcp_in_clip(backend, clip);
+        let here = tcp_in(backend, clip, session.frame);
         let end = match draw_end {
             Some(d) if here.x < d.x - DRAWN_ON => d,
             _ => here,
@@ -779,5 +822,27 @@ mod tests {
             );
         }
         assert!(kept >= 4, "only {kept} of 6 insertions succeeded");
+    }
+
+    /// The estimate frame is the host's clip estimate, not the truth: a demonstrator aiming
+    /// in it knows the clip as a route plugin does before it looks.
+    #[test]
+    fn the_estimate_frame_is_the_hosts_estimate() {
+        let (backend, _) = demo_start(3);
+        let truth = clip_pose(&backend, 0, ClipFrame::Truth).expect("a clip");
+        let est = clip_pose(&backend, 0, ClipFrame::Estimate).expect("an estimate");
+        let given = backend.clip(0).expect("the host's estimate");
+        assert_eq!(
+            [est.position.x, est.position.y, est.yaw],
+            [given.position[0], given.position[1], given.yaw]
+        );
+        assert!(
+            (est.position - truth.position).norm() > 1e-6 || (est.yaw - truth.yaw).abs() > 1e-6,
+            "the estimate is the truth: the test does not tell the frames apart"
+        );
+        // Offsets in the two frames differ by where the frames differ.
+        let tcp = tcp_in(&backend, 0, ClipFrame::Truth);
+        let tcp_est = tcp_in(&backend, 0, ClipFrame::Estimate);
+        assert!((tcp - tcp_est).norm() > 1e-6);
     }
 }
