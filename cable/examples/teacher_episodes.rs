@@ -9,12 +9,15 @@
 //! and by clip how many of the demonstrator's insertions right after a pickup routed it.
 //! FRAME=estimate: the demonstrator aims in the clip estimates the host hands to primitives
 //! (the task's `[estimation]` error) instead of the true clip poses.
+//! SIGHT=blind | noisy:SIGMA | fixed:OFFSET | random:OFFSET: the demonstrator does not see
+//! where the cord crosses the slot line, sees it with a Gaussian error of SIGMA m, takes it to
+//! be OFFSET m to +y every time, or OFFSET m to a side drawn at random at each look.
 //! SUBSTEP_MS=H sets the simulator's substep (ms), as `tether eval --substep-ms` does.
 //! `cargo run --release -p tether-cable --example teacher_episodes -- HOST_TABLES|- TRIALS SEED TASK...`
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tether_cable::demonstrator::ClipFrame;
+use tether_cable::demonstrator::{ClipFrame, CordSight};
 use tether_cable::expert::{Expert, Roles, Seen};
 use tether_cable::stage::Stager;
 use tether_runtime::outcome::Outcome;
@@ -26,6 +29,7 @@ fn episode(
     task: &tether_runtime::task::Task,
     seed: u64,
     frame: ClipFrame,
+    sight: CordSight,
     routes: &mut [[u32; 2]; 3],
 ) -> (bool, usize, String, u32) {
     let scene = tether_cable::cell::scene(task, seed).expect("scene");
@@ -65,7 +69,8 @@ fn episode(
                     },
                 }
             } else if pick == roles.route {
-                let ok = tether_cable::demonstrator::insert_in(&mut s.ctx, clip, frame, &mut rng);
+                let ok =
+                    tether_cable::demonstrator::insert_in(&mut s.ctx, clip, frame, sight, &mut rng);
                 if let Some(r) = routes.get_mut(clip).filter(|_| after_pickup) {
                     r[0] += 1;
                     r[1] += u32::from(routed(&s));
@@ -121,6 +126,19 @@ fn main() {
         Ok("estimate") => ClipFrame::Estimate,
         _ => ClipFrame::Truth,
     };
+    let sight = match std::env::var("SIGHT").as_deref() {
+        Ok("blind") => CordSight::Blind,
+        Ok(v) if v.starts_with("random:") => {
+            CordSight::RandomSide(v["random:".len()..].parse().expect("SIGHT=random:OFFSET_M"))
+        }
+        Ok(v) if v.starts_with("fixed:") => {
+            CordSight::Fixed(v["fixed:".len()..].parse().expect("SIGHT=fixed:OFFSET_M"))
+        }
+        Ok(v) if v.starts_with("noisy:") => {
+            CordSight::Noisy(v["noisy:".len()..].parse().expect("SIGHT=noisy:SIGMA_M"))
+        }
+        _ => CordSight::Truth,
+    };
     let substep = std::env::var("SUBSTEP_MS")
         .ok()
         .and_then(|v| v.parse().ok());
@@ -143,7 +161,7 @@ fn main() {
         }
         for seed in first..first + trials {
             let mut mine = [[0u32; 2]; 3];
-            let (ok, clip, why, runs) = episode(&registry, &task, seed, frame, &mut mine);
+            let (ok, clip, why, runs) = episode(&registry, &task, seed, frame, sight, &mut mine);
             let tries: Vec<String> = mine.iter().map(|[t, s]| format!("{s}/{t}")).collect();
             println!("{path},{seed},{ok},{clip},{why},{runs},{}", tries.join(" "));
             for (r, m) in routes.iter_mut().zip(mine) {

@@ -2,7 +2,7 @@
 //! the gripper frame at 5 Hz through the host's safety layer, as the paper's human did.
 
 use rand::Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, Normal, StandardNormal};
 use tether_sim::Vec3;
 use tether_skill_api::host::HostHardware;
 use tether_skill_api::{Image, Twist4};
@@ -212,6 +212,28 @@ struct Session {
     from_here: bool,
     /// Which pose of the clip it aims in.
     frame: ClipFrame,
+    /// How well it sees where the cord crosses the slot line.
+    sight: CordSight,
+}
+
+/// How well the demonstrator sees where the cord crosses the slot line (its aim rule's input):
+/// what a route must read from its images to do what the teacher does.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum CordSight {
+    /// As it is (the teacher of the route data).
+    #[default]
+    Truth,
+    /// With a Gaussian error of this standard deviation (m) at each look.
+    Noisy(f64),
+    /// Not at all: it presses at its own jittered aim, never hooks, never shifts.
+    Blind,
+    /// Not at all, but as if the cord always crossed this far (m) to the clip frame's +y: every
+    /// try shifts the aim by the same amount to -y (and hooks once it is 5 mm off), whatever
+    /// the cord does. A rule of what the learner sees (its pose in the clip frame) only.
+    Fixed(f64),
+    /// Not at all, but as if the cord crossed this far (m) to a side drawn at random at each
+    /// look: every try hooks to a side that is a coin's, not the cord's.
+    RandomSide(f64),
 }
 
 /// Which pose of the clip the demonstrator aims its waypoints in.
@@ -240,6 +262,18 @@ fn clip_pose(backend: &HostContext, clip: usize, frame: ClipFrame) -> Option<tet
 /// frame): what the operator sees when the cord misses.
 fn cord_offset(backend: &HostContext, clip: usize) -> Option<f64> {
     cord_offset_in(backend, clip, ClipFrame::Truth)
+}
+
+/// Where the cord crosses the slot line as a session sees it (see [`CordSight`]).
+fn seen_offset(backend: &HostContext, session: Session, rng: &mut impl Rng) -> Option<f64> {
+    let off = cord_offset_in(backend, session.clip, session.frame);
+    match session.sight {
+        CordSight::Truth => off,
+        CordSight::Noisy(sigma) => off.map(|o| o + sigma * rng.sample::<f64, _>(StandardNormal)),
+        CordSight::Blind => None,
+        CordSight::Fixed(c) => off.map(|_| c),
+        CordSight::RandomSide(c) => off.map(|_| if rng.gen_bool(0.5) { c } else { -c }),
+    }
 }
 
 /// [`cord_offset`] in the clip's pose as `frame` says.
@@ -378,6 +412,7 @@ pub fn demonstrate(
         hook,
         from_here: false,
         frame: ClipFrame::Truth,
+        sight: CordSight::Truth,
     };
     run(backend, session, kind, rng)
 }
@@ -408,6 +443,7 @@ pub fn take_over_at_press(
         hook,
         from_here: true,
         frame: ClipFrame::Truth,
+        sight: CordSight::Truth,
     };
     run(backend, session, DemoKind::Takeover, rng)
 }
@@ -415,14 +451,15 @@ pub fn take_over_at_press(
 /// An insertion into clip `clip` as [`demonstrate`] makes it, without camera frames: for
 /// setting up a scene (the clips before the one demonstrated on). Whether the cord ended in.
 pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> bool {
-    insert_in(backend, clip, ClipFrame::Truth, rng)
+    insert_in(backend, clip, ClipFrame::Truth, CordSight::Truth, rng)
 }
 
-/// [`insert`] aiming in the clip's pose as `frame` says.
+/// [`insert`] aiming in the clip's pose as `frame` says, seeing the cord as `sight` says.
 pub fn insert_in(
     backend: &mut HostContext,
     clip: usize,
     frame: ClipFrame,
+    sight: CordSight,
     rng: &mut impl Rng,
 ) -> bool {
     run(
@@ -433,6 +470,7 @@ pub fn insert_in(
             hook: Hook::Steep,
             from_here: false,
             frame,
+            sight,
         },
         DemoKind::Insertion,
         rng,
@@ -484,7 +522,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         if from_here {
             // The learner's own state, labelled: the teacher's rule as if it had hovered here.
             aim = tcp_in(backend, clip, session.frame).y;
-            if let Some(off) = cord_offset_in(backend, clip, session.frame) {
+            if let Some(off) = seen_offset(backend, session, rng) {
                 aim = aim_for(aim, off, session.hook);
             }
         } else if !press_on && (attempt > 0 || kind != DemoKind::Insertion) {
@@ -506,7 +544,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
             if !ok {
                 break;
             }
-            if let Some(off) = cord_offset_in(backend, clip, session.frame) {
+            if let Some(off) = seen_offset(backend, session, rng) {
                 aim = aim_for(aim, off, session.hook);
             }
         }

@@ -119,6 +119,10 @@ enum Command {
         /// simulated expert of `tether collect selector` overriding the task's selector.
         #[arg(long, value_delimiter = ',')]
         selectors: Vec<String>,
+        /// The primitive the `expert` selector routes with (default: `route`, the learned
+        /// one); e.g. `route_scripted` for the expert over the scripted insertion.
+        #[arg(long, value_name = "PRIMITIVE", default_value = "route")]
+        expert_route: String,
         /// Trials per task and selector.
         #[arg(long, default_value_t = 10)]
         trials: u32,
@@ -435,12 +439,13 @@ fn main() -> ExitCode {
             backend_url,
             host_tables,
             substep_ms,
+            expert_route,
             ..
         } => eval(
             &cli.plugin_dir,
             tasks,
             (host_tables.as_deref(), *substep_ms),
-            selectors,
+            (selectors, expert_route),
             *trials,
             *seed,
             out,
@@ -969,7 +974,7 @@ fn eval(
     dirs: &[PathBuf],
     paths: &[PathBuf],
     (host_tables, substep_ms): (Option<&Path>, Option<f64>),
-    selectors: &[String],
+    (selectors, expert_route): (&[String], &str),
     trials: u32,
     seed: u64,
     out: &std::path::Path,
@@ -997,8 +1002,12 @@ fn eval(
     let tasks = paths.iter().map(load).collect::<anyhow::Result<Vec<_>>>()?;
     // The simulated expert (the one `tether collect selector` records) may be named as a
     // selector: the upper bound its demonstrations allow.
+    let roles = tether_cable::expert::Roles {
+        route: expert_route.to_string(),
+        ..Default::default()
+    };
     let make_expert = || -> Box<dyn tether_runtime::scheduler::Oracle> {
-        Box::new(tether_cable::expert::Expert::new(Default::default()))
+        Box::new(tether_cable::expert::Expert::new(roles.clone()))
     };
     let operators = [tether_runtime::eval::Operator {
         name: "expert",
@@ -1007,6 +1016,14 @@ fn eval(
     let registry = Registry::discover(dirs);
     for p in &registry.problems {
         tracing::warn!("{p}");
+    }
+    if selectors.iter().any(|s| s == "expert") {
+        for name in roles.vocabulary() {
+            anyhow::ensure!(
+                registry.primitives.contains_key(name),
+                "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
+            );
+        }
     }
     let mut rows = Vec::new();
     let groups: Vec<(Task, Vec<String>)> = tasks
