@@ -12,6 +12,7 @@
 //! TCP ranged sideways while low (a hook sweeps across the slot, a straight draw does not).
 //! STOP_AT=FILE (lines "SEED TICKS") stops the route on MODELS after that many ticks in that
 //! seed's scene, to read the state there (scripts/probe_side.py).
+//! SIGHT=blind: the teacher does not look where the cord crosses (no hook, no shift).
 //! `cargo run --release -p tether-cable --example entry_probe -- K [n] [first_seed] [MODELS]`
 
 use rand::{Rng, SeedableRng};
@@ -158,6 +159,9 @@ fn main() {
             Some((w.next()?.parse().ok()?, w.next()?.parse().ok()?))
         })
         .collect();
+    // SIGHT=blind: the teacher does not look where the cord crosses the slot line (presses
+    // at its jittered aim, no hook, no shift; examples/teacher_episodes).
+    let blind = std::env::var("SIGHT").is_ok_and(|v| v == "blind");
     // HOOK=always: the teacher's insertion hooks on every try (`tether collect route --hook
     // always`); staging the clips before K is the same either way.
     let hook = match std::env::var("HOOK").as_deref() {
@@ -250,12 +254,20 @@ fn main() {
         // TRACE=1: the TCP at every step (the teacher's) or tick (the learned route's).
         let mut path: Vec<[f64; 4]> = Vec::new();
         let (outcome, ticks) = match &perception {
-            None if trace || hook != tether_cable::demonstrator::Hook::Steep => {
-                let demo = tether_cable::demonstrator::demonstrate(
+            None if trace || hook != tether_cable::demonstrator::Hook::Steep || blind => {
+                let demo = tether_cable::demonstrator::demonstrate_in(
                     &mut ctx,
                     k,
                     tether_cable::demonstrator::DemoKind::Insertion,
                     hook,
+                    tether_cable::demonstrator::Knobs {
+                        sight: if blind {
+                            tether_cable::demonstrator::CordSight::Blind
+                        } else {
+                            tether_cable::demonstrator::CordSight::Truth
+                        },
+                        ..Default::default()
+                    },
                     &mut rng,
                 );
                 path.extend(demo.steps.iter().map(|s| s.tcp));

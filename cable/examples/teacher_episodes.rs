@@ -2,8 +2,8 @@
 //! as `tether eval --selectors expert` runs them (the same scenes and trial seeds, the task's
 //! budgets: at most `primitives_per_clip` primitives on a clip, `primitives_per_episode` in
 //! all), with the simulated expert choosing every primitive, but with the truth-seeing
-//! demonstrator that taught the learned route (`demonstrator::insert`, within the same 100
-//! steps a route call gets) in place of the `route` plugin. `pickup`, `perturb` and `go_next`
+//! demonstrator that taught the learned route (`demonstrator::insert_in`, within the 50 steps
+//! a call of the `route` plugin gets, `STEPS` to change) in place of the `route` plugin. `pickup`, `perturb` and `go_next`
 //! are the task's plugins.
 //! Prints one CSV line per trial: task, seed, routed, the clip it ended on, why, primitives,
 //! and by clip how many of the demonstrator's insertions right after a pickup routed it.
@@ -12,12 +12,13 @@
 //! SIGHT=blind | noisy:SIGMA | fixed:OFFSET | random:OFFSET: the demonstrator does not see
 //! where the cord crosses the slot line, sees it with a Gaussian error of SIGMA m, takes it to
 //! be OFFSET m to +y every time, or OFFSET m to a side drawn at random at each look.
+//! SIDE_PER=call (with SIGHT=random): the side is drawn once per call and held over its tries.
 //! SUBSTEP_MS=H sets the simulator's substep (ms), as `tether eval --substep-ms` does.
 //! `cargo run --release -p tether-cable --example teacher_episodes -- HOST_TABLES|- TRIALS SEED TASK...`
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tether_cable::demonstrator::{ClipFrame, CordSight};
+use tether_cable::demonstrator::{ClipFrame, CordSight, Knobs};
 use tether_cable::expert::{Expert, Roles, Seen};
 use tether_cable::stage::Stager;
 use tether_runtime::outcome::Outcome;
@@ -28,8 +29,8 @@ fn episode(
     registry: &Registry,
     task: &tether_runtime::task::Task,
     seed: u64,
-    frame: ClipFrame,
-    sight: CordSight,
+    knobs: Knobs,
+    per_call: bool,
     routes: &mut [[u32; 2]; 3],
 ) -> (bool, usize, String, u32) {
     let scene = tether_cable::cell::scene(task, seed).expect("scene");
@@ -69,8 +70,16 @@ fn episode(
                     },
                 }
             } else if pick == roles.route {
-                let ok =
-                    tether_cable::demonstrator::insert_in(&mut s.ctx, clip, frame, sight, &mut rng);
+                // A side drawn once per call and held over the call's tries: what a route
+                // plugin drawing its hook's side per call would do.
+                let sight = match knobs.sight {
+                    CordSight::RandomSide(c) if per_call => {
+                        CordSight::Fixed(if rng.gen_bool(0.5) { c } else { -c })
+                    }
+                    other => other,
+                };
+                let knobs = Knobs { sight, ..knobs };
+                let ok = tether_cable::demonstrator::insert_in(&mut s.ctx, clip, knobs, &mut rng);
                 if let Some(r) = routes.get_mut(clip).filter(|_| after_pickup) {
                     r[0] += 1;
                     r[1] += u32::from(routed(&s));
@@ -139,6 +148,18 @@ fn main() {
         }
         _ => CordSight::Truth,
     };
+    let per_call = std::env::var("SIDE_PER").is_ok_and(|v| v == "call");
+    // STEPS=N: the demonstrator's steps per call (default 50, the `route` plugin's
+    // `max_ticks`: the same time per call the learned route gets).
+    let max_steps = std::env::var("STEPS")
+        .ok()
+        .map(|v| v.parse().expect("STEPS=N"))
+        .unwrap_or(50);
+    let knobs = Knobs {
+        frame,
+        sight,
+        max_steps,
+    };
     let substep = std::env::var("SUBSTEP_MS")
         .ok()
         .and_then(|v| v.parse().ok());
@@ -161,7 +182,7 @@ fn main() {
         }
         for seed in first..first + trials {
             let mut mine = [[0u32; 2]; 3];
-            let (ok, clip, why, runs) = episode(&registry, &task, seed, frame, sight, &mut mine);
+            let (ok, clip, why, runs) = episode(&registry, &task, seed, knobs, per_call, &mut mine);
             let tries: Vec<String> = mine.iter().map(|[t, s]| format!("{s}/{t}")).collect();
             println!("{path},{seed},{ok},{clip},{why},{runs},{}", tries.join(" "));
             for (r, m) in routes.iter_mut().zip(mine) {

@@ -271,6 +271,10 @@ fn features(size: (u32, u32)) -> Vec<Feature> {
         FeatureKind::Vector(names(&["x", "y"])),
     ));
     f.push(Feature::new(
+        "observation.tcp_in_clip",
+        FeatureKind::Vector(names(&["x", "y", "yaw"])),
+    ));
+    f.push(Feature::new(
         "action",
         FeatureKind::Vector(names(&["vx", "vy", "vz", "wz"])),
     ));
@@ -301,6 +305,9 @@ fn rows(demo: &Demo, clip: usize, clips: usize) -> Vec<Vec<Value>> {
             row.push(Value::Int(clips as i64));
             row.push(Value::Vector(
                 s.cord_from.iter().map(|x| *x as f32).collect(),
+            ));
+            row.push(Value::Vector(
+                s.tcp_in_clip.iter().map(|x| *x as f32).collect(),
             ));
             row.push(Value::Vector(s.action.iter().map(|x| *x as f32).collect()));
             row.push(Value::Bool(s.train));

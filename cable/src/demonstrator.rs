@@ -69,6 +69,8 @@ pub struct DemoStep {
     pub tcp: [f64; 4],
     /// The way the cord comes into the clip, in the gripper frame ([`tether_skill_api::cord_from`]).
     pub cord_from: [f64; 2],
+    /// The TCP in the clip's estimated frame ([`tether_skill_api::tcp_in_clip`]).
+    pub tcp_in_clip: [f64; 3],
     /// The twist commanded, in the gripper frame (m/s, rad/s).
     pub action: [f64; 4],
     /// Whether this step is demonstration to learn from (false while reaching a failure).
@@ -210,10 +212,8 @@ struct Session {
     /// Whether the first try presses from where the arm is, without a lift or a hover of its
     /// own: a takeover from a learned route stopped as it was about to press.
     from_here: bool,
-    /// Which pose of the clip it aims in.
-    frame: ClipFrame,
-    /// How well it sees where the cord crosses the slot line.
-    sight: CordSight,
+    /// What it aims in, what it sees and how long it may take.
+    knobs: Knobs,
 }
 
 /// How well the demonstrator sees where the cord crosses the slot line (its aim rule's input):
@@ -234,6 +234,29 @@ pub enum CordSight {
     /// Not at all, but as if the cord crossed this far (m) to a side drawn at random at each
     /// look: every try hooks to a side that is a coin's, not the cord's.
     RandomSide(f64),
+}
+
+/// What a demonstration aims in, what it sees of the cord and how many steps it may take: the
+/// teacher of the route data by default; the others measure what it relies on
+/// (`examples/teacher_episodes`, `examples/entry_probe`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Knobs {
+    /// Which pose of the clip it aims in.
+    pub frame: ClipFrame,
+    /// How well it sees where the cord crosses the slot line.
+    pub sight: CordSight,
+    /// Most 5 Hz steps (every try included) before it gives up.
+    pub max_steps: usize,
+}
+
+impl Default for Knobs {
+    fn default() -> Self {
+        Self {
+            frame: ClipFrame::Truth,
+            sight: CordSight::Truth,
+            max_steps: MAX_STEPS,
+        }
+    }
 }
 
 /// Which pose of the clip the demonstrator aims its waypoints in.
@@ -266,8 +289,8 @@ fn cord_offset(backend: &HostContext, clip: usize) -> Option<f64> {
 
 /// Where the cord crosses the slot line as a session sees it (see [`CordSight`]).
 fn seen_offset(backend: &HostContext, session: Session, rng: &mut impl Rng) -> Option<f64> {
-    let off = cord_offset_in(backend, session.clip, session.frame);
-    match session.sight {
+    let off = cord_offset_in(backend, session.clip, session.knobs.frame);
+    match session.knobs.sight {
         CordSight::Truth => off,
         CordSight::Noisy(sigma) => off.map(|o| o + sigma * rng.sample::<f64, _>(StandardNormal)),
         CordSight::Blind => None,
@@ -298,14 +321,14 @@ fn follow(
     steps: &mut Vec<DemoStep>,
     rng: &mut impl Rng,
 ) -> bool {
-    let Some(clip) = clip_pose(backend, session.clip, session.frame) else {
+    let Some(clip) = clip_pose(backend, session.clip, session.knobs.frame) else {
         return false;
     };
     let noise = Normal::new(0.0, 0.006).expect("positive sigma");
     let mut held = 0;
     let mut k = 0;
     while k < plan.len() {
-        if steps.len() >= MAX_STEPS {
+        if steps.len() >= session.knobs.max_steps {
             return false;
         }
         let wp = &plan[k];
@@ -357,6 +380,13 @@ fn follow(
         let cord_from =
             tether_skill_api::cord_from_clip(|k| backend.clip(k), session.clip, tcp.yaw)
                 .unwrap_or([-1.0, 0.0]);
+        // Also from the estimate: what the route plugin can compute where it runs.
+        let tcp_in_clip = tether_skill_api::tcp_in_clip_of(
+            |k| backend.clip(k),
+            session.clip,
+            (tcp.position.x, tcp.position.y, tcp.yaw),
+        )
+        .unwrap_or([0.0; 3]);
         let twist = Twist4 {
             vx: executed[0],
             vy: executed[1],
@@ -371,6 +401,7 @@ fn follow(
             images,
             tcp: pose,
             cord_from,
+            tcp_in_clip,
             action,
             train: wp.train,
         });
@@ -406,13 +437,24 @@ pub fn demonstrate(
     hook: Hook,
     rng: &mut impl Rng,
 ) -> Demo {
+    demonstrate_in(backend, clip, kind, hook, Knobs::default(), rng)
+}
+
+/// [`demonstrate`] with other [`Knobs`] (for measuring what the teacher relies on).
+pub fn demonstrate_in(
+    backend: &mut HostContext,
+    clip: usize,
+    kind: DemoKind,
+    hook: Hook,
+    knobs: Knobs,
+    rng: &mut impl Rng,
+) -> Demo {
     let session = Session {
         clip,
         images: true,
         hook,
         from_here: false,
-        frame: ClipFrame::Truth,
-        sight: CordSight::Truth,
+        knobs,
     };
     run(backend, session, kind, rng)
 }
@@ -442,8 +484,7 @@ pub fn take_over_at_press(
         images: true,
         hook,
         from_here: true,
-        frame: ClipFrame::Truth,
-        sight: CordSight::Truth,
+        knobs: Knobs::default(),
     };
     run(backend, session, DemoKind::Takeover, rng)
 }
@@ -451,17 +492,11 @@ pub fn take_over_at_press(
 /// An insertion into clip `clip` as [`demonstrate`] makes it, without camera frames: for
 /// setting up a scene (the clips before the one demonstrated on). Whether the cord ended in.
 pub fn insert(backend: &mut HostContext, clip: usize, rng: &mut impl Rng) -> bool {
-    insert_in(backend, clip, ClipFrame::Truth, CordSight::Truth, rng)
+    insert_in(backend, clip, Knobs::default(), rng)
 }
 
-/// [`insert`] aiming in the clip's pose as `frame` says, seeing the cord as `sight` says.
-pub fn insert_in(
-    backend: &mut HostContext,
-    clip: usize,
-    frame: ClipFrame,
-    sight: CordSight,
-    rng: &mut impl Rng,
-) -> bool {
+/// [`insert`] with other [`Knobs`].
+pub fn insert_in(backend: &mut HostContext, clip: usize, knobs: Knobs, rng: &mut impl Rng) -> bool {
     run(
         backend,
         Session {
@@ -469,8 +504,7 @@ pub fn insert_in(
             images: false,
             hook: Hook::Steep,
             from_here: false,
-            frame,
-            sight,
+            knobs,
         },
         DemoKind::Insertion,
         rng,
@@ -521,7 +555,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         let from_here = session.from_here && attempt == 0;
         if from_here {
             // The learner's own state, labelled: the teacher's rule as if it had hovered here.
-            aim = tcp_in(backend, clip, session.frame).y;
+            aim = tcp_in(backend, clip, session.knobs.frame).y;
             if let Some(off) = seen_offset(backend, session, rng) {
                 aim = aim_for(aim, off, session.hook);
             }
@@ -529,7 +563,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
             // Lift clear of the clip, then aim so that the cord crosses the slot. A takeover's
             // first lift is not learned from: the learned route may have been anywhere in its
             // press or draw, where the teacher itself would not lift.
-            let here = tcp_in(backend, clip, session.frame);
+            let here = tcp_in(backend, clip, session.knobs.frame);
             let handover = kind == DemoKind::Takeover && attempt == 0;
             let lift = [Waypoint::new(Vec3::new(here.x, here.y, 0.04), !handover, 0)];
             ok = follow(backend, session, &lift, &mut steps, rng);
@@ -590,7 +624,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
         // that "done" is always drawn past the clip, where the route primitive's success check
         // looks (`success_past`, 5 cm): held still at the press point, a policy learns to stop
         // there (docs/experiments.md, "The layout route retrained on the hook's data").
-        let here = tcp_in(backend, clip, session.frame);
+        let here = tcp_in(backend, clip, session.knobs.frame);
         let end = match draw_end {
             Some(d) if here.x < d.x - DRAWN_ON => d,
             _ => here,
@@ -882,5 +916,26 @@ mod tests {
         let tcp = tcp_in(&backend, 0, ClipFrame::Truth);
         let tcp_est = tcp_in(&backend, 0, ClipFrame::Estimate);
         assert!((tcp - tcp_est).norm() > 1e-6);
+    }
+
+    /// The step budget of [`Knobs`] bounds a demonstration, every try included: one that
+    /// runs out of steps gives up.
+    #[test]
+    fn a_demonstration_stops_at_its_step_budget() {
+        let (mut backend, mut rng) = demo_start(5);
+        let knobs = Knobs {
+            max_steps: 6,
+            ..Knobs::default()
+        };
+        let demo = demonstrate_in(
+            &mut backend,
+            0,
+            DemoKind::Insertion,
+            Hook::Steep,
+            knobs,
+            &mut rng,
+        );
+        assert!(demo.steps.len() <= 6, "{} steps", demo.steps.len());
+        assert!(!demo.success, "an insertion in 6 steps (1.2 s)");
     }
 }

@@ -89,6 +89,7 @@ pub mod cord_from;
 pub mod host;
 pub mod plugin;
 pub mod start_box;
+pub mod tcp_in_clip;
 pub mod testing;
 pub mod types;
 
@@ -98,6 +99,7 @@ pub use plugin::{
     PLUGIN_BACKTRACE_ENV,
 };
 pub use start_box::StartBox;
+pub use tcp_in_clip::{tcp_in_clip, tcp_in_clip_of};
 pub use types::{
     CameraCalibration, ClipEstimate, ErrorKind, Features, GripperCommand, Image, Pose, SkillError,
     TaskInfo, Tensor, Twist4,
@@ -284,6 +286,7 @@ mod boundary {
             "start_box.rs",
             "testing.rs",
             "cord_from.rs",
+            "tcp_in_clip.rs",
         ] {
             let text = std::fs::read_to_string(dir.join(file)).expect("source");
             // The glue below `GuardedPrimitive` is hidden and implements the ABI side.

@@ -267,7 +267,8 @@ print(json.dumps({"episodes": ds.num_episodes, "frames": ds.num_frames, "len": l
 }
 
 /// What the dataset at `dir` says about its scenes: the clip index and count columns'
-/// values, the collection's metadata, and the way the cord comes in (`observation.cord_from`)
+/// values, the collection's metadata, where successful insertions end in the clip's estimated
+/// frame (`observation.tcp_in_clip`), and the way the cord comes in (`observation.cord_from`)
 /// turned back from the gripper frame into the table's by the TCP yaw: its largest distance
 /// from unit length, on the first clip its largest distance from -x (the fixed end's side),
 /// on later clips its largest x (the clip before lies behind, toward -x).
@@ -293,10 +294,23 @@ for p in sorted((root / "data").glob("*/*.parquet")):
             first = max(first, math.hypot(wx + 1.0, wy))
         else:
             later = max(later, wx)
+ok = set()
+for p in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+    t = pq.read_table(p, columns=["episode_index", "tether/success"])
+    ok |= {e for e, s in zip(*(t.column(c).to_pylist() for c in ["episode_index", "tether/success"])) if s}
+ends = []
+for p in sorted((root / "data").glob("*/*.parquet")):
+    t = pq.read_table(p, columns=["episode_index", "next.done", "observation.tcp_in_clip"])
+    for e, d, q in zip(*(t.column(c).to_pylist() for c in ["episode_index", "next.done", "observation.tcp_in_clip"])):
+        if d and e in ok:
+            ends.append(q)
 meta = json.loads((root / "meta" / "info.json").read_text())["tether"]
 print(json.dumps({"clip_index": sorted(idx), "clip_count": sorted(cnt),
                   "scenes": meta["scenes"], "command": meta["command"],
-                  "cord_from": {"unit": unit, "first": first, "later_x": later}}))
+                  "cord_from": {"unit": unit, "first": first, "later_x": later},
+                  "ends": {"n": len(ends), "min_x": min((q[0] for q in ends), default=0.0),
+                           "max_abs_y": max((abs(q[1]) for q in ends), default=1.0),
+                           "max_abs_yaw": max((abs(q[2]) for q in ends), default=9.0)}}))
 "#;
     let out = python(&["-c", script, dir.to_str().expect("utf8")]);
     assert!(out.status.success(), "{}", text(&out).1);
@@ -329,6 +343,13 @@ fn route_demonstrations_come_from_every_clip_of_a_layout() {
     assert!(cord["unit"].as_f64().expect("unit") < 1e-5, "{seen}");
     assert!(cord["first"].as_f64().expect("first") < 1e-5, "{seen}");
     assert!(cord["later_x"].as_f64().expect("later") < 0.0, "{seen}");
+    // Every row says where the TCP is in the clip's estimated frame: a successful insertion
+    // ends drawn past the clip along its slot, near the axis, the gripper along it.
+    let ends = &seen["ends"];
+    assert!(ends["n"].as_u64().expect("n") > 0, "{seen}");
+    assert!(ends["min_x"].as_f64().expect("x") > 0.03, "{seen}");
+    assert!(ends["max_abs_y"].as_f64().expect("y") < 0.025, "{seen}");
+    assert!(ends["max_abs_yaw"].as_f64().expect("yaw") < 0.3, "{seen}");
     assert_eq!(
         seen["command"],
         "tether collect route --episodes 8 --seed 9"

@@ -408,6 +408,47 @@ def test_a_head_that_reads_the_cords_direction_exports_it_as_an_input_of_its_own
     assert np.abs(run(left) - run(right)).max() > 1e-4
 
 
+def test_a_head_that_reads_the_tcp_in_the_clips_frame_exports_it_after_the_cords_direction(tmp_path):
+    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=True)
+    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=True)
+    assert d.tcp_in_clip.shape == (len(d), 3)
+    out = tmp_path / "pose"
+    cfg = TINY.with_overrides(steps=2, augment=False, cord_from=True, tcp_in_clip=True)
+    train_route(data, out, cfg, seed=0, threads=1, command="test")
+    head = tomllib.loads((out / "route_head.toml").read_text())
+    assert [(i["name"], i["shape"]) for i in head["inputs"]][-3:] == [
+        ("z", [-1, 1]), ("cord_from", [-1, 2]), ("tcp_in_clip", [-1, 3])]
+    policy = RoutePolicy(cfg, (32, 32))
+    policy.load_state_dict(torch.load(out / "route_policy.pt")["state_dict"])
+    policy.eval()
+    d = policy.encoder.out_dim
+    rng = np.random.default_rng(1)
+    feats = {f"features_{c}": rng.random((6, d), dtype=np.float32) for c in cfg.cameras}
+    z = (rng.random((6, 1)) * 0.1).astype(np.float32)
+    cord = np.tile(np.float32([[-0.6, 0.8]]), (6, 1))
+    s = ort.InferenceSession(str(out / "route_head.onnx"))
+
+    def run(pose):
+        got = s.run(None, {**feats, "z": z, "cord_from": cord, "tcp_in_clip": pose})
+        with torch.no_grad():
+            want = policy.head([torch.from_numpy(f) for f in feats.values()],
+                               torch.from_numpy(np.hstack([z, cord, pose])))
+        for g, w in zip(got, want):
+            assert np.abs(g - w.numpy()).max() < 1e-4
+        return got[0]
+
+    left = np.tile(np.float32([[0.03, 0.01, 0.0]]), (6, 1))
+    right = np.tile(np.float32([[0.03, -0.01, 0.0]]), (6, 1))
+    # The input reaches the output: a TCP on the other side of the slot changes the action.
+    assert np.abs(run(left) - run(right)).max() > 1e-4
+
+
+def test_the_tcp_in_the_clips_frame_is_refused_on_a_dataset_that_lacks_it(tiny_dataset):
+    with pytest.raises(DatasetError) as e:
+        load_route(tiny_dataset, ("wrist45",), tcp_in_clip=True)
+    assert "info.json" in str(e.value) and "observation.tcp_in_clip" in str(e.value) and "collect it again" in str(e.value)
+
+
 def test_the_cords_direction_is_refused_on_a_dataset_that_lacks_it(tiny_dataset):
     with pytest.raises(DatasetError) as e:
         load_route(tiny_dataset, ("wrist45",), cord_from=True)

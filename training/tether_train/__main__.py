@@ -43,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="a mixture of K Gaussians in the head (default 1, the paper's); the policy acts on the most probable")
     r.add_argument("--cord-from", action="store_true",
                    help="the head also reads the way the cord comes into the clip (observation.cord_from, from the layout)")
+    r.add_argument("--tcp-in-clip", action="store_true",
+                   help="the head also reads the TCP in the clip's estimated frame (observation.tcp_in_clip)")
     r.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
                    help="save the run's state to OUT/checkpoint.pt every N steps (default 500; 0: never)")
     r.add_argument("--resume", action="store_true",
@@ -110,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(shared_encoder=False)
             if args.cord_from:
                 cfg = cfg.with_overrides(cord_from=True)
+            if args.tcp_in_clip:
+                cfg = cfg.with_overrides(tcp_in_clip=True)
             train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes,
                         checkpoint_every=args.checkpoint_every or None, resume=args.resume, stop_after=args.stop_after)
         elif args.cmd == "selector":

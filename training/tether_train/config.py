@@ -75,6 +75,11 @@ class RouteConfig:
     # layout. Where the cord crosses a later clip's slot decides the hook's side, and the
     # wrist images tell it little better than chance (docs/experiments.md, sessions 27-33).
     cord_from: bool = False
+    # The head also reads the TCP in the clip's estimated frame (`observation.tcp_in_clip`: x, y
+    # along and across the slot, yaw relative to it), from the host's clip estimate. A blind
+    # teacher pressing at the true pose routes 53 of 100 three-clip trials where the learned
+    # route from the images alone routes 23 (docs/experiments.md, session 37).
+    tcp_in_clip: bool = False
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

@@ -33,6 +33,7 @@ class RouteData:
     action_scale: tuple[float, ...]
     root: Path
     episodes: int
+    tcp_in_clip: np.ndarray | None = None  # float32 [N, 3], when asked for
 
     def __len__(self) -> int:
         return len(self.z)
@@ -141,11 +142,13 @@ def _decode(cell, path: Path, column: str) -> np.ndarray:
 
 
 def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery: bool = True,
-               max_episodes: int | None = None, cord_from: bool = False) -> RouteData:
+               max_episodes: int | None = None, cord_from: bool = False,
+               tcp_in_clip: bool = False) -> RouteData:
     """Loads the steps marked for training from every complete episode under `root`.
 
     `recovery=False` drops the recovery demonstrations (the paper's ablation); `cord_from`
-    also reads `observation.cord_from` (datasets collected before it was recorded lack it)."""
+    also reads `observation.cord_from`, `tcp_in_clip` `observation.tcp_in_clip` (datasets
+    collected before they were recorded lack them)."""
     root = Path(root)
     info = read_info(root)
     scale = tuple(info.get("tether", {}).get("action_scale", DEFAULT_ACTION_SCALE))
@@ -156,8 +159,13 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
             raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature 'observation.cord_from'; the dataset "
                                "was collected before it was recorded: collect it again, or train without --cord-from")
         need.append("observation.cord_from")
+    if tcp_in_clip:
+        if "observation.tcp_in_clip" not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature 'observation.tcp_in_clip'; the dataset "
+                               "was collected before it was recorded: collect it again, or train without --tcp-in-clip")
+        need.append("observation.tcp_in_clip")
     images = {c: [] for c in cameras}
-    zs, cords, actions, eps, recs = [], [], [], [], []
+    zs, cords, poses, actions, eps, recs = [], [], [], [], [], []
     episodes = 0
     for _, path, t in episode_tables(root, info, need, max_episodes):
         episodes += 1
@@ -177,6 +185,11 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
             if c.ndim != 2 or c.shape[1] != 2 or not np.all(np.isfinite(c)):
                 raise DatasetError(f"{path}: observation.cord_from must be finite and 2-D per step")
             cords.append(c[keep])
+        if tcp_in_clip:
+            q = np.asarray(t.column("observation.tcp_in_clip").to_pylist(), dtype=np.float32)
+            if q.ndim != 2 or q.shape[1] != 3 or not np.all(np.isfinite(q)):
+                raise DatasetError(f"{path}: observation.tcp_in_clip must be finite and 3-D per step")
+            poses.append(q[keep])
         actions.append(np.asarray(t.column("action").to_pylist(), dtype=np.float32)[keep])
         eps.append(np.asarray(t.column("episode_index").to_pylist(), dtype=np.int64)[keep])
         recs.append(rec[keep])
@@ -189,6 +202,7 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
         images={c: np.stack(v) for c, v in images.items()},
         z=np.concatenate(zs).reshape(-1, 1),
         cord_from=np.concatenate(cords) if cord_from else None,
+        tcp_in_clip=np.concatenate(poses) if tcp_in_clip else None,
         action=action,
         episode=np.concatenate(eps),
         recovery=np.concatenate(recs),

@@ -114,11 +114,14 @@ class RouteHead(nn.Module):
     """Features of each camera and z -> mean and log-std of a Gaussian whose tanh is the
     normalised 4-D twist. With `mixture` K > 1 each dimension is a mixture of K such
     Gaussians, and the Gaussian it gives (forward, the exported graph) is, per dimension, the
-    component of the largest weight. With `cord_from` the z input is (batch, 3): the height,
-    then the way the cord comes in (RouteConfig.cord_from), each through its own layer."""
+    component of the largest weight. With `cord_from` the z input has two more columns, the
+    way the cord comes in (RouteConfig.cord_from), and with `tcp_in_clip` three more after
+    them, the TCP in the clip's estimated frame (RouteConfig.tcp_in_clip): each through its
+    own layer."""
 
     def __init__(self, feat_dim: int, n_cameras: int, z_dim: int, hidden: int,
-                 log_std_min: float, log_std_max: float, mixture: int = 1, cord_from: bool = False):
+                 log_std_min: float, log_std_max: float, mixture: int = 1, cord_from: bool = False,
+                 tcp_in_clip: bool = False):
         super().__init__()
         if mixture < 1:
             raise ValueError(f"mixture {mixture}: a head needs at least one component")
@@ -127,7 +130,7 @@ class RouteHead(nn.Module):
         # K = 1 keeps the paper's 8 outputs (and its initial weights); K > 1: K means,
         # log-stds and logits for each of the 4 dimensions.
         self.mlp = nn.Sequential(
-            nn.Linear(feat_dim * n_cameras + z_dim * (2 if cord_from else 1), hidden),
+            nn.Linear(feat_dim * n_cameras + z_dim * (1 + int(cord_from) + int(tcp_in_clip)), hidden),
             nn.ReLU(),
             nn.Linear(hidden, hidden),
             nn.ReLU(),
@@ -137,10 +140,19 @@ class RouteHead(nn.Module):
         self.log_std_max = log_std_max
         # Made last and only when used, so a head without it draws the same initial weights.
         self.cord = nn.Linear(2, z_dim) if cord_from else None
+        self.pose = nn.Linear(3, z_dim) if tcp_in_clip else None
+        # Metres and radians to about unit size (a TCP a few cm from the clip, within 45 deg).
+        self.register_buffer("pose_scale", torch.tensor([20.0, 20.0, 2.0]), persistent=False)
 
     def components(self, features: list[torch.Tensor], z: torch.Tensor):
         """Every component: means, log-stds and mixing logits, each (batch, K, 4)."""
-        low = [self.z(z[:, :1])] + ([self.cord(z[:, 1:3])] if self.cord is not None else [])
+        low = [self.z(z[:, :1])]
+        at = 1
+        if self.cord is not None:
+            low.append(self.cord(z[:, at:at + 2]))
+            at += 2
+        if self.pose is not None:
+            low.append(self.pose(z[:, at:at + 3] * self.pose_scale))
         h = torch.cat(list(features) + low, dim=-1)
         out = self.mlp(h)
         k = self.mixture
@@ -181,7 +193,7 @@ class RoutePolicy(nn.Module):
                 Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints, cfg.keypoint_stage) for _ in self.cameras)
             out_dim = self.encoders[0].out_dim
         self.head = RouteHead(out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
-                              cfg.log_std_min, cfg.log_std_max, cfg.mixture, cfg.cord_from)
+                              cfg.log_std_min, cfg.log_std_max, cfg.mixture, cfg.cord_from, cfg.tcp_in_clip)
 
     def camera_encoders(self) -> list[tuple[str, "Encoder"]]:
         """The encoder of each camera, in camera order (the same module for all when shared)."""

@@ -55,8 +55,10 @@ class Batcher:
                  scale: tuple[float, ...]):
         self.data, self.idx, self.cfg, self.rng = data, idx, cfg, rng
         self.scale = np.asarray(scale, dtype=np.float32)
-        # The head's low-dimensional input: z, then the cord's direction where it reads it.
-        self.low = np.concatenate([data.z, data.cord_from], axis=1) if cfg.cord_from else data.z
+        # The head's low-dimensional input: z, then the cord's direction and the TCP in the
+        # clip's frame where it reads them.
+        self.low = np.concatenate([data.z] + ([data.cord_from] if cfg.cord_from else [])
+                                  + ([data.tcp_in_clip] if cfg.tcp_in_clip else []), axis=1)
         self.augment = None
         if cfg.augment:
             self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude, cfg.augment_ops)
@@ -169,7 +171,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     seed_everything(seed)
     t0 = time.time()
     data = load_route(data_dir, cfg.cameras, recovery=cfg.recovery, max_episodes=max_episodes,
-                      cord_from=cfg.cord_from)
+                      cord_from=cfg.cord_from, tcp_in_clip=cfg.tcp_in_clip)
     log.info("loaded %d steps from %d episodes in %.1f s", len(data), data.episodes, time.time() - t0)
     if cfg.action_norm == "stats":
         scale = action_scale_from_stats(data_dir)

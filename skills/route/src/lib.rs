@@ -3,7 +3,9 @@
 //! features of the head's cameras from its blackboard, so they never cross the plugin
 //! boundary), and sends the tanh-Gaussian's mean (or a
 //! sample) as a gripper-frame twist. A head whose graph takes `cord_from` also gets the way the
-//! cord comes into the clip, from the task's clip estimates ([`tether_skill_api::cord_from`]).
+//! cord comes into the clip, from the task's clip estimates ([`tether_skill_api::cord_from`]);
+//! one whose graph takes `tcp_in_clip` gets the TCP in the clip's estimated frame
+//! ([`tether_skill_api::tcp_in_clip`]).
 //! It stops when its own check says the cord is in; it never asks for simulator truth.
 
 use serde::Deserialize;
@@ -69,6 +71,10 @@ struct InputSpec {
 /// The graph input of the cord's direction (2-D, gripper frame).
 const CORD_FROM: &str = "cord_from";
 
+/// The graph input of the TCP in the clip's estimated frame (x, y along and across the slot,
+/// yaw relative to it).
+const TCP_IN_CLIP: &str = "tcp_in_clip";
+
 #[derive(Debug, Clone, Deserialize)]
 struct HeadTable {
     cameras: Vec<String>,
@@ -81,6 +87,8 @@ pub struct Route {
     head: Option<HeadTable>,
     /// Whether the head's graph takes [`CORD_FROM`].
     cord_from: bool,
+    /// Whether the head's graph takes [`TCP_IN_CLIP`].
+    tcp_in_clip: bool,
     clip: Option<ClipEstimate>,
     ticks: u32,
     in_for: u32,
@@ -117,6 +125,7 @@ impl Primitive for Route {
             config,
             head: None,
             cord_from: false,
+            tcp_in_clip: false,
             clip: None,
             ticks: 0,
             in_for: 0,
@@ -139,6 +148,7 @@ impl Primitive for Route {
         }
         self.head = Some(m.head);
         self.cord_from = m.inputs.iter().any(|i| i.name == CORD_FROM);
+        self.tcp_in_clip = m.inputs.iter().any(|i| i.name == TCP_IN_CLIP);
         self.clip = hw.clip(hw.current_clip());
         self.ticks = 0;
         self.in_for = 0;
@@ -170,6 +180,25 @@ impl Primitive for Route {
                 CORD_FROM,
                 &[1, 2],
                 vec![v[0] as f32, v[1] as f32],
+            ));
+        }
+        if self.tcp_in_clip {
+            let k = hw.current_clip();
+            let p = tether_skill_api::tcp_in_clip_of(
+                |i| hw.clip(i),
+                k,
+                (tcp.position[0], tcp.position[1], tcp.yaw()),
+            )
+            .ok_or_else(|| {
+                SkillError::unavailable(format!(
+                    "route: {:?} reads the TCP in the clip's frame, and the task has no clip {k}",
+                    self.config.model
+                ))
+            })?;
+            inputs.push(Tensor::new(
+                TCP_IN_CLIP,
+                &[1, 3],
+                p.iter().map(|v| *v as f32).collect(),
             ));
         }
         let out = hw.infer_head(&self.config.model, inputs)?;
@@ -286,6 +315,63 @@ mod tests {
             Some(Command::Twist(t)) => t.vy / 0.1,
             other => panic!("no twist: {other:?}"),
         }
+    }
+
+    /// The head's answer to a `tcp_in_clip` input: vx, vy = its x and y (else 0).
+    fn echo_pose(inputs: &[Tensor]) -> Vec<Tensor> {
+        let (x, y) = inputs
+            .iter()
+            .find(|t| t.name.as_str() == TCP_IN_CLIP)
+            .map_or((0.0, 0.0), |t| (t.data[0], t.data[1]));
+        vec![
+            Tensor::new("mean", &[1, 4], vec![x.atanh(), y.atanh(), 0.0, 0.0]),
+            Tensor::new("log_std", &[1, 4], vec![-1.0; 4]),
+        ]
+    }
+
+    #[test]
+    fn the_tcp_in_the_clips_estimated_frame_reaches_a_head_that_takes_it() {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
+        let run = |takes: bool| {
+            let mut hw = FakeHardware::default();
+            // A clip whose slot runs along +y; the TCP 3 cm along it and 1 cm to its left.
+            hw.clips = vec![ClipEstimate {
+                position: [0.1, 0.2, 0.0],
+                yaw: std::f64::consts::FRAC_PI_2,
+                marker: [0, 0, 0],
+            }];
+            hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.09, 0.23, 0.05, 1.5);
+            let extra = if takes {
+                "[[inputs]]\nname = \"tcp_in_clip\"\nshape = [-1, 3]\n"
+            } else {
+                ""
+            };
+            hw.models = vec![FakeModel {
+                name: "route_head".into(),
+                manifest: format!(
+                    "[[inputs]]\nname = \"z\"\nshape = [-1, 1]\n{extra}\
+                     [head]\ncameras = [\"wrist45\"]\naction_scale = [0.1, 0.1, 0.1, 0.5]\n"
+                ),
+                run: echo_pose,
+            }];
+            let mut h = PrimitiveHandle::in_process(
+                tether_skill_api::testing::build_primitive::<Route>("").expect("defaults"),
+            );
+            h.start(&mut hw).expect("start");
+            h.tick(&mut hw).expect("tick");
+            match hw.commands.first() {
+                Some(Command::Twist(t)) => (t.vx / 0.1, t.vy / 0.1),
+                other => panic!("no twist: {other:?}"),
+            }
+        };
+        let (x, y) = run(true);
+        assert!(
+            (x - 0.03).abs() < 1e-5 && (y - 0.01).abs() < 1e-5,
+            "{x} {y}"
+        );
+        // A head without the input gets none.
+        assert_eq!(run(false), (0.0, 0.0));
     }
 
     #[test]
