@@ -209,37 +209,27 @@ fn eval_runs_a_layout_under_another_tasks_host_tables_and_the_expert() {
 fn the_expert_routes_with_the_primitive_it_is_given_and_refuses_a_missing_one() {
     let tmp = tempfile::tempdir().expect("temp");
     let task = root().join("configs/tasks/one_clip_a.toml");
-    let task = task.to_str().expect("utf8");
-    let out_dir = tmp.path().to_str().expect("utf8");
-    let out = tether(&[
-        "eval",
-        task,
-        "--selectors",
-        "expert",
-        "--expert-route",
-        "route_scripted",
-        "--trials",
-        "1",
-        "--out",
-        out_dir,
-    ]);
+    let eval = |route: &str| {
+        tether(&[
+            "eval",
+            task.to_str().expect("utf8"),
+            "--selectors",
+            "expert",
+            "--expert-route",
+            route,
+            "--trials",
+            "1",
+            "--out",
+            tmp.path().to_str().expect("utf8"),
+        ])
+    };
+    let out = eval("route_scripted");
     assert!(out.status.success(), "{}", text(&out).1);
     let trials = std::fs::read_to_string(tmp.path().join("trials.csv")).expect("trials");
     let row = trials.lines().nth(1).expect("the expert's trial");
     assert!(row.starts_with("one_clip_a,expert,"), "{trials}");
     assert!(row.contains("route_scripted"), "{trials}");
-    let out = tether(&[
-        "eval",
-        task,
-        "--selectors",
-        "expert",
-        "--expert-route",
-        "route_nowhere",
-        "--trials",
-        "1",
-        "--out",
-        out_dir,
-    ]);
+    let out = eval("route_nowhere");
     assert!(!out.status.success());
     let err = text(&out).1;
     assert!(

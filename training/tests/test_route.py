@@ -376,71 +376,55 @@ def test_a_mixture_head_exports_its_most_probable_component(tiny_dataset, tmp_pa
     assert np.abs(got_log_std - log_std.gather(1, pick)[:, 0].numpy()).max() < 1e-4
 
 
-def test_a_head_that_reads_the_cords_direction_exports_it_as_an_input_of_its_own(tmp_path):
-    data = write_dataset(tmp_path / "ds", cord_from=True)
-    d = load_route(data, ("wrist45",), cord_from=True)
+def _low_input_head(tmp_path, tcp_in_clip: bool):
+    """A tiny head trained with `cord_from` (and `tcp_in_clip`), its manifest's inputs, and a
+    function running its ONNX export on a low-dimensional input after z, checked against
+    PyTorch within 1e-4."""
+    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=tcp_in_clip)
+    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=tcp_in_clip)
     assert d.cord_from.shape == (len(d), 2)
-    out = tmp_path / "cord"
-    cfg = TINY.with_overrides(steps=2, augment=False, cord_from=True)
+    assert (d.tcp_in_clip.shape == (len(d), 3)) if tcp_in_clip else d.tcp_in_clip is None
+    out = tmp_path / "head"
+    cfg = TINY.with_overrides(steps=2, augment=False, cord_from=True, tcp_in_clip=tcp_in_clip)
     train_route(data, out, cfg, seed=0, threads=1, command="test")
     head = tomllib.loads((out / "route_head.toml").read_text())
-    assert [(i["name"], i["shape"]) for i in head["inputs"]][-2:] == [("z", [-1, 1]), ("cord_from", [-1, 2])]
     policy = RoutePolicy(cfg, (32, 32))
     policy.load_state_dict(torch.load(out / "route_policy.pt")["state_dict"])
     policy.eval()
-    d = policy.encoder.out_dim
     rng = np.random.default_rng(1)
-    feats = {f"features_{c}": rng.random((6, d), dtype=np.float32) for c in cfg.cameras}
+    feats = {f"features_{c}": rng.random((6, policy.encoder.out_dim), dtype=np.float32) for c in cfg.cameras}
     z = (rng.random((6, 1)) * 0.1).astype(np.float32)
     s = ort.InferenceSession(str(out / "route_head.onnx"))
 
-    def run(cord):
-        got = s.run(None, {**feats, "z": z, "cord_from": cord})
+    def run(**low):
+        got = s.run(None, {**feats, "z": z, **low})
         with torch.no_grad():
-            want = policy.head([torch.from_numpy(f) for f in feats.values()], torch.from_numpy(np.hstack([z, cord])))
+            want = policy.head([torch.from_numpy(f) for f in feats.values()],
+                               torch.from_numpy(np.hstack([z] + list(low.values()))))
         for g, w in zip(got, want):
             assert np.abs(g - w.numpy()).max() < 1e-4
         return got[0]
 
+    return [(i["name"], i["shape"]) for i in head["inputs"]], run
+
+
+def test_a_head_that_reads_the_cords_direction_exports_it_as_an_input_of_its_own(tmp_path):
+    inputs, run = _low_input_head(tmp_path, tcp_in_clip=False)
+    assert inputs[-2:] == [("z", [-1, 1]), ("cord_from", [-1, 2])]
     left = np.tile(np.float32([[-0.6, 0.8]]), (6, 1))
     right = np.tile(np.float32([[-0.6, -0.8]]), (6, 1))
     # The input reaches the output: the cord from the other side changes the action.
-    assert np.abs(run(left) - run(right)).max() > 1e-4
+    assert np.abs(run(cord_from=left) - run(cord_from=right)).max() > 1e-4
 
 
 def test_a_head_that_reads_the_tcp_in_the_clips_frame_exports_it_after_the_cords_direction(tmp_path):
-    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=True)
-    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=True)
-    assert d.tcp_in_clip.shape == (len(d), 3)
-    out = tmp_path / "pose"
-    cfg = TINY.with_overrides(steps=2, augment=False, cord_from=True, tcp_in_clip=True)
-    train_route(data, out, cfg, seed=0, threads=1, command="test")
-    head = tomllib.loads((out / "route_head.toml").read_text())
-    assert [(i["name"], i["shape"]) for i in head["inputs"]][-3:] == [
-        ("z", [-1, 1]), ("cord_from", [-1, 2]), ("tcp_in_clip", [-1, 3])]
-    policy = RoutePolicy(cfg, (32, 32))
-    policy.load_state_dict(torch.load(out / "route_policy.pt")["state_dict"])
-    policy.eval()
-    d = policy.encoder.out_dim
-    rng = np.random.default_rng(1)
-    feats = {f"features_{c}": rng.random((6, d), dtype=np.float32) for c in cfg.cameras}
-    z = (rng.random((6, 1)) * 0.1).astype(np.float32)
+    inputs, run = _low_input_head(tmp_path, tcp_in_clip=True)
+    assert inputs[-3:] == [("z", [-1, 1]), ("cord_from", [-1, 2]), ("tcp_in_clip", [-1, 3])]
     cord = np.tile(np.float32([[-0.6, 0.8]]), (6, 1))
-    s = ort.InferenceSession(str(out / "route_head.onnx"))
-
-    def run(pose):
-        got = s.run(None, {**feats, "z": z, "cord_from": cord, "tcp_in_clip": pose})
-        with torch.no_grad():
-            want = policy.head([torch.from_numpy(f) for f in feats.values()],
-                               torch.from_numpy(np.hstack([z, cord, pose])))
-        for g, w in zip(got, want):
-            assert np.abs(g - w.numpy()).max() < 1e-4
-        return got[0]
-
     left = np.tile(np.float32([[0.03, 0.01, 0.0]]), (6, 1))
     right = np.tile(np.float32([[0.03, -0.01, 0.0]]), (6, 1))
     # The input reaches the output: a TCP on the other side of the slot changes the action.
-    assert np.abs(run(left) - run(right)).max() > 1e-4
+    assert np.abs(run(cord_from=cord, tcp_in_clip=left) - run(cord_from=cord, tcp_in_clip=right)).max() > 1e-4
 
 
 def test_the_tcp_in_the_clips_frame_is_refused_on_a_dataset_that_lacks_it(tiny_dataset):

@@ -289,8 +289,7 @@ mod tests {
     }
 
     fn first_vy(cord_from: bool, current_clip: usize, tcp_yaw: f64) -> f64 {
-        use tether_skill_api::host::PrimitiveHandle;
-        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
+        use tether_skill_api::testing::FakeHardware;
         let clip = |x: f64, y: f64| ClipEstimate {
             position: [x, y, 0.0],
             yaw: 0.0,
@@ -301,18 +300,30 @@ mod tests {
         hw.clips = vec![clip(0.0, 0.1), clip(0.1, 0.0)];
         hw.current_clip = current_clip;
         hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, tcp_yaw);
+        first_twist(&mut hw, manifest(cord_from), echo).vy / 0.1
+    }
+
+    /// The first twist the plugin sends on `hw` with a route head of `manifest` answering as
+    /// `run` does.
+    fn first_twist(
+        hw: &mut tether_skill_api::testing::FakeHardware,
+        manifest: String,
+        run: fn(&[Tensor]) -> Vec<Tensor>,
+    ) -> Twist4 {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{Command, FakeModel};
         hw.models = vec![FakeModel {
             name: "route_head".into(),
-            manifest: manifest(cord_from),
-            run: echo,
+            manifest,
+            run,
         }];
         let mut h = PrimitiveHandle::in_process(
             tether_skill_api::testing::build_primitive::<Route>("").expect("defaults"),
         );
-        h.start(&mut hw).expect("start");
-        h.tick(&mut hw).expect("tick");
+        h.start(hw).expect("start");
+        h.tick(hw).expect("tick");
         match hw.commands.first() {
-            Some(Command::Twist(t)) => t.vy / 0.1,
+            Some(Command::Twist(t)) => *t,
             other => panic!("no twist: {other:?}"),
         }
     }
@@ -331,8 +342,7 @@ mod tests {
 
     #[test]
     fn the_tcp_in_the_clips_estimated_frame_reaches_a_head_that_takes_it() {
-        use tether_skill_api::host::PrimitiveHandle;
-        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
+        use tether_skill_api::testing::FakeHardware;
         let run = |takes: bool| {
             let mut hw = FakeHardware::default();
             // A clip whose slot runs along +y; the TCP 3 cm along it and 1 cm to its left.
@@ -347,23 +357,12 @@ mod tests {
             } else {
                 ""
             };
-            hw.models = vec![FakeModel {
-                name: "route_head".into(),
-                manifest: format!(
-                    "[[inputs]]\nname = \"z\"\nshape = [-1, 1]\n{extra}\
-                     [head]\ncameras = [\"wrist45\"]\naction_scale = [0.1, 0.1, 0.1, 0.5]\n"
-                ),
-                run: echo_pose,
-            }];
-            let mut h = PrimitiveHandle::in_process(
-                tether_skill_api::testing::build_primitive::<Route>("").expect("defaults"),
+            let manifest = format!(
+                "[[inputs]]\nname = \"z\"\nshape = [-1, 1]\n{extra}\
+                 [head]\ncameras = [\"wrist45\"]\naction_scale = [0.1, 0.1, 0.1, 0.5]\n"
             );
-            h.start(&mut hw).expect("start");
-            h.tick(&mut hw).expect("tick");
-            match hw.commands.first() {
-                Some(Command::Twist(t)) => (t.vx / 0.1, t.vy / 0.1),
-                other => panic!("no twist: {other:?}"),
-            }
+            let t = first_twist(&mut hw, manifest, echo_pose);
+            (t.vx / 0.1, t.vy / 0.1)
         };
         let (x, y) = run(true);
         assert!(
