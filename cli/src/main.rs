@@ -650,6 +650,20 @@ impl From<HookArg> for tether_cable::demonstrator::Hook {
     }
 }
 
+/// Refuses an expert whose primitives some loaded plugin does not provide, naming the first.
+fn expert_primitives_loaded(
+    registry: &Registry,
+    roles: &tether_cable::expert::Roles,
+) -> anyhow::Result<()> {
+    for name in roles.vocabulary() {
+        anyhow::ensure!(
+            registry.primitives.contains_key(name),
+            "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
+        );
+    }
+    Ok(())
+}
+
 fn collect_selector(
     dirs: &[PathBuf],
     options: tether_cable::collect_selector::Options,
@@ -668,12 +682,7 @@ fn collect_selector(
     for p in &registry.problems {
         tracing::warn!("{p}");
     }
-    for name in options.roles.vocabulary() {
-        anyhow::ensure!(
-            registry.primitives.contains_key(name),
-            "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
-        );
-    }
+    expert_primitives_loaded(&registry, &options.roles)?;
     // One copy of the models per thread: episodes running at once do not share sessions.
     let mut perceptions: Vec<Perception> = task_models(&registry, &template, models)?
         .into_iter()
@@ -1018,12 +1027,7 @@ fn eval(
         tracing::warn!("{p}");
     }
     if selectors.iter().any(|s| s == "expert") {
-        for name in roles.vocabulary() {
-            anyhow::ensure!(
-                registry.primitives.contains_key(name),
-                "the expert triggers {name:?}, which no loaded plugin provides (tether plugins lists them)"
-            );
-        }
+        expert_primitives_loaded(&registry, &roles)?;
     }
     let mut rows = Vec::new();
     let groups: Vec<(Task, Vec<String>)> = tasks

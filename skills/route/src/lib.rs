@@ -99,10 +99,7 @@ impl Route {
     fn looks_in(&self, hw: &Hardware<'_>) -> bool {
         let Some(c) = self.clip else { return false };
         let p = hw.tcp_pose().position;
-        let (dx, dy) = (p[0] - c.position[0], p[1] - c.position[1]);
-        let (s, co) = c.yaw.sin_cos();
-        let along = co * dx + s * dy;
-        let across = -s * dx + co * dy;
+        let [along, across, _] = tether_skill_api::tcp_in_clip(&c, p[0], p[1], 0.0);
         along > self.config.success_past
             && across.abs() < self.config.success_lateral
             && p[2] < self.config.success_height
