@@ -14,6 +14,8 @@
 //! be OFFSET m to +y every time, or OFFSET m to a side drawn at random at each look.
 //! SIDE_PER=call (with SIGHT=random): the side is drawn once per call and held over its tries.
 //! SUBSTEP_MS=H sets the simulator's substep (ms), as `tether eval --substep-ms` does.
+//! WIGGLES=N: the small moves about the press point after a draw that left the cord out
+//! (default 3; 0 measures what they add).
 //! `cargo run --release -p tether-cable --example teacher_episodes -- HOST_TABLES|- TRIALS SEED TASK...`
 
 use rand::{Rng, SeedableRng};
@@ -155,11 +157,16 @@ fn main() {
         .ok()
         .map(|v| v.parse().expect("STEPS=N"))
         .unwrap_or(50);
-    let knobs = Knobs {
+    // WIGGLES=N: the small moves after a draw that left the cord out (default 3).
+    let mut knobs = Knobs {
         frame,
         sight,
         max_steps,
+        ..Knobs::default()
     };
+    if let Ok(v) = std::env::var("WIGGLES") {
+        knobs.wiggles = v.parse().expect("WIGGLES=N");
+    }
     let substep = std::env::var("SUBSTEP_MS")
         .ok()
         .and_then(|v| v.parse().ok());

@@ -247,6 +247,8 @@ pub struct Knobs {
     pub sight: CordSight,
     /// Most 5 Hz steps (every try included) before it gives up.
     pub max_steps: usize,
+    /// Small moves about the press point after a draw that left the cord out.
+    pub wiggles: usize,
 }
 
 impl Default for Knobs {
@@ -255,6 +257,7 @@ impl Default for Knobs {
             frame: ClipFrame::Truth,
             sight: CordSight::Truth,
             max_steps: MAX_STEPS,
+            wiggles: WIGGLES,
         }
     }
 }
@@ -594,7 +597,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
             // clip, where the hooked cord crosses into the slot), watching for the cord to
             // drop in.
             let end = insertion[1].at;
-            for _ in 0..WIGGLES {
+            for _ in 0..session.knobs.wiggles {
                 let w = Vec3::new(
                     end.x + rng.gen_range(-0.006..0.006),
                     end.y + rng.gen_range(-0.006..0.006),

@@ -14,7 +14,7 @@ from conftest import write_dataset
 from tether_train.config import TINY
 from tether_train.data import DatasetError, action_scale_from_stats, load_route
 from tether_train.models import RoutePolicy, SpatialSoftmax, tanh_gaussian_log_prob
-from tether_train.train_route import train_route
+from tether_train.train_route import Batcher, train_route
 
 
 def test_loads_training_steps_and_drops_recovery(tiny_dataset):
@@ -447,3 +447,31 @@ def test_a_mixture_needs_a_component(tiny_dataset, tmp_path, capsys):
     assert "--mixture 0" in capsys.readouterr().err
     with pytest.raises(ValueError, match="component"):
         RoutePolicy(TINY.with_overrides(mixture=0))
+
+
+def test_noise_on_the_tcp_in_the_clips_frame_moves_only_that_input_and_only_in_training(tmp_path):
+    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=True)
+    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=True)
+    cfg = TINY.with_overrides(augment=False, cameras=("wrist45",), cord_from=True, tcp_in_clip=True,
+                              tcp_in_clip_noise=(0.01, 0.02, 0.1))
+    rows = np.arange(len(d))
+    b = Batcher(d, rows, cfg, np.random.default_rng(0), (1.0, 1.0, 1.0, 1.0))
+    exact = b.low[rows]
+    _, val, _ = b.batch(rows, augment=False)
+    _, noisy, _ = b.batch(rows, augment=True)
+    assert np.array_equal(val.numpy(), exact)
+    # z and the cord's direction untouched; the pose moved by about the asked spread per column.
+    assert np.array_equal(noisy.numpy()[:, :3], exact[:, :3])
+    spread = (noisy.numpy()[:, 3:] - exact[:, 3:]).std(axis=0)
+    assert np.allclose(spread, [0.01, 0.02, 0.1], rtol=0.5), spread
+    assert np.array_equal(b.low[rows], exact), "the dataset's own poses are not changed"
+
+
+def test_pose_noise_without_the_pose_input_is_refused():
+    from tether_train.__main__ import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["route", "--data", "x", "--out", "y", "--tcp-in-clip-noise", "0.01,0.01,0.1"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["route", "--data", "x", "--out", "y", "--tcp-in-clip", "--tcp-in-clip-noise", "0.01,-1,0.1"])

@@ -12,6 +12,17 @@ from .config import AUGMENT_OPS, CONFIGS, SELECTOR_CONFIGS, SPATIAL
 from .data import DatasetError
 
 
+def _three_floats(text: str) -> tuple[float, float, float]:
+    """`X,Y,YAW` as three non-negative floats (an argparse type)."""
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(x >= 0.0 for x in v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected three non-negative numbers X,Y,YAW, e.g. 0.01,0.01,0.1")
+    return v  # type: ignore[return-value]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tether_train", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -45,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the head also reads the way the cord comes into the clip (observation.cord_from, from the layout)")
     r.add_argument("--tcp-in-clip", action="store_true",
                    help="the head also reads the TCP in the clip's estimated frame (observation.tcp_in_clip)")
+    r.add_argument("--tcp-in-clip-noise", type=_three_floats, metavar="X,Y,YAW",
+                   help="with --tcp-in-clip: Gaussian noise (m, m, rad) on that input in training batches")
     r.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
                    help="save the run's state to OUT/checkpoint.pt every N steps (default 500; 0: never)")
     r.add_argument("--resume", action="store_true",
@@ -114,6 +127,10 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(cord_from=True)
             if args.tcp_in_clip:
                 cfg = cfg.with_overrides(tcp_in_clip=True)
+            if args.tcp_in_clip_noise is not None:
+                if not args.tcp_in_clip:
+                    p.error("--tcp-in-clip-noise adds noise to the --tcp-in-clip input: give --tcp-in-clip too")
+                cfg = cfg.with_overrides(tcp_in_clip_noise=args.tcp_in_clip_noise)
             train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes,
                         checkpoint_every=args.checkpoint_every or None, resume=args.resume, stop_after=args.stop_after)
         elif args.cmd == "selector":

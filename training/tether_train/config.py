@@ -80,6 +80,11 @@ class RouteConfig:
     # teacher pressing at the true pose routes 53 of 100 three-clip trials where the learned
     # route from the images alone routes 23 (docs/experiments.md, session 37).
     tcp_in_clip: bool = False
+    # Gaussian noise (m along, m across, rad) added to each training sample's `tcp_in_clip`,
+    # validation untouched. With the exact pose the head fits its labels from where the arm is
+    # rather than from the images, and routes less (docs/experiments.md, session 38): the
+    # copycat failure of cloning with a pose input, which noise on that input is meant to break.
+    tcp_in_clip_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

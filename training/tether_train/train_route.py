@@ -73,7 +73,13 @@ class Batcher:
         return out
 
     def batch(self, rows: np.ndarray, augment: bool):
-        z = torch.from_numpy(self.low[rows])
+        low = self.low[rows]
+        noise = np.asarray(self.cfg.tcp_in_clip_noise, dtype=np.float32)
+        if augment and self.cfg.tcp_in_clip and noise.any():
+            # Training batches only: the pose is the last three columns of the low input.
+            low = low.copy()
+            low[:, -3:] += (self.rng.standard_normal((len(rows), 3)) * noise).astype(np.float32)
+        z = torch.from_numpy(low)
         a = torch.from_numpy(np.clip(self.data.action[rows] / self.scale, -1.0, 1.0))
         return self.images(rows, augment), z, a
 
