@@ -16,6 +16,8 @@
 //! SUBSTEP_MS=H sets the simulator's substep (ms), as `tether eval --substep-ms` does.
 //! WIGGLES=N: the small moves about the press point after a draw that left the cord out
 //! (default 3; 0 measures what they add).
+//! PRESS_X=M, RETRY_CLOSER=M: where the first try presses past the clip and how much closer
+//! each retry presses (defaults 0.028 and 0.003 m).
 //! `cargo run --release -p tether-cable --example teacher_episodes -- HOST_TABLES|- TRIALS SEED TASK...`
 
 use rand::{Rng, SeedableRng};
@@ -166,6 +168,14 @@ fn main() {
     };
     if let Ok(v) = std::env::var("WIGGLES") {
         knobs.wiggles = v.parse().expect("WIGGLES=N");
+    }
+    // PRESS_X=M, RETRY_CLOSER=M: where the first try presses past the clip, and how much
+    // closer each retry does (m; defaults 0.028 and 0.003).
+    if let Ok(v) = std::env::var("PRESS_X") {
+        knobs.press_x = v.parse().expect("PRESS_X=METRES");
+    }
+    if let Ok(v) = std::env::var("RETRY_CLOSER") {
+        knobs.retry_closer = v.parse().expect("RETRY_CLOSER=METRES");
     }
     let substep = std::env::var("SUBSTEP_MS")
         .ok()

@@ -249,6 +249,10 @@ pub struct Knobs {
     pub max_steps: usize,
     /// Small moves about the press point after a draw that left the cord out.
     pub wiggles: usize,
+    /// Where the first try presses along the slot, past the clip (m), before its jitter.
+    pub press_x: f64,
+    /// How much closer to the clip each retry presses (m).
+    pub retry_closer: f64,
 }
 
 impl Default for Knobs {
@@ -258,6 +262,8 @@ impl Default for Knobs {
             sight: CordSight::Truth,
             max_steps: MAX_STEPS,
             wiggles: WIGGLES,
+            press_x: PRESS_X,
+            retry_closer: RETRY_CLOSER,
         }
     }
 }
@@ -553,7 +559,7 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
             break;
         }
         // Each retry presses a little closer to the clip.
-        let px = PRESS_X + dx - RETRY_CLOSER * attempt as f64;
+        let px = session.knobs.press_x + dx - session.knobs.retry_closer * attempt as f64;
         let press_on = partial && attempt == 0;
         let from_here = session.from_here && attempt == 0;
         if from_here {
