@@ -19,7 +19,7 @@ use tether_skill_api::host::HostHardware;
 use tether_skill_api::Pose;
 
 use crate::attempts::in_order;
-use crate::demonstrator::{self, demonstrate, Demo, DemoKind, Hook, ACTION_SCALE, CAMERAS};
+use crate::demonstrator::{self, Demo, DemoKind, Hook, ACTION_SCALE, CAMERAS};
 use crate::expert::Roles;
 use crate::single_clip::{start_backend, task_for, CordMode, Look};
 use crate::stage::{StageError, Stager};
@@ -184,6 +184,10 @@ pub struct RouteOptions<'a> {
     pub takeover: Option<Takeover<'a>>,
     /// When the demonstrator hooks the cord.
     pub hook: Hook,
+    /// Where the demonstrator's first try presses past the clip (m, before its jitter).
+    pub press_x: f64,
+    /// How much closer each retry presses (m).
+    pub retry_closer: f64,
 }
 
 impl RouteOptions<'_> {
@@ -204,6 +208,12 @@ impl RouteOptions<'_> {
         }
         if self.hook != Hook::default() {
             c += &format!(" --hook {}", self.hook.name());
+        }
+        if self.press_x != demonstrator::PRESS_X {
+            c += &format!(" --press-x {}", self.press_x);
+        }
+        if self.retry_closer != demonstrator::RETRY_CLOSER {
+            c += &format!(" --retry-closer {}", self.retry_closer);
         }
         if let Some(t) = self.takeover {
             c += &format!(
@@ -274,6 +284,7 @@ fn features(size: (u32, u32)) -> Vec<Feature> {
         "observation.tcp_in_clip",
         FeatureKind::Vector(names(&["x", "y", "yaw"])),
     ));
+    f.push(Feature::new("observation.presses", FeatureKind::Int));
     f.push(Feature::new(
         "action",
         FeatureKind::Vector(names(&["vx", "vy", "vz", "wz"])),
@@ -286,10 +297,15 @@ fn features(size: (u32, u32)) -> Vec<Feature> {
 
 fn rows(demo: &Demo, clip: usize, clips: usize) -> Vec<Vec<Value>> {
     let n = demo.steps.len();
+    // The route plugin's count over the same heights: the demonstration starts where a route
+    // call starts. A takeover's count leaves out the learned route's ticks before it (it
+    // hands over as the learner begins its first press, or after a lift).
+    let presses = tether_skill_api::presses(demo.steps.iter().map(|s| s.tcp[2]));
     demo.steps
         .iter()
+        .zip(presses)
         .enumerate()
-        .map(|(t, s)| {
+        .map(|(t, (s, presses))| {
             let mut row: Vec<Value> = s
                 .images
                 .iter()
@@ -309,6 +325,7 @@ fn rows(demo: &Demo, clip: usize, clips: usize) -> Vec<Vec<Value>> {
             row.push(Value::Vector(
                 s.tcp_in_clip.iter().map(|x| *x as f32).collect(),
             ));
+            row.push(Value::Int(i64::from(presses)));
             row.push(Value::Vector(s.action.iter().map(|x| *x as f32).collect()));
             row.push(Value::Bool(s.train));
             row.push(Value::Bool(demo.kind == DemoKind::Recovery));
@@ -403,7 +420,26 @@ pub fn collect_route(
         jobs,
         takeover,
         hook,
+        press_x,
+        retry_closer,
     } = *options;
+    // The fingers meet the jaws' end 12 mm past the clip; past 5 cm the press misses the
+    // slot's mouth (the draw ends at 5.8 cm at the nearest).
+    let last_press = press_x - retry_closer * (demonstrator::TRIES - 1) as f64;
+    if !(press_x <= 0.05 && last_press >= 0.015 && retry_closer >= 0.0) {
+        return Err(CollectError::Options(format!(
+            "--press-x {press_x} with --retry-closer {retry_closer}: every try must press 15-50 mm \
+             past the clip (the last at {:.1} mm) and no retry further out; the default is {} and {}",
+            last_press * 1e3,
+            demonstrator::PRESS_X,
+            demonstrator::RETRY_CLOSER
+        )));
+    }
+    let knobs = demonstrator::Knobs {
+        press_x,
+        retry_closer,
+        ..demonstrator::Knobs::default()
+    };
     if let Some(t) = takeover {
         // A takeover runs the task's learned route in a layout episode; single-clip scenes
         // have no task, and ignoring the request would write a dataset without takeovers.
@@ -511,6 +547,7 @@ pub fn collect_route(
             let kinds = Kinds {
                 recovery: recovery_fraction,
                 hook,
+                knobs,
                 takeover: takeover
                     .zip(*perception)
                     .map(|(t, p)| (t.fraction, t.at, p)),
@@ -625,6 +662,8 @@ struct Kinds<'a> {
     takeover: Option<(f64, Handover, &'a Perception)>,
     /// When the demonstrator hooks.
     hook: Hook,
+    /// Where it presses.
+    knobs: demonstrator::Knobs,
 }
 
 /// The kind of the next demonstration. Without takeovers it draws exactly what collections
@@ -671,7 +710,10 @@ fn single_clip_attempt(
         task_for(&clip, toml::Table::new()).map_err(crate::single_clip::ProtocolError::from)?;
     Ok(match start_backend(scene, &task, trial_seed, start, None) {
         Ok(mut b) => Tried {
-            demos: vec![(0, demonstrate(&mut b, 0, kind, kinds.hook, rng))],
+            demos: vec![(
+                0,
+                demonstrator::demonstrate_in(&mut b, 0, kind, kinds.hook, kinds.knobs, rng),
+            )],
             ..Tried::default()
         },
         Err(e) => {
@@ -766,9 +808,22 @@ fn layout_attempt(
             true
         } else {
             let demo = if at_press {
-                demonstrator::take_over_at_press(&mut stager.ctx, clip, kinds.hook, rng)
+                demonstrator::take_over_at_press(
+                    &mut stager.ctx,
+                    clip,
+                    kinds.hook,
+                    kinds.knobs,
+                    rng,
+                )
             } else {
-                demonstrate(&mut stager.ctx, clip, kind, kinds.hook, rng)
+                demonstrator::demonstrate_in(
+                    &mut stager.ctx,
+                    clip,
+                    kind,
+                    kinds.hook,
+                    kinds.knobs,
+                    rng,
+                )
             };
             let success = demo.success;
             tried.demos.push((clip, demo));
@@ -799,6 +854,43 @@ mod tests {
             jobs: 1,
             takeover,
             hook: Hook::Steep,
+            press_x: demonstrator::PRESS_X,
+            retry_closer: demonstrator::RETRY_CLOSER,
+        }
+    }
+
+    #[test]
+    fn the_recorded_command_names_where_the_teacher_presses_only_when_it_is_not_the_default() {
+        let default = options(Scenes::SingleClip, None);
+        assert!(
+            !default.command().contains("--press-x"),
+            "{}",
+            default.command()
+        );
+        let closer = RouteOptions {
+            press_x: 0.024,
+            retry_closer: 0.002,
+            ..default
+        };
+        let c = closer.command();
+        assert!(c.contains(" --press-x 0.024 --retry-closer 0.002"), "{c}");
+    }
+
+    #[test]
+    fn a_press_outside_the_slots_reach_is_refused_before_anything_is_written() {
+        let out = std::env::temp_dir().join(format!("tether-press-x-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        for (press_x, retry_closer) in [(0.02, 0.003), (0.06, 0.0), (0.03, -0.001)] {
+            let o = RouteOptions {
+                press_x,
+                retry_closer,
+                ..options(Scenes::SingleClip, None)
+            };
+            match collect_route(&out, Output::New, &o, |_| {}) {
+                Err(CollectError::Options(m)) => assert!(m.contains("--press-x"), "{m}"),
+                other => panic!("{press_x} {retry_closer}: {other:?}"),
+            }
+            assert!(!out.exists(), "nothing written");
         }
     }
 

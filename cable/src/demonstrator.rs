@@ -122,16 +122,16 @@ impl Waypoint {
 const PRESS_SPEED: f64 = 0.03;
 
 /// Insertion tries before the demonstrator gives up (a retry is a recovery it shows).
-const TRIES: usize = 3;
+pub const TRIES: usize = 3;
 
 /// Where the press lands along the slot, past the clip (m): close enough that the cord runs
 /// steeply down into the slot, clear of the jaws' end (12 mm) with the fingers. Chosen with
 /// `examples/demo_probe` (docs/experiments.md): closer got the cord in more often on the first
 /// try, down to where the fingers meet the jaws.
-const PRESS_X: f64 = 0.028;
+pub const PRESS_X: f64 = 0.028;
 
 /// How much closer each retry presses (m).
-const RETRY_CLOSER: f64 = 0.003;
+pub const RETRY_CLOSER: f64 = 0.003;
 
 /// How far the draw pulls along the slot after the press (m).
 const DRAW: f64 = 0.035;
@@ -486,6 +486,7 @@ pub fn take_over_at_press(
     backend: &mut HostContext,
     clip: usize,
     hook: Hook,
+    knobs: Knobs,
     rng: &mut impl Rng,
 ) -> Demo {
     let session = Session {
@@ -493,7 +494,7 @@ pub fn take_over_at_press(
         images: true,
         hook,
         from_here: true,
-        knobs: Knobs::default(),
+        knobs,
     };
     run(backend, session, DemoKind::Takeover, rng)
 }
@@ -837,7 +838,8 @@ mod tests {
             assert!(pressing(&backend, 0), "18 mm over the clip is pressing");
             let off = cord_offset(&backend, 0).expect("the cord crosses the slot line");
             let aim = aim_for(tcp_in_clip(&backend, 0).y, off, Hook::Always);
-            let demo = take_over_at_press(&mut backend, 0, Hook::Always, &mut rng);
+            let demo =
+                take_over_at_press(&mut backend, 0, Hook::Always, Knobs::default(), &mut rng);
             let first = &demo.steps[0];
             assert!(
                 first.train,

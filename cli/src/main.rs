@@ -265,6 +265,14 @@ enum CollectWhat {
         /// the side away from the cord, then swept back past the axis).
         #[arg(long, value_enum, default_value_t = HookArg::Steep)]
         hook: HookArg,
+        /// Where the demonstrator's first try presses past the clip (m, before a few mm of
+        /// jitter): closer than the default makes up for a learned route that presses further
+        /// out than its teacher (docs/experiments.md, session 39).
+        #[arg(long, default_value_t = tether_cable::demonstrator::PRESS_X, value_name = "M")]
+        press_x: f64,
+        /// How much closer to the clip each retry presses (m).
+        #[arg(long, default_value_t = tether_cable::demonstrator::RETRY_CLOSER, value_name = "M")]
+        retry_closer: f64,
         /// Share of all demonstrations that are takeovers (with --takeover); --recovery-fraction
         /// is then the share of recoveries among the rest.
         #[arg(long, default_value_t = 0.3, requires = "takeover")]
@@ -470,6 +478,8 @@ fn main() -> ExitCode {
                     takeover_fraction,
                     takeover_at,
                     hook,
+                    press_x,
+                    retry_closer,
                 },
         } => collect(
             &cli.plugin_dir,
@@ -485,6 +495,8 @@ fn main() -> ExitCode {
                     .as_deref()
                     .map(|m| (m, *takeover_fraction, (*takeover_at).into())),
                 hook: (*hook).into(),
+                press_x: *press_x,
+                retry_closer: *retry_closer,
             },
             out,
             if *resume {
@@ -743,6 +755,10 @@ struct RouteArgs<'a> {
     takeover: Option<(&'a Path, f64, tether_cable::collect::Handover)>,
     /// When the demonstrator hooks.
     hook: tether_cable::demonstrator::Hook,
+    /// Where its first try presses past the clip (m).
+    press_x: f64,
+    /// How much closer each retry presses (m).
+    retry_closer: f64,
 }
 
 fn collect(
@@ -762,6 +778,8 @@ fn collect(
         jobs,
         takeover,
         hook,
+        press_x,
+        retry_closer,
     } = args;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -829,6 +847,8 @@ fn collect(
             perceptions: &perceptions,
         }),
         hook,
+        press_x,
+        retry_closer,
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);

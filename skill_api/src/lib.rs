@@ -88,6 +88,7 @@ pub mod abi;
 pub mod cord_from;
 pub mod host;
 pub mod plugin;
+pub mod presses;
 pub mod start_box;
 pub mod tcp_in_clip;
 pub mod testing;
@@ -98,6 +99,7 @@ pub use plugin::{
     outcome_tokens, Decision, Ending, Hardware, Level, Primitive, Selector, SelectorView, Status,
     PLUGIN_BACKTRACE_ENV,
 };
+pub use presses::{presses, PressCounter};
 pub use start_box::StartBox;
 pub use tcp_in_clip::{tcp_in_clip, tcp_in_clip_of};
 pub use types::{
@@ -287,6 +289,7 @@ mod boundary {
             "testing.rs",
             "cord_from.rs",
             "tcp_in_clip.rs",
+            "presses.rs",
         ] {
             let text = std::fs::read_to_string(dir.join(file)).expect("source");
             // The glue below `GuardedPrimitive` is hidden and implements the ABI side.

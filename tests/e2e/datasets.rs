@@ -271,7 +271,9 @@ print(json.dumps({"episodes": ds.num_episodes, "frames": ds.num_frames, "len": l
 /// frame (`observation.tcp_in_clip`), and the way the cord comes in (`observation.cord_from`)
 /// turned back from the gripper frame into the table's by the TCP yaw: its largest distance
 /// from unit length, on the first clip its largest distance from -x (the fixed end's side),
-/// on later clips its largest x (the clip before lies behind, toward -x).
+/// on later clips its largest x (the clip before lies behind, toward -x); and of the presses
+/// so far (`observation.presses`) the largest first value of an episode, whether any count
+/// falls, and the fewest a successful episode ends with.
 fn scenes_of(dir: &Path) -> serde_json::Value {
     let script = r#"
 import json, math, sys
@@ -298,16 +300,24 @@ ok = set()
 for p in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
     t = pq.read_table(p, columns=["episode_index", "tether/success"])
     ok |= {e for e, s in zip(*(t.column(c).to_pylist() for c in ["episode_index", "tether/success"])) if s}
-ends = []
+ends, last, press_first, press_falls, press_end = [], {}, 0, False, 9
 for p in sorted((root / "data").glob("*/*.parquet")):
-    t = pq.read_table(p, columns=["episode_index", "next.done", "observation.tcp_in_clip"])
-    for e, d, q in zip(*(t.column(c).to_pylist() for c in ["episode_index", "next.done", "observation.tcp_in_clip"])):
+    cols = ["episode_index", "next.done", "observation.tcp_in_clip", "observation.presses"]
+    t = pq.read_table(p, columns=cols)
+    for e, d, q, n in zip(*(t.column(c).to_pylist() for c in cols)):
+        if e not in last:
+            press_first = max(press_first, n)
+        elif n < last[e]:
+            press_falls = True
+        last[e] = n
         if d and e in ok:
             ends.append(q)
+            press_end = min(press_end, n)
 meta = json.loads((root / "meta" / "info.json").read_text())["tether"]
 print(json.dumps({"clip_index": sorted(idx), "clip_count": sorted(cnt),
                   "scenes": meta["scenes"], "command": meta["command"],
                   "cord_from": {"unit": unit, "first": first, "later_x": later},
+                  "presses": {"first": press_first, "falls": press_falls, "fewest_at_success": press_end},
                   "ends": {"n": len(ends), "min_x": min((q[0] for q in ends), default=0.0),
                            "max_abs_y": max((abs(q[1]) for q in ends), default=1.0),
                            "max_abs_yaw": max((abs(q[2]) for q in ends), default=9.0)}}))
@@ -350,6 +360,12 @@ fn route_demonstrations_come_from_every_clip_of_a_layout() {
     assert!(ends["min_x"].as_f64().expect("x") > 0.03, "{seen}");
     assert!(ends["max_abs_y"].as_f64().expect("y") < 0.025, "{seen}");
     assert!(ends["max_abs_yaw"].as_f64().expect("yaw") < 0.3, "{seen}");
+    // Every row counts the presses so far as the route plugin does: none at the start, never
+    // fewer later, at least one once the cord is in.
+    let presses = &seen["presses"];
+    assert_eq!(presses["first"], 0, "{seen}");
+    assert_eq!(presses["falls"], false, "{seen}");
+    assert!(presses["fewest_at_success"].as_u64().expect("n") >= 1, "{seen}");
     assert_eq!(
         seen["command"],
         "tether collect route --episodes 8 --seed 9"

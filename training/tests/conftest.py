@@ -25,10 +25,12 @@ def _png(rng, size):
 
 
 def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32, drop: str | None = None,
-                  seed: int = 0, cord_from: bool = False, tcp_in_clip: bool = False) -> Path:
+                  seed: int = 0, cord_from: bool = False, tcp_in_clip: bool = False,
+                  presses: bool = False) -> Path:
     """Writes `episodes` random episodes; `drop` leaves one column out of the data files;
     `cord_from` adds `observation.cord_from` (random unit vectors), `tcp_in_clip`
-    `observation.tcp_in_clip` (random poses near a clip)."""
+    `observation.tcp_in_clip` (random poses near a clip), `presses` `observation.presses`
+    (counts 0-3)."""
     rng = np.random.default_rng(seed)
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "data" / "chunk-000").mkdir(parents=True)
@@ -45,6 +47,8 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
         features["observation.cord_from"] = {"dtype": "float32", "shape": [2], "names": ["x", "y"]}
     if tcp_in_clip:
         features["observation.tcp_in_clip"] = {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]}
+    if presses:
+        features["observation.presses"] = {"dtype": "int64", "shape": [1]}
     info = {"codebase_version": "v3.0", "fps": 5, "total_episodes": episodes, "features": features,
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
             "tether": {"action_scale": [0.08, 0.08, 0.08, 0.5]}}
@@ -65,6 +69,8 @@ def write_dataset(root: Path, episodes: int = 4, steps: int = 6, size: int = 32,
         if tcp_in_clip:
             cols["observation.tcp_in_clip"] = [list(rng.normal(0.0, [0.03, 0.01, 0.2]).astype(np.float32))
                                                for _ in range(steps)]
+        if presses:
+            cols["observation.presses"] = [min(t // 2, 3) for t in range(steps)]
         if drop:
             cols.pop(drop)
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")

@@ -376,16 +376,17 @@ def test_a_mixture_head_exports_its_most_probable_component(tiny_dataset, tmp_pa
     assert np.abs(got_log_std - log_std.gather(1, pick)[:, 0].numpy()).max() < 1e-4
 
 
-def _low_input_head(tmp_path, tcp_in_clip: bool):
-    """A tiny head trained with `cord_from` (and `tcp_in_clip`), its manifest's inputs, and a
-    function running its ONNX export on a low-dimensional input after z, checked against
-    PyTorch within 1e-4."""
-    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=tcp_in_clip)
-    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=tcp_in_clip)
+def _low_input_head(tmp_path, tcp_in_clip: bool, presses: bool = False):
+    """A tiny head trained with `cord_from` (and `tcp_in_clip`, `presses`), its manifest's
+    inputs, and a function running its ONNX export on the low-dimensional inputs after z (in
+    the graph's order), checked against PyTorch within 1e-4."""
+    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=tcp_in_clip, presses=presses)
+    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=tcp_in_clip, presses=presses)
     assert d.cord_from.shape == (len(d), 2)
     assert (d.tcp_in_clip.shape == (len(d), 3)) if tcp_in_clip else d.tcp_in_clip is None
+    assert (d.presses.shape == (len(d), 1)) if presses else d.presses is None
     out = tmp_path / "head"
-    cfg = TINY.with_overrides(steps=2, augment=False, cord_from=True, tcp_in_clip=tcp_in_clip)
+    cfg = TINY.with_overrides(steps=2, augment=False, cord_from=True, tcp_in_clip=tcp_in_clip, presses=presses)
     train_route(data, out, cfg, seed=0, threads=1, command="test")
     head = tomllib.loads((out / "route_head.toml").read_text())
     policy = RoutePolicy(cfg, (32, 32))
@@ -427,6 +428,23 @@ def test_a_head_that_reads_the_tcp_in_the_clips_frame_exports_it_after_the_cords
     assert np.abs(run(cord_from=cord, tcp_in_clip=left) - run(cord_from=cord, tcp_in_clip=right)).max() > 1e-4
 
 
+def test_a_head_that_reads_the_presses_exports_them_last(tmp_path):
+    inputs, run = _low_input_head(tmp_path, tcp_in_clip=True, presses=True)
+    assert inputs[-4:] == [("z", [-1, 1]), ("cord_from", [-1, 2]), ("tcp_in_clip", [-1, 3]), ("presses", [-1, 1])]
+    cord = np.tile(np.float32([[-0.6, 0.8]]), (6, 1))
+    pose = np.tile(np.float32([[0.03, 0.01, 0.0]]), (6, 1))
+    first, retry = np.zeros((6, 1), np.float32), np.full((6, 1), 2.0, np.float32)
+    # The input reaches the output: a retry is told from a first try.
+    assert np.abs(run(cord_from=cord, tcp_in_clip=pose, presses=first)
+                  - run(cord_from=cord, tcp_in_clip=pose, presses=retry)).max() > 1e-4
+
+
+def test_the_presses_are_refused_on_a_dataset_that_lacks_them(tiny_dataset):
+    with pytest.raises(DatasetError) as e:
+        load_route(tiny_dataset, ("wrist45",), presses=True)
+    assert "info.json" in str(e.value) and "observation.presses" in str(e.value) and "collect it again" in str(e.value)
+
+
 def test_the_tcp_in_the_clips_frame_is_refused_on_a_dataset_that_lacks_it(tiny_dataset):
     with pytest.raises(DatasetError) as e:
         load_route(tiny_dataset, ("wrist45",), tcp_in_clip=True)
@@ -450,19 +468,21 @@ def test_a_mixture_needs_a_component(tiny_dataset, tmp_path, capsys):
 
 
 def test_noise_on_the_tcp_in_the_clips_frame_moves_only_that_input_and_only_in_training(tmp_path):
-    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=True)
-    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=True)
+    data = write_dataset(tmp_path / "ds", cord_from=True, tcp_in_clip=True, presses=True)
+    d = load_route(data, ("wrist45",), cord_from=True, tcp_in_clip=True, presses=True)
     cfg = TINY.with_overrides(augment=False, cameras=("wrist45",), cord_from=True, tcp_in_clip=True,
-                              tcp_in_clip_noise=(0.01, 0.02, 0.1))
+                              tcp_in_clip_noise=(0.01, 0.02, 0.1), presses=True)
     rows = np.arange(len(d))
     b = Batcher(d, rows, cfg, np.random.default_rng(0), (1.0, 1.0, 1.0, 1.0))
     exact = b.low[rows]
     _, val, _ = b.batch(rows, augment=False)
     _, noisy, _ = b.batch(rows, augment=True)
     assert np.array_equal(val.numpy(), exact)
-    # z and the cord's direction untouched; the pose moved by about the asked spread per column.
+    # z, the cord's direction and the presses untouched; the pose moved by about the asked
+    # spread per column.
     assert np.array_equal(noisy.numpy()[:, :3], exact[:, :3])
-    spread = (noisy.numpy()[:, 3:] - exact[:, 3:]).std(axis=0)
+    assert np.array_equal(noisy.numpy()[:, 6:], exact[:, 6:])
+    spread = (noisy.numpy()[:, 3:6] - exact[:, 3:6]).std(axis=0)
     assert np.allclose(spread, [0.01, 0.02, 0.1], rtol=0.5), spread
     assert np.array_equal(b.low[rows], exact), "the dataset's own poses are not changed"
 

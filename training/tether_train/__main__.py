@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the head also reads the TCP in the clip's estimated frame (observation.tcp_in_clip)")
     r.add_argument("--tcp-in-clip-noise", type=_three_floats, metavar="X,Y,YAW",
                    help="with --tcp-in-clip: Gaussian noise (m, m, rad) on that input in training batches")
+    r.add_argument("--presses", action="store_true",
+                   help="the head also reads the presses made since the route call began (observation.presses)")
     r.add_argument("--checkpoint-every", type=int, default=500, metavar="N",
                    help="save the run's state to OUT/checkpoint.pt every N steps (default 500; 0: never)")
     r.add_argument("--resume", action="store_true",
@@ -131,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                 if not args.tcp_in_clip:
                     p.error("--tcp-in-clip-noise adds noise to the --tcp-in-clip input: give --tcp-in-clip too")
                 cfg = cfg.with_overrides(tcp_in_clip_noise=args.tcp_in_clip_noise)
+            if args.presses:
+                cfg = cfg.with_overrides(presses=True)
             train_route(args.data, args.out, cfg, args.seed, threads=args.threads, max_episodes=args.max_episodes,
                         checkpoint_every=args.checkpoint_every or None, resume=args.resume, stop_after=args.stop_after)
         elif args.cmd == "selector":

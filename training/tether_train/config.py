@@ -85,6 +85,11 @@ class RouteConfig:
     # rather than from the images, and routes less (docs/experiments.md, session 38): the
     # copycat failure of cloning with a pose input, which noise on that input is meant to break.
     tcp_in_clip_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # The head also reads the presses made since the route call began (`observation.presses`,
+    # at most 3; the route plugin counts them by the same rule). The teacher retries closer to
+    # the clip; from the images alone a retry looks like the first try and the learned route
+    # presses again where it pressed before (docs/experiments.md, session 38).
+    presses: bool = False
     eval_every: int = 200
 
     def with_overrides(self, **kw) -> "RouteConfig":

@@ -14,6 +14,8 @@ from PIL import Image
 # Default physical size of one normalised action unit (m/s, m/s, m/s, rad/s), used when a
 # dataset does not say.
 DEFAULT_ACTION_SCALE = (0.05, 0.05, 0.05, 0.5)
+# Most presses `observation.presses` counts (skill_api's PRESSES_CAP).
+PRESSES_CAP = 3
 
 
 class DatasetError(Exception):
@@ -34,6 +36,7 @@ class RouteData:
     root: Path
     episodes: int
     tcp_in_clip: np.ndarray | None = None  # float32 [N, 3], when asked for
+    presses: np.ndarray | None = None  # float32 [N, 1], when asked for
 
     def __len__(self) -> int:
         return len(self.z)
@@ -143,12 +146,12 @@ def _decode(cell, path: Path, column: str) -> np.ndarray:
 
 def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery: bool = True,
                max_episodes: int | None = None, cord_from: bool = False,
-               tcp_in_clip: bool = False) -> RouteData:
+               tcp_in_clip: bool = False, presses: bool = False) -> RouteData:
     """Loads the steps marked for training from every complete episode under `root`.
 
     `recovery=False` drops the recovery demonstrations (the paper's ablation); `cord_from`
-    also reads `observation.cord_from`, `tcp_in_clip` `observation.tcp_in_clip` (datasets
-    collected before they were recorded lack them)."""
+    also reads `observation.cord_from`, `tcp_in_clip` `observation.tcp_in_clip`, `presses`
+    `observation.presses` (datasets collected before they were recorded lack them)."""
     root = Path(root)
     info = read_info(root)
     scale = tuple(info.get("tether", {}).get("action_scale", DEFAULT_ACTION_SCALE))
@@ -164,8 +167,13 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
             raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature 'observation.tcp_in_clip'; the dataset "
                                "was collected before it was recorded: collect it again, or train without --tcp-in-clip")
         need.append("observation.tcp_in_clip")
+    if presses:
+        if "observation.presses" not in info["features"]:
+            raise DatasetError(f"{root / 'meta' / 'info.json'}: no feature 'observation.presses'; the dataset "
+                               "was collected before it was recorded: collect it again, or train without --presses")
+        need.append("observation.presses")
     images = {c: [] for c in cameras}
-    zs, cords, poses, actions, eps, recs = [], [], [], [], [], []
+    zs, cords, poses, counts, actions, eps, recs = [], [], [], [], [], [], []
     episodes = 0
     for _, path, t in episode_tables(root, info, need, max_episodes):
         episodes += 1
@@ -190,6 +198,11 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
             if q.ndim != 2 or q.shape[1] != 3 or not np.all(np.isfinite(q)):
                 raise DatasetError(f"{path}: observation.tcp_in_clip must be finite and 3-D per step")
             poses.append(q[keep])
+        if presses:
+            n = np.asarray(t.column("observation.presses").to_pylist(), dtype=np.float32)
+            if n.ndim != 1 or not np.all((n >= 0) & (n <= PRESSES_CAP)):
+                raise DatasetError(f"{path}: observation.presses must be one count of 0-{PRESSES_CAP} per step")
+            counts.append(n[keep])
         actions.append(np.asarray(t.column("action").to_pylist(), dtype=np.float32)[keep])
         eps.append(np.asarray(t.column("episode_index").to_pylist(), dtype=np.int64)[keep])
         recs.append(rec[keep])
@@ -203,6 +216,7 @@ def load_route(root: str | Path, cameras: tuple[str, ...] | list[str], recovery:
         z=np.concatenate(zs).reshape(-1, 1),
         cord_from=np.concatenate(cords) if cord_from else None,
         tcp_in_clip=np.concatenate(poses) if tcp_in_clip else None,
+        presses=np.concatenate(counts).reshape(-1, 1) if presses else None,
         action=action,
         episode=np.concatenate(eps),
         recovery=np.concatenate(recs),

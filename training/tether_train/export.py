@@ -24,8 +24,8 @@ def write_manifest(path: Path, model: dict, inputs: list, outputs: list, tables:
 
 
 class _HeadGraph(nn.Module):
-    """The head with one named argument per camera, then z (and `cord_from`, `tcp_in_clip`
-    where the head reads them: graph inputs of their own, so the host and plugins see what they
+    """The head with one named argument per camera, then z (and `cord_from`, `tcp_in_clip`,
+    `presses` where the head reads them: graph inputs of their own, so the host and plugins see what they
     are), for export."""
 
     def __init__(self, head, n_cameras: int):
@@ -89,6 +89,8 @@ def export_route(policy, cfg, out: Path, image_size: tuple[int, int], action_sca
             low.append(("cord_from", nn.functional.normalize(torch.randn(2, 2), dim=-1)))
         if cfg.tcp_in_clip:
             low.append(("tcp_in_clip", torch.randn(2, 3) * torch.tensor([0.03, 0.01, 0.2])))
+        if cfg.presses:
+            low.append(("presses", torch.tensor([[0.0], [2.0]])))
         _export(_HeadGraph(policy.head, len(cams)).eval(), feats + tuple(t for _, t in low),
                 out / "route_head.onnx", [f"features_{c}" for c in cams] + [n for n, _ in low], ["mean", "log_std"],
                 varargs=True)

@@ -116,12 +116,13 @@ class RouteHead(nn.Module):
     Gaussians, and the Gaussian it gives (forward, the exported graph) is, per dimension, the
     component of the largest weight. With `cord_from` the z input has two more columns, the
     way the cord comes in (RouteConfig.cord_from), and with `tcp_in_clip` three more after
-    them, the TCP in the clip's estimated frame (RouteConfig.tcp_in_clip): each through its
+    them, the TCP in the clip's estimated frame (RouteConfig.tcp_in_clip), and with `presses`
+    one more last, the presses since the call began (RouteConfig.presses): each through its
     own layer."""
 
     def __init__(self, feat_dim: int, n_cameras: int, z_dim: int, hidden: int,
                  log_std_min: float, log_std_max: float, mixture: int = 1, cord_from: bool = False,
-                 tcp_in_clip: bool = False):
+                 tcp_in_clip: bool = False, presses: bool = False):
         super().__init__()
         if mixture < 1:
             raise ValueError(f"mixture {mixture}: a head needs at least one component")
@@ -130,7 +131,8 @@ class RouteHead(nn.Module):
         # K = 1 keeps the paper's 8 outputs (and its initial weights); K > 1: K means,
         # log-stds and logits for each of the 4 dimensions.
         self.mlp = nn.Sequential(
-            nn.Linear(feat_dim * n_cameras + z_dim * (1 + int(cord_from) + int(tcp_in_clip)), hidden),
+            nn.Linear(feat_dim * n_cameras + z_dim * (1 + int(cord_from) + int(tcp_in_clip) + int(presses)),
+                      hidden),
             nn.ReLU(),
             nn.Linear(hidden, hidden),
             nn.ReLU(),
@@ -141,6 +143,7 @@ class RouteHead(nn.Module):
         # Made last and only when used, so a head without it draws the same initial weights.
         self.cord = nn.Linear(2, z_dim) if cord_from else None
         self.pose = nn.Linear(3, z_dim) if tcp_in_clip else None
+        self.presses = nn.Linear(1, z_dim) if presses else None
         # Metres and radians to about unit size (a TCP a few cm from the clip, within 45 deg).
         self.register_buffer("pose_scale", torch.tensor([20.0, 20.0, 2.0]), persistent=False)
 
@@ -153,6 +156,9 @@ class RouteHead(nn.Module):
             at += 2
         if self.pose is not None:
             low.append(self.pose(z[:, at:at + 3] * self.pose_scale))
+            at += 3
+        if self.presses is not None:
+            low.append(self.presses(z[:, at:at + 1]))
         h = torch.cat(list(features) + low, dim=-1)
         out = self.mlp(h)
         k = self.mixture
@@ -193,7 +199,8 @@ class RoutePolicy(nn.Module):
                 Encoder(cfg.width, cfg.groups, cfg.spatial, image_size, cfg.keypoints, cfg.keypoint_stage) for _ in self.cameras)
             out_dim = self.encoders[0].out_dim
         self.head = RouteHead(out_dim, len(self.cameras), cfg.z_dim, cfg.hidden,
-                              cfg.log_std_min, cfg.log_std_max, cfg.mixture, cfg.cord_from, cfg.tcp_in_clip)
+                              cfg.log_std_min, cfg.log_std_max, cfg.mixture, cfg.cord_from, cfg.tcp_in_clip,
+                              cfg.presses)
 
     def camera_encoders(self) -> list[tuple[str, "Encoder"]]:
         """The encoder of each camera, in camera order (the same module for all when shared)."""

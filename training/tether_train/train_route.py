@@ -55,10 +55,12 @@ class Batcher:
                  scale: tuple[float, ...]):
         self.data, self.idx, self.cfg, self.rng = data, idx, cfg, rng
         self.scale = np.asarray(scale, dtype=np.float32)
-        # The head's low-dimensional input: z, then the cord's direction and the TCP in the
-        # clip's frame where it reads them.
+        # The head's low-dimensional input: z, then the cord's direction, the TCP in the
+        # clip's frame and the presses so far where it reads them (RouteHead's order).
         self.low = np.concatenate([data.z] + ([data.cord_from] if cfg.cord_from else [])
-                                  + ([data.tcp_in_clip] if cfg.tcp_in_clip else []), axis=1)
+                                  + ([data.tcp_in_clip] if cfg.tcp_in_clip else [])
+                                  + ([data.presses] if cfg.presses else []), axis=1)
+        self.pose_at = 1 + 2 * int(cfg.cord_from)
         self.augment = None
         if cfg.augment:
             self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude, cfg.augment_ops)
@@ -76,9 +78,10 @@ class Batcher:
         low = self.low[rows]
         noise = np.asarray(self.cfg.tcp_in_clip_noise, dtype=np.float32)
         if augment and self.cfg.tcp_in_clip and noise.any():
-            # Training batches only: the pose is the last three columns of the low input.
+            # Training batches only.
             low = low.copy()
-            low[:, -3:] += (self.rng.standard_normal((len(rows), 3)) * noise).astype(np.float32)
+            at = self.pose_at
+            low[:, at:at + 3] += (self.rng.standard_normal((len(rows), 3)) * noise).astype(np.float32)
         z = torch.from_numpy(low)
         a = torch.from_numpy(np.clip(self.data.action[rows] / self.scale, -1.0, 1.0))
         return self.images(rows, augment), z, a
@@ -177,7 +180,7 @@ def train_route(data_dir: Path, out: Path, cfg: RouteConfig, seed: int, threads:
     seed_everything(seed)
     t0 = time.time()
     data = load_route(data_dir, cfg.cameras, recovery=cfg.recovery, max_episodes=max_episodes,
-                      cord_from=cfg.cord_from, tcp_in_clip=cfg.tcp_in_clip)
+                      cord_from=cfg.cord_from, tcp_in_clip=cfg.tcp_in_clip, presses=cfg.presses)
     log.info("loaded %d steps from %d episodes in %.1f s", len(data), data.episodes, time.time() - t0)
     if cfg.action_norm == "stats":
         scale = action_scale_from_stats(data_dir)

@@ -5,12 +5,14 @@
 //! sample) as a gripper-frame twist. A head whose graph takes `cord_from` also gets the way the
 //! cord comes into the clip, from the task's clip estimates ([`tether_skill_api::cord_from`]);
 //! one whose graph takes `tcp_in_clip` gets the TCP in the clip's estimated frame
-//! ([`tether_skill_api::tcp_in_clip`]).
+//! ([`tether_skill_api::tcp_in_clip`]); one whose graph takes `presses` gets the presses made
+//! since this call began ([`tether_skill_api::presses`]).
 //! It stops when its own check says the cord is in; it never asks for simulator truth.
 
 use serde::Deserialize;
 use tether_skill_api::{
-    export_plugin, ClipEstimate, Ending, Hardware, Primitive, SkillError, Status, Tensor, Twist4,
+    export_plugin, ClipEstimate, Ending, Hardware, PressCounter, Primitive, SkillError, Status,
+    Tensor, Twist4,
 };
 
 /// Configuration (`[primitives.route]`).
@@ -75,6 +77,10 @@ const CORD_FROM: &str = "cord_from";
 /// yaw relative to it).
 const TCP_IN_CLIP: &str = "tcp_in_clip";
 
+/// The graph input of the presses made since this route began
+/// ([`tether_skill_api::presses`]): a retry is told from a first try.
+const PRESSES: &str = "presses";
+
 #[derive(Debug, Clone, Deserialize)]
 struct HeadTable {
     cameras: Vec<String>,
@@ -89,6 +95,10 @@ pub struct Route {
     cord_from: bool,
     /// Whether the head's graph takes [`TCP_IN_CLIP`].
     tcp_in_clip: bool,
+    /// Whether the head's graph takes [`PRESSES`].
+    presses: bool,
+    /// Presses since `start`, counted whether or not the head reads them.
+    counter: PressCounter,
     clip: Option<ClipEstimate>,
     ticks: u32,
     in_for: u32,
@@ -123,6 +133,8 @@ impl Primitive for Route {
             head: None,
             cord_from: false,
             tcp_in_clip: false,
+            presses: false,
+            counter: PressCounter::new(),
             clip: None,
             ticks: 0,
             in_for: 0,
@@ -146,6 +158,9 @@ impl Primitive for Route {
         self.head = Some(m.head);
         self.cord_from = m.inputs.iter().any(|i| i.name == CORD_FROM);
         self.tcp_in_clip = m.inputs.iter().any(|i| i.name == TCP_IN_CLIP);
+        self.presses = m.inputs.iter().any(|i| i.name == PRESSES);
+        // Per call, as each demonstration starts counting at the route start.
+        self.counter = PressCounter::new();
         self.clip = hw.clip(hw.current_clip());
         self.ticks = 0;
         self.in_for = 0;
@@ -162,6 +177,7 @@ impl Primitive for Route {
         }
         self.ticks += 1;
         let tcp = hw.tcp_pose();
+        let presses = self.counter.observe(tcp.position[2]);
         let mut inputs = vec![Tensor::new("z", &[1, 1], vec![tcp.position[2] as f32])];
         if self.cord_from {
             let k = hw.current_clip();
@@ -197,6 +213,9 @@ impl Primitive for Route {
                 &[1, 3],
                 p.iter().map(|v| *v as f32).collect(),
             ));
+        }
+        if self.presses {
+            inputs.push(Tensor::new(PRESSES, &[1, 1], vec![presses as f32]));
         }
         let out = hw.infer_head(&self.config.model, inputs)?;
         let get = |name: &str| -> Result<Vec<f32>, SkillError> {
@@ -368,6 +387,57 @@ mod tests {
         );
         // A head without the input gets none.
         assert_eq!(run(false), (0.0, 0.0));
+    }
+
+    /// The head's answer to a `presses` input: vx = a tenth of it.
+    fn echo_presses(inputs: &[Tensor]) -> Vec<Tensor> {
+        let n = inputs
+            .iter()
+            .find(|t| t.name.as_str() == PRESSES)
+            .map_or(0.0, |t| t.data[0]);
+        vec![
+            Tensor::new("mean", &[1, 4], vec![(n / 10.0).atanh(), 0.0, 0.0, 0.0]),
+            Tensor::new("log_std", &[1, 4], vec![-1.0; 4]),
+        ]
+    }
+
+    #[test]
+    fn the_presses_since_the_call_began_reach_a_head_that_takes_them() {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
+        let mut hw = FakeHardware::default();
+        hw.models = vec![FakeModel {
+            name: "route_head".into(),
+            manifest: "[[inputs]]\nname = \"z\"\nshape = [-1, 1]\n\
+                       [[inputs]]\nname = \"presses\"\nshape = [-1, 1]\n\
+                       [head]\ncameras = [\"wrist45\"]\naction_scale = [0.1, 0.1, 0.1, 0.5]\n"
+                .into(),
+            run: echo_presses,
+        }];
+        let mut h = PrimitiveHandle::in_process(
+            tether_skill_api::testing::build_primitive::<Route>("").expect("defaults"),
+        );
+        let seen = |h: &mut PrimitiveHandle, hw: &mut FakeHardware, zs: &[f64]| {
+            let mut out = Vec::new();
+            for z in zs {
+                hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.2, *z, 0.0);
+                h.tick(hw).expect("tick");
+                match hw.commands.last() {
+                    Some(Command::Twist(t)) => out.push((t.vx / 0.01).round() as i32),
+                    other => panic!("no twist: {other:?}"),
+                }
+            }
+            out
+        };
+        h.start(&mut hw).expect("start");
+        // Hover, press, draw at the table, lift clear, press again.
+        assert_eq!(
+            seen(&mut h, &mut hw, &[0.03, 0.004, 0.003, 0.04, 0.003]),
+            [0, 1, 1, 1, 2]
+        );
+        // A new call counts from nothing.
+        h.start(&mut hw).expect("start");
+        assert_eq!(seen(&mut h, &mut hw, &[0.03, 0.003]), [0, 1]);
     }
 
     #[test]
