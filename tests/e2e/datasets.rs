@@ -365,7 +365,10 @@ fn route_demonstrations_come_from_every_clip_of_a_layout() {
     let presses = &seen["presses"];
     assert_eq!(presses["first"], 0, "{seen}");
     assert_eq!(presses["falls"], false, "{seen}");
-    assert!(presses["fewest_at_success"].as_u64().expect("n") >= 1, "{seen}");
+    assert!(
+        presses["fewest_at_success"].as_u64().expect("n") >= 1,
+        "{seen}"
+    );
     assert_eq!(
         seen["command"],
         "tether collect route --episodes 8 --seed 9"
