@@ -18,6 +18,8 @@
 //! (default 3; 0 measures what they add).
 //! PRESS_X=M, RETRY_CLOSER=M: where the first try presses past the clip and how much closer
 //! each retry presses (defaults 0.028 and 0.003 m).
+//! PRESS_WITHIN=M: how close to its 3 mm depth the press comes before the draw begins
+//! (default 0.005 m).
 //! `cargo run --release -p tether-cable --example teacher_episodes -- HOST_TABLES|- TRIALS SEED TASK...`
 
 use rand::{Rng, SeedableRng};
@@ -159,7 +161,6 @@ fn main() {
         .ok()
         .map(|v| v.parse().expect("STEPS=N"))
         .unwrap_or(50);
-    // WIGGLES=N: the small moves after a draw that left the cord out (default 3).
     let mut knobs = Knobs {
         frame,
         sight,
@@ -176,6 +177,9 @@ fn main() {
     }
     if let Ok(v) = std::env::var("RETRY_CLOSER") {
         knobs.retry_closer = v.parse().expect("RETRY_CLOSER=METRES");
+    }
+    if let Ok(v) = std::env::var("PRESS_WITHIN") {
+        knobs.press_within = v.parse().expect("PRESS_WITHIN=METRES");
     }
     let substep = std::env::var("SUBSTEP_MS")
         .ok()

@@ -188,6 +188,8 @@ pub struct RouteOptions<'a> {
     pub press_x: f64,
     /// How much closer each retry presses (m).
     pub retry_closer: f64,
+    /// How close to its depth the press comes before the draw begins (m).
+    pub press_within: f64,
 }
 
 impl RouteOptions<'_> {
@@ -214,6 +216,9 @@ impl RouteOptions<'_> {
         }
         if self.retry_closer != demonstrator::RETRY_CLOSER {
             c += &format!(" --retry-closer {}", self.retry_closer);
+        }
+        if self.press_within != demonstrator::ARRIVED {
+            c += &format!(" --press-within {}", self.press_within);
         }
         if let Some(t) = self.takeover {
             c += &format!(
@@ -422,6 +427,7 @@ pub fn collect_route(
         hook,
         press_x,
         retry_closer,
+        press_within,
     } = *options;
     // The fingers meet the jaws' end 12 mm past the clip; past 5 cm the press misses the
     // slot's mouth (the draw ends at 5.8 cm at the nearest).
@@ -435,9 +441,18 @@ pub fn collect_route(
             demonstrator::RETRY_CLOSER
         )));
     }
+    // Within 0.5 mm the tremor keeps the press from arriving; looser than the default, the
+    // draw would begin above the jaws.
+    if !(0.0005..=demonstrator::ARRIVED).contains(&press_within) {
+        return Err(CollectError::Options(format!(
+            "--press-within {press_within}: use 0.0005 to {} m (the default)",
+            demonstrator::ARRIVED
+        )));
+    }
     let knobs = demonstrator::Knobs {
         press_x,
         retry_closer,
+        press_within,
         ..demonstrator::Knobs::default()
     };
     if let Some(t) = takeover {
@@ -856,6 +871,7 @@ mod tests {
             hook: Hook::Steep,
             press_x: demonstrator::PRESS_X,
             retry_closer: demonstrator::RETRY_CLOSER,
+            press_within: demonstrator::ARRIVED,
         }
     }
 
@@ -870,25 +886,36 @@ mod tests {
         let closer = RouteOptions {
             press_x: 0.024,
             retry_closer: 0.002,
+            press_within: 0.002,
             ..default
         };
         let c = closer.command();
-        assert!(c.contains(" --press-x 0.024 --retry-closer 0.002"), "{c}");
+        assert!(
+            c.contains(" --press-x 0.024 --retry-closer 0.002 --press-within 0.002"),
+            "{c}"
+        );
     }
 
     #[test]
     fn a_press_outside_the_slots_reach_is_refused_before_anything_is_written() {
         let out = std::env::temp_dir().join(format!("tether-press-x-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&out);
-        for (press_x, retry_closer) in [(0.02, 0.003), (0.06, 0.0), (0.03, -0.001)] {
+        for (press_x, retry_closer, within, flag) in [
+            (0.02, 0.003, 0.005, "--press-x"),
+            (0.06, 0.0, 0.005, "--press-x"),
+            (0.03, -0.001, 0.005, "--press-x"),
+            (0.028, 0.003, 0.0001, "--press-within"),
+            (0.028, 0.003, 0.01, "--press-within"),
+        ] {
             let o = RouteOptions {
                 press_x,
                 retry_closer,
+                press_within: within,
                 ..options(Scenes::SingleClip, None)
             };
             match collect_route(&out, Output::New, &o, |_| {}) {
-                Err(CollectError::Options(m)) => assert!(m.contains("--press-x"), "{m}"),
-                other => panic!("{press_x} {retry_closer}: {other:?}"),
+                Err(CollectError::Options(m)) => assert!(m.contains(flag), "{m}"),
+                other => panic!("{press_x} {retry_closer} {within}: {other:?}"),
             }
             assert!(!out.exists(), "nothing written");
         }

@@ -31,8 +31,11 @@ const V_MAX: f64 = 0.06;
 const W_MAX: f64 = 0.4;
 /// Most control steps in one demonstration.
 const MAX_STEPS: usize = 100;
-/// Distance at which a waypoint counts as reached (m).
-const ARRIVED: f64 = 0.005;
+/// Distance at which a waypoint counts as reached (m). The press too by default, so its draw
+/// begins anywhere 3-8 mm over the table (median 4.4 mm in `data/route_pose`), and a learned
+/// route that begins it at the top of that band drags the cord over the jaws
+/// (docs/experiments.md, session 39): [`Knobs::press_within`] tightens it.
+pub const ARRIVED: f64 = 0.005;
 
 /// The two kinds of demonstration of the paper.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -97,6 +100,8 @@ struct Waypoint {
     hold: usize,
     /// Fastest approach (m/s).
     speed: f64,
+    /// Distance at which it counts as reached (m).
+    within: f64,
 }
 
 impl Waypoint {
@@ -107,12 +112,18 @@ impl Waypoint {
             train,
             hold,
             speed: V_MAX,
+            within: ARRIVED,
         }
     }
 
     /// The same, approached at `speed` at most.
     fn at_speed(self, speed: f64) -> Self {
         Self { speed, ..self }
+    }
+
+    /// The same, reached only within `within` (m).
+    fn within(self, within: f64) -> Self {
+        Self { within, ..self }
     }
 }
 
@@ -253,6 +264,8 @@ pub struct Knobs {
     pub press_x: f64,
     /// How much closer to the clip each retry presses (m).
     pub retry_closer: f64,
+    /// How close to its 3 mm depth the press comes before the draw begins (m).
+    pub press_within: f64,
 }
 
 impl Default for Knobs {
@@ -264,6 +277,7 @@ impl Default for Knobs {
             wiggles: WIGGLES,
             press_x: PRESS_X,
             retry_closer: RETRY_CLOSER,
+            press_within: ARRIVED,
         }
     }
 }
@@ -344,7 +358,7 @@ fn follow(
         let tcp = sim(backend).tcp_pose();
         let target = clip.to_world(&wp.at);
         let e = target - tcp.position;
-        let arrived = e.norm() < ARRIVED;
+        let arrived = e.norm() < wp.within;
         if arrived && held >= wp.hold {
             k += 1;
             held = 0;
@@ -592,7 +606,12 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
                 aim = aim_for(aim, off, session.hook);
             }
         }
-        let insertion = insertion_plan(px, aim, (px + DRAW + dx2).max(DRAW_END_MIN));
+        let insertion = insertion_plan(
+            px,
+            aim,
+            (px + DRAW + dx2).max(DRAW_END_MIN),
+            session.knobs.press_within,
+        );
         draw_end = insertion.last().map(|w| w.at);
         ok = follow(backend, session, &insertion, &mut steps, rng);
         if ok && routed(backend, clip) {
@@ -668,8 +687,10 @@ fn run(backend: &mut HostContext, session: Session, kind: DemoKind, rng: &mut im
 /// far off, the press lands on the far side, where the cord lies down in the slot's mouth at
 /// the entry, and the draw starts with a sweep at table height back past the axis toward the
 /// cord's side: the near jaw's entry end catches the cord and it lies along the slot.
-fn insertion_plan(px: f64, aim: f64, draw_to: f64) -> Vec<Waypoint> {
-    let press = Waypoint::new(Vec3::new(px, aim, 0.003), true, 0).at_speed(PRESS_SPEED);
+fn insertion_plan(px: f64, aim: f64, draw_to: f64, press_within: f64) -> Vec<Waypoint> {
+    let press = Waypoint::new(Vec3::new(px, aim, 0.003), true, 0)
+        .at_speed(PRESS_SPEED)
+        .within(press_within);
     if aim.abs() <= HOOK_FROM {
         return vec![
             press,
@@ -723,12 +744,12 @@ mod tests {
     fn always_hooking_presses_at_least_6_mm_off_the_axis_away_from_the_cord() {
         // A cord crossing 1 mm to the left: the steep rule presses 1 mm right, straight.
         assert!((aim_for(0.0, 0.001, Hook::Steep) + 0.001).abs() < 1e-12);
-        assert!(insertion_plan(0.028, aim_for(0.0, 0.001, Hook::Steep), 0.06).len() == 2);
+        assert!(insertion_plan(0.028, aim_for(0.0, 0.001, Hook::Steep), 0.06, ARRIVED).len() == 2);
         // Always: pushed out to 6 mm on the same side, and the plan sweeps back past the axis.
         for (off, side) in [(0.001, -1.0), (-0.002, 1.0), (0.0, -1.0)] {
             let aim = aim_for(0.0, off, Hook::Always);
             assert!((aim - side * 0.006).abs() < 1e-12, "off {off}: aim {aim}");
-            let plan = insertion_plan(0.028, aim, 0.06);
+            let plan = insertion_plan(0.028, aim, 0.06, ARRIVED);
             assert_eq!(plan.len(), 3, "off {off}: a hook has a sweep");
             assert!(plan[1].at.y * aim < 0.0, "the sweep ends past the axis");
         }
@@ -819,6 +840,55 @@ mod tests {
             kept += usize::from(demo.success);
         }
         assert!(kept >= 2, "only {kept} of 4 takeovers succeeded");
+    }
+
+    /// Where each draw of a demonstration begins: the TCP's height (m) at the first step of
+    /// each try from which it moves more than 4 mm along the slot while below 1.5 cm.
+    fn draw_heights(demo: &Demo, frame: &tether_sim::Pose4) -> Vec<f64> {
+        let local: Vec<Vec3> = demo
+            .steps
+            .iter()
+            .map(|s| frame.to_local(&Vec3::new(s.tcp[0], s.tcp[1], s.tcp[2])))
+            .collect();
+        let mut out = Vec::new();
+        let mut armed = true;
+        for w in local.windows(2) {
+            if w[0].z > 0.02 {
+                armed = true;
+            } else if armed && w[0].z < 0.015 && w[1].x - w[0].x > 0.004 {
+                out.push(w[0].z);
+                armed = false;
+            }
+        }
+        out
+    }
+
+    /// With `press_within` tight, every draw begins at the table; by default anywhere up to
+    /// 8 mm over it (the band a learned route draws from the top of).
+    #[test]
+    fn a_tight_press_begins_every_draw_at_the_table() {
+        let knobs = Knobs {
+            press_within: 0.0015,
+            ..Knobs::default()
+        };
+        let mut draws = 0;
+        for i in 0..4u64 {
+            let (mut backend, mut rng) = demo_start(60 + i);
+            let frame = sim(&backend).truth().clips[0];
+            let demo = demonstrate_in(
+                &mut backend,
+                0,
+                DemoKind::Insertion,
+                Hook::Steep,
+                knobs,
+                &mut rng,
+            );
+            for z in draw_heights(&demo, &frame) {
+                assert!(z < 0.0046, "demo {i}: a draw began {:.1} mm up", z * 1e3);
+                draws += 1;
+            }
+        }
+        assert!(draws >= 4, "only {draws} draws seen");
     }
 
     /// A takeover at the press labels the learner's own state: no lift, the first step is for

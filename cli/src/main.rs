@@ -273,6 +273,11 @@ enum CollectWhat {
         /// How much closer to the clip each retry presses (m).
         #[arg(long, default_value_t = tether_cable::demonstrator::RETRY_CLOSER, value_name = "M")]
         retry_closer: f64,
+        /// How close to its 3 mm depth the press comes before the draw begins (m): tighter
+        /// than the default, the demonstrations begin every draw at the table, not anywhere
+        /// 3-8 mm over it (docs/experiments.md, session 39).
+        #[arg(long, default_value_t = tether_cable::demonstrator::ARRIVED, value_name = "M")]
+        press_within: f64,
         /// Share of all demonstrations that are takeovers (with --takeover); --recovery-fraction
         /// is then the share of recoveries among the rest.
         #[arg(long, default_value_t = 0.3, requires = "takeover")]
@@ -480,6 +485,7 @@ fn main() -> ExitCode {
                     hook,
                     press_x,
                     retry_closer,
+                    press_within,
                 },
         } => collect(
             &cli.plugin_dir,
@@ -497,6 +503,7 @@ fn main() -> ExitCode {
                 hook: (*hook).into(),
                 press_x: *press_x,
                 retry_closer: *retry_closer,
+                press_within: *press_within,
             },
             out,
             if *resume {
@@ -759,6 +766,8 @@ struct RouteArgs<'a> {
     press_x: f64,
     /// How much closer each retry presses (m).
     retry_closer: f64,
+    /// How close to its depth the press comes before the draw begins (m).
+    press_within: f64,
 }
 
 fn collect(
@@ -780,6 +789,7 @@ fn collect(
         hook,
         press_x,
         retry_closer,
+        press_within,
     } = args;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -849,6 +859,7 @@ fn collect(
         hook,
         press_x,
         retry_closer,
+        press_within,
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);
