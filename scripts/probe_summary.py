@@ -11,6 +11,10 @@ probe run without MODELS on the same seeds), it also compares each run's first p
 teacher's, scene by scene: where the TCP is (clip frame, mm) when it first descends below 6 mm
 after being above 2 cm. The correlation and slope of the run's lateral aim against the
 teacher's say whether the policy aims where the teacher does or only near the slot axis.
+Per run it also prints where each press lands along the slot (the first, second, ... of a
+scene) and how a retry moves from the press before it, and where each scene's first draw
+begins (the first tick below 2 cm from which the TCP moves more than 4 mm along the slot), x
+and height (docs/experiments.md, session 39).
 """
 
 from __future__ import annotations
@@ -59,6 +63,40 @@ def first_presses(prefix: str) -> dict[str, tuple[float, float]]:
     return {seed: f[1] for seed, f in found.items() if f is not None}
 
 
+def _pct(v: list[float]) -> str:
+    """10th/50th/90th percentiles, mm."""
+    if not v:
+        return "-"
+    return " / ".join(f"{np.percentile(v, q):.1f}" for q in (10, 50, 90))
+
+
+def presses_and_draws(prefix: str) -> str:
+    """Where the presses of each scene land along the slot, how retries move, and where the
+    first draw begins."""
+    by_press = collections.defaultdict(list)
+    retry_dx, draw_x, draw_z = [], [], []
+    for pts in trace_ticks(prefix).values():
+        xs, armed = [], True
+        for _, x, _, z in pts:
+            if armed and z < 6:
+                xs.append(x)
+                armed = False
+            elif z > 20:
+                armed = True
+        for k, x in enumerate(xs[:4]):
+            by_press[k].append(x)
+        retry_dx += [b - a for a, b in zip(xs, xs[1:])]
+        for (_, x0, _, z0), (_, x1, _, _) in zip(pts, pts[1:]):
+            if z0 < 20 and x1 - x0 > 4:
+                draw_x.append(x0)
+                draw_z.append(z0)
+                break
+    med = " ".join(f"press {k + 1} {np.median(v):.1f} ({len(v)})" for k, v in sorted(by_press.items()))
+    dx = f"{np.median(retry_dx):+.1f}" if retry_dx else "-"
+    return (f"  presses along the slot, median mm (count): {med}; a retry moves {dx} mm ({len(retry_dx)})\n"
+            f"  first draws {len(draw_x)}: begun at x {_pct(draw_x)} mm, z {_pct(draw_z)} mm (10th / 50th / 90th)")
+
+
 def summary(prefix: str) -> str:
     rows = outcomes(prefix).values()
     ok = [r for r in rows if r["success"] == "1"]
@@ -100,6 +138,7 @@ def main() -> None:
     teacher = first_presses(args.teacher) if args.teacher else None
     for prefix in args.runs:
         print(summary(prefix))
+        print(presses_and_draws(prefix))
         if teacher is not None:
             print(aim(prefix, teacher))
 
