@@ -184,12 +184,9 @@ pub struct RouteOptions<'a> {
     pub takeover: Option<Takeover<'a>>,
     /// When the demonstrator hooks the cord.
     pub hook: Hook,
-    /// Where the demonstrator's first try presses past the clip (m, before its jitter).
-    pub press_x: f64,
-    /// How much closer each retry presses (m).
-    pub retry_closer: f64,
-    /// How close to its depth the press comes before the draw begins (m).
-    pub press_within: f64,
+    /// The demonstrator's press (`press_x`, `retry_closer`, `press_within`); the rest must be
+    /// the route data's teacher (`Knobs::default()`), which the recorded command assumes.
+    pub knobs: demonstrator::Knobs,
 }
 
 impl RouteOptions<'_> {
@@ -211,14 +208,15 @@ impl RouteOptions<'_> {
         if self.hook != Hook::default() {
             c += &format!(" --hook {}", self.hook.name());
         }
-        if self.press_x != demonstrator::PRESS_X {
-            c += &format!(" --press-x {}", self.press_x);
+        let k = &self.knobs;
+        if k.press_x != demonstrator::PRESS_X {
+            c += &format!(" --press-x {}", k.press_x);
         }
-        if self.retry_closer != demonstrator::RETRY_CLOSER {
-            c += &format!(" --retry-closer {}", self.retry_closer);
+        if k.retry_closer != demonstrator::RETRY_CLOSER {
+            c += &format!(" --retry-closer {}", k.retry_closer);
         }
-        if self.press_within != demonstrator::ARRIVED {
-            c += &format!(" --press-within {}", self.press_within);
+        if k.press_within != demonstrator::ARRIVED {
+            c += &format!(" --press-within {}", k.press_within);
         }
         if let Some(t) = self.takeover {
             c += &format!(
@@ -425,10 +423,29 @@ pub fn collect_route(
         jobs,
         takeover,
         hook,
+        knobs,
+    } = *options;
+    let demonstrator::Knobs {
         press_x,
         retry_closer,
         press_within,
-    } = *options;
+        ..
+    } = knobs;
+    // Only the press is a collection option: a teacher that aims elsewhere or sees less is a
+    // measurement (examples/teacher_episodes), and the recorded command could not name it.
+    if knobs
+        != (demonstrator::Knobs {
+            press_x,
+            retry_closer,
+            press_within,
+            ..demonstrator::Knobs::default()
+        })
+    {
+        return Err(CollectError::Options(format!(
+            "the route data's teacher sees the truth with the default budget and wiggles; \
+             only its press may change (got {knobs:?})"
+        )));
+    }
     // The fingers meet the jaws' end 12 mm past the clip; past 5 cm the press misses the
     // slot's mouth (the draw ends at 5.8 cm at the nearest).
     let last_press = press_x - retry_closer * (demonstrator::TRIES - 1) as f64;
@@ -449,12 +466,6 @@ pub fn collect_route(
             demonstrator::ARRIVED
         )));
     }
-    let knobs = demonstrator::Knobs {
-        press_x,
-        retry_closer,
-        press_within,
-        ..demonstrator::Knobs::default()
-    };
     if let Some(t) = takeover {
         // A takeover runs the task's learned route in a layout episode; single-clip scenes
         // have no task, and ignoring the request would write a dataset without takeovers.
@@ -869,9 +880,7 @@ mod tests {
             jobs: 1,
             takeover,
             hook: Hook::Steep,
-            press_x: demonstrator::PRESS_X,
-            retry_closer: demonstrator::RETRY_CLOSER,
-            press_within: demonstrator::ARRIVED,
+            knobs: demonstrator::Knobs::default(),
         }
     }
 
@@ -884,9 +893,12 @@ mod tests {
             default.command()
         );
         let closer = RouteOptions {
-            press_x: 0.024,
-            retry_closer: 0.002,
-            press_within: 0.002,
+            knobs: demonstrator::Knobs {
+                press_x: 0.024,
+                retry_closer: 0.002,
+                press_within: 0.002,
+                ..demonstrator::Knobs::default()
+            },
             ..default
         };
         let c = closer.command();
@@ -908,9 +920,12 @@ mod tests {
             (0.028, 0.003, 0.01, "--press-within"),
         ] {
             let o = RouteOptions {
-                press_x,
-                retry_closer,
-                press_within: within,
+                knobs: demonstrator::Knobs {
+                    press_x,
+                    retry_closer,
+                    press_within: within,
+                    ..demonstrator::Knobs::default()
+                },
                 ..options(Scenes::SingleClip, None)
             };
             match collect_route(&out, Output::New, &o, |_| {}) {
@@ -919,6 +934,19 @@ mod tests {
             }
             assert!(!out.exists(), "nothing written");
         }
+        // A teacher that sees less than the truth would be recorded as the default one.
+        let blind = RouteOptions {
+            knobs: demonstrator::Knobs {
+                sight: demonstrator::CordSight::Blind,
+                ..demonstrator::Knobs::default()
+            },
+            ..options(Scenes::SingleClip, None)
+        };
+        match collect_route(&out, Output::New, &blind, |_| {}) {
+            Err(CollectError::Options(m)) => assert!(m.contains("only its press"), "{m}"),
+            other => panic!("blind teacher: {other:?}"),
+        }
+        assert!(!out.exists(), "nothing written");
     }
 
     #[test]

@@ -501,9 +501,12 @@ fn main() -> ExitCode {
                     .as_deref()
                     .map(|m| (m, *takeover_fraction, (*takeover_at).into())),
                 hook: (*hook).into(),
-                press_x: *press_x,
-                retry_closer: *retry_closer,
-                press_within: *press_within,
+                knobs: tether_cable::demonstrator::Knobs {
+                    press_x: *press_x,
+                    retry_closer: *retry_closer,
+                    press_within: *press_within,
+                    ..Default::default()
+                },
             },
             out,
             if *resume {
@@ -762,12 +765,8 @@ struct RouteArgs<'a> {
     takeover: Option<(&'a Path, f64, tether_cable::collect::Handover)>,
     /// When the demonstrator hooks.
     hook: tether_cable::demonstrator::Hook,
-    /// Where its first try presses past the clip (m).
-    press_x: f64,
-    /// How much closer each retry presses (m).
-    retry_closer: f64,
-    /// How close to its depth the press comes before the draw begins (m).
-    press_within: f64,
+    /// Its press: where, how much closer each retry, how close to its depth before the draw.
+    knobs: tether_cable::demonstrator::Knobs,
 }
 
 fn collect(
@@ -787,9 +786,7 @@ fn collect(
         jobs,
         takeover,
         hook,
-        press_x,
-        retry_closer,
-        press_within,
+        knobs,
     } = args;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(
@@ -857,9 +854,7 @@ fn collect(
             perceptions: &perceptions,
         }),
         hook,
-        press_x,
-        retry_closer,
-        press_within,
+        knobs,
     };
     let report = tether_cable::collect::collect_route(out, output, &options, |r| {
         bar.set_position(r.episodes as u64);
