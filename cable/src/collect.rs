@@ -27,6 +27,10 @@ use crate::stage::{StageError, Stager};
 /// The paper's mix: about 800 insertion and 600 recovery demonstrations.
 pub const RECOVERY_FRACTION: f64 = 600.0 / 1400.0;
 
+/// Most wiggles a collection's teacher may make after a failed draw (each is one 5 Hz step of
+/// its budget).
+pub const MAX_WIGGLES: usize = 10;
+
 /// Why a collection (of route demonstrations or of high-level episodes) stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
@@ -184,8 +188,9 @@ pub struct RouteOptions<'a> {
     pub takeover: Option<Takeover<'a>>,
     /// When the demonstrator hooks the cord.
     pub hook: Hook,
-    /// The demonstrator's press (`press_x`, `retry_closer`, `press_within`); the rest must be
-    /// the route data's teacher (`Knobs::default()`), which the recorded command assumes.
+    /// The demonstrator's press (`press_x`, `retry_closer`, `press_within`) and `wiggles`;
+    /// the rest must be the route data's teacher (`Knobs::default()`), which the recorded
+    /// command assumes.
     pub knobs: demonstrator::Knobs,
 }
 
@@ -217,6 +222,9 @@ impl RouteOptions<'_> {
         }
         if k.press_within != demonstrator::ARRIVED {
             c += &format!(" --press-within {}", k.press_within);
+        }
+        if k.wiggles != demonstrator::WIGGLES {
+            c += &format!(" --wiggles {}", k.wiggles);
         }
         if let Some(t) = self.takeover {
             c += &format!(
@@ -429,21 +437,30 @@ pub fn collect_route(
         press_x,
         retry_closer,
         press_within,
+        wiggles,
         ..
     } = knobs;
-    // Only the press is a collection option: a teacher that aims elsewhere or sees less is a
-    // measurement (examples/teacher_episodes), and the recorded command could not name it.
+    // Only the press and the wiggles are collection options: a teacher that aims elsewhere or
+    // sees less is a measurement (examples/teacher_episodes), and the recorded command could
+    // not name it.
     if knobs
         != (demonstrator::Knobs {
             press_x,
             retry_closer,
             press_within,
+            wiggles,
             ..demonstrator::Knobs::default()
         })
     {
         return Err(CollectError::Options(format!(
-            "the route data's teacher sees the truth with the default budget and wiggles; \
-             only its press may change (got {knobs:?})"
+            "the route data's teacher sees the truth in the true frame with the default budget; \
+             only its press and wiggles may change (got {knobs:?})"
+        )));
+    }
+    if wiggles > MAX_WIGGLES {
+        return Err(CollectError::Options(format!(
+            "--wiggles {wiggles}: use 0 to {MAX_WIGGLES} (the default is {})",
+            demonstrator::WIGGLES
         )));
     }
     // The fingers meet the jaws' end 12 mm past the clip; past 5 cm the press misses the
@@ -892,18 +909,24 @@ mod tests {
             "{}",
             default.command()
         );
+        assert!(
+            !default.command().contains("--wiggles"),
+            "{}",
+            default.command()
+        );
         let closer = RouteOptions {
             knobs: demonstrator::Knobs {
                 press_x: 0.024,
                 retry_closer: 0.002,
                 press_within: 0.002,
+                wiggles: 0,
                 ..demonstrator::Knobs::default()
             },
             ..default
         };
         let c = closer.command();
         assert!(
-            c.contains(" --press-x 0.024 --retry-closer 0.002 --press-within 0.002"),
+            c.contains(" --press-x 0.024 --retry-closer 0.002 --press-within 0.002 --wiggles 0"),
             "{c}"
         );
     }
@@ -945,6 +968,18 @@ mod tests {
         match collect_route(&out, Output::New, &blind, |_| {}) {
             Err(CollectError::Options(m)) => assert!(m.contains("only its press"), "{m}"),
             other => panic!("blind teacher: {other:?}"),
+        }
+        assert!(!out.exists(), "nothing written");
+        let restless = RouteOptions {
+            knobs: demonstrator::Knobs {
+                wiggles: MAX_WIGGLES + 1,
+                ..demonstrator::Knobs::default()
+            },
+            ..options(Scenes::SingleClip, None)
+        };
+        match collect_route(&out, Output::New, &restless, |_| {}) {
+            Err(CollectError::Options(m)) => assert!(m.contains("--wiggles"), "{m}"),
+            other => panic!("too many wiggles: {other:?}"),
         }
         assert!(!out.exists(), "nothing written");
     }

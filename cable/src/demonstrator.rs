@@ -155,8 +155,8 @@ const DRAW_END_MIN: f64 = 0.058;
 /// Steps the operator holds still once the cord is in.
 const HOLD_IN: usize = 3;
 
-/// Small moves about the press point while the cord is not in.
-const WIGGLES: usize = 3;
+/// Small moves about the end of a draw that left the cord out, before the lift and retry.
+pub const WIGGLES: usize = 3;
 
 /// How far the aim moves per metre of cord offset at the slot, and its largest offset (m).
 const AIM_GAIN: f64 = 1.0;

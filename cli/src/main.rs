@@ -278,6 +278,11 @@ enum CollectWhat {
         /// 3-8 mm over it (docs/experiments.md, session 39).
         #[arg(long, default_value_t = tether_cable::demonstrator::ARRIVED, value_name = "M")]
         press_within: f64,
+        /// Small moves the demonstrator makes about the end of a draw that left the cord out,
+        /// before it lifts and tries again (0 to 10): 0 takes the blend of wiggling at the table
+        /// and lifting out of its labels (docs/experiments.md, session 40).
+        #[arg(long, default_value_t = tether_cable::demonstrator::WIGGLES, value_name = "N")]
+        wiggles: usize,
         /// Share of all demonstrations that are takeovers (with --takeover); --recovery-fraction
         /// is then the share of recoveries among the rest.
         #[arg(long, default_value_t = 0.3, requires = "takeover")]
@@ -486,6 +491,7 @@ fn main() -> ExitCode {
                     press_x,
                     retry_closer,
                     press_within,
+                    wiggles,
                 },
         } => collect(
             &cli.plugin_dir,
@@ -505,6 +511,7 @@ fn main() -> ExitCode {
                     press_x: *press_x,
                     retry_closer: *retry_closer,
                     press_within: *press_within,
+                    wiggles: *wiggles,
                     ..Default::default()
                 },
             },
@@ -765,7 +772,8 @@ struct RouteArgs<'a> {
     takeover: Option<(&'a Path, f64, tether_cable::collect::Handover)>,
     /// When the demonstrator hooks.
     hook: tether_cable::demonstrator::Hook,
-    /// Its press: where, how much closer each retry, how close to its depth before the draw.
+    /// Its press (where, how much closer each retry, how close to its depth before the draw)
+    /// and its wiggles after a failed draw.
     knobs: tether_cable::demonstrator::Knobs,
 }
 
