@@ -958,30 +958,25 @@ mod tests {
             assert!(!out.exists(), "nothing written");
         }
         // A teacher that sees less than the truth would be recorded as the default one.
-        let blind = RouteOptions {
-            knobs: demonstrator::Knobs {
-                sight: demonstrator::CordSight::Blind,
-                ..demonstrator::Knobs::default()
-            },
-            ..options(Scenes::SingleClip, None)
+        let blind = demonstrator::Knobs {
+            sight: demonstrator::CordSight::Blind,
+            ..demonstrator::Knobs::default()
         };
-        match collect_route(&out, Output::New, &blind, |_| {}) {
-            Err(CollectError::Options(m)) => assert!(m.contains("only its press"), "{m}"),
-            other => panic!("blind teacher: {other:?}"),
-        }
-        assert!(!out.exists(), "nothing written");
-        let restless = RouteOptions {
-            knobs: demonstrator::Knobs {
-                wiggles: MAX_WIGGLES + 1,
-                ..demonstrator::Knobs::default()
-            },
-            ..options(Scenes::SingleClip, None)
+        let restless = demonstrator::Knobs {
+            wiggles: MAX_WIGGLES + 1,
+            ..demonstrator::Knobs::default()
         };
-        match collect_route(&out, Output::New, &restless, |_| {}) {
-            Err(CollectError::Options(m)) => assert!(m.contains("--wiggles"), "{m}"),
-            other => panic!("too many wiggles: {other:?}"),
+        for (knobs, says) in [(blind, "only its press"), (restless, "--wiggles")] {
+            let o = RouteOptions {
+                knobs,
+                ..options(Scenes::SingleClip, None)
+            };
+            match collect_route(&out, Output::New, &o, |_| {}) {
+                Err(CollectError::Options(m)) => assert!(m.contains(says), "{m}"),
+                other => panic!("{knobs:?}: {other:?}"),
+            }
+            assert!(!out.exists(), "nothing written");
         }
-        assert!(!out.exists(), "nothing written");
     }
 
     #[test]
