@@ -37,7 +37,7 @@ use tether_skill_api::{outcome_tokens, Ending, GripperCommand, Image};
 use crate::attempts::in_order;
 use crate::collect::CollectError;
 pub use crate::collect::Output;
-use crate::expert::{Expert, Roles};
+use crate::expert::{Expert, Patience, Roles};
 
 /// The cameras recorded (the paper's selector sees these three).
 pub const CAMERAS: [&str; 3] = ["wrist45", "wrist225", "side"];
@@ -350,6 +350,8 @@ pub struct Options {
     pub template: PathBuf,
     /// The primitives the expert triggers.
     pub roles: Roles,
+    /// How many failures the expert takes before it grasps anew or perturbs.
+    pub patience: Patience,
     /// Threads running episodes (at least 1); the datasets are the same for any number.
     pub jobs: usize,
 }
@@ -405,7 +407,7 @@ pub fn record_episode(
     task: &Task,
     seed: u64,
     perception: Option<&Perception>,
-    roles: &Roles,
+    (roles, patience): (&Roles, Patience),
 ) -> Result<Recorded, CollectError> {
     let episode = |message: String| CollectError::Episode { seed, message };
     let sim = crate::cell::sim_hardware(task, seed).map_err(episode)?;
@@ -413,7 +415,11 @@ pub fn record_episode(
     let (tap, log) = Tap::new(Box::new(sim), 1.0 / FPS as f64, cameras);
     let mut ctx = HostContext::new(Box::new(tap), task, seed);
     ctx = ctx.with_perception(perception);
-    let mut recorder = Recorder::new(Expert::new(roles.clone()), log, seed);
+    let mut recorder = Recorder::new(
+        Expert::new(roles.clone()).with_patience(patience),
+        log,
+        seed,
+    );
     let config = task.file.selector.config.clone();
     let result = run_episode(
         registry,
@@ -460,7 +466,13 @@ fn run_attempt(
     let n = options.clips[rng.gen_range(0..options.clips.len().max(1))];
     let task = episode_task(&options.template, n, rng.gen())?;
     let _span = tracing::info_span!("expert_episode", attempt, clips = n).entered();
-    let rec = record_episode(registry, &task, seed, perception, &options.roles)?;
+    let rec = record_episode(
+        registry,
+        &task,
+        seed,
+        perception,
+        (&options.roles, options.patience),
+    )?;
     if let Some(e) = &rec.tap_error {
         return Err(CollectError::Episode {
             seed,
@@ -501,10 +513,11 @@ pub fn collect_selector(
         .collect::<Vec<_>>()
         .join(",");
     let command = format!(
-        "tether collect selector --episodes {} --seed {} --clips {clips_list} --task {}",
+        "tether collect selector --episodes {} --seed {} --clips {clips_list} --task {}{}",
         options.episodes,
         options.seed,
-        options.template.display()
+        options.template.display(),
+        options.patience.flags()
     );
     let vocabulary: Vec<&str> = roles.vocabulary().to_vec();
     let common = json!({
@@ -516,6 +529,7 @@ pub fn collect_selector(
         "vocabulary": vocabulary,
         "token_of": "vocabulary index + 1; 0 is padding",
         "expert": "cable/src/expert.rs (sees the simulator's truth; episodes not routed through every clip dropped)",
+        "expert_patience": options.patience,
     });
     let mut sel_extra = common.clone();
     sel_extra["kind"] = json!("selector_decisions");

@@ -10,6 +10,9 @@
 //! - `perturb` when the marker could not be picked up twice in a row, or after four failed
 //!   routes since the last perturb (the cord is in a shape routes keep failing from);
 //! - `route` otherwise (a retry after one failure included).
+//!
+//! The counts ("two", "four") are its [`Patience`], which a collection or an evaluation may
+//! change.
 
 use tether_runtime::context::HostContext;
 use tether_runtime::outcome::Outcome;
@@ -62,6 +65,54 @@ pub const PERTURB_AFTER_ROUTES: u32 = 4;
 /// Failed pickups in a row after which the expert perturbs.
 pub const PERTURB_AFTER_PICKUPS: u32 = 2;
 
+/// How many failures the expert takes before it changes what it tries (each at least 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Patience {
+    /// Failed routes in a row after which it grasps anew.
+    pub regrasp_after: u32,
+    /// Failed routes since the last perturb after which it perturbs.
+    pub perturb_after_routes: u32,
+    /// Failed pickups in a row after which it perturbs.
+    pub perturb_after_pickups: u32,
+}
+
+impl Default for Patience {
+    fn default() -> Self {
+        Self {
+            regrasp_after: REGRASP_AFTER,
+            perturb_after_routes: PERTURB_AFTER_ROUTES,
+            perturb_after_pickups: PERTURB_AFTER_PICKUPS,
+        }
+    }
+}
+
+impl Patience {
+    /// The command-line flags that give this patience, empty for the default (so recorded
+    /// commands of default collections read as before).
+    pub fn flags(&self) -> String {
+        let d = Self::default();
+        let mut out = String::new();
+        for (flag, v, dv) in [
+            ("--regrasp-after", self.regrasp_after, d.regrasp_after),
+            (
+                "--perturb-after-routes",
+                self.perturb_after_routes,
+                d.perturb_after_routes,
+            ),
+            (
+                "--perturb-after-pickups",
+                self.perturb_after_pickups,
+                d.perturb_after_pickups,
+            ),
+        ] {
+            if v != dv {
+                out.push_str(&format!(" {flag} {v}"));
+            }
+        }
+        out
+    }
+}
+
 /// What the expert counts on the current clip.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct Counts {
@@ -83,18 +134,26 @@ pub struct Seen {
 #[derive(Clone, Debug, Default)]
 pub struct Expert {
     roles: Roles,
+    patience: Patience,
     clip: Option<usize>,
     counts: Counts,
 }
 
 impl Expert {
-    /// An expert that triggers the primitives named in `roles`.
+    /// An expert that triggers the primitives named in `roles`, with the default
+    /// [`Patience`].
     pub fn new(roles: Roles) -> Self {
         Self {
             roles,
+            patience: Patience::default(),
             clip: None,
             counts: Counts::default(),
         }
+    }
+
+    /// The same expert with patience `patience`.
+    pub fn with_patience(self, patience: Patience) -> Self {
+        Self { patience, ..self }
     }
 
     /// The next primitive on clip `clip`, after `last` (the last primitive on this clip and
@@ -105,6 +164,7 @@ impl Expert {
             self.counts = Counts::default();
         }
         let r = &self.roles;
+        let k = &self.patience;
         let c = &mut self.counts;
         if let Some((name, outcome)) = last {
             if name == r.route {
@@ -127,11 +187,11 @@ impl Expert {
         }
         let pick = if seen.routed {
             &r.go_next
-        } else if c.pickups_failed_in_row >= PERTURB_AFTER_PICKUPS
-            || c.routes_failed_since_perturb >= PERTURB_AFTER_ROUTES
+        } else if c.pickups_failed_in_row >= k.perturb_after_pickups
+            || c.routes_failed_since_perturb >= k.perturb_after_routes
         {
             &r.perturb
-        } else if !seen.holding || c.routes_failed_in_row >= REGRASP_AFTER {
+        } else if !seen.holding || c.routes_failed_in_row >= k.regrasp_after {
             &r.pickup
         } else {
             &r.route
@@ -227,6 +287,30 @@ mod tests {
             "route"
         );
         assert_eq!(e.choose(0, Some(("route", &f)), HELD), "route");
+    }
+
+    #[test]
+    fn a_patience_of_one_grasps_anew_after_every_failed_route() {
+        let mut e = Expert::default().with_patience(Patience {
+            regrasp_after: 1,
+            perturb_after_routes: 3,
+            ..Patience::default()
+        });
+        let (f, ok) = (failed(), Outcome::Succeeded);
+        let mut seq = vec![e.choose(0, None, FREE)];
+        for _ in 0..3 {
+            seq.push(e.choose(0, Some(("pickup", &ok)), HELD));
+            seq.push(e.choose(0, Some(("route", &f)), HELD));
+        }
+        assert_eq!(
+            seq,
+            ["pickup", "route", "pickup", "route", "pickup", "route", "perturb"]
+        );
+        assert_eq!(
+            e.patience.flags(),
+            " --regrasp-after 1 --perturb-after-routes 3"
+        );
+        assert_eq!(Patience::default().flags(), "");
     }
 
     #[test]

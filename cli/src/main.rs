@@ -123,6 +123,9 @@ enum Command {
         /// one); e.g. `route_scripted` for the expert over the scripted insertion.
         #[arg(long, value_name = "PRIMITIVE", default_value = "route")]
         expert_route: String,
+        /// When the `expert` selector grasps anew or perturbs.
+        #[command(flatten)]
+        patience: PatienceArgs,
         /// Trials per task and selector.
         #[arg(long, default_value_t = 10)]
         trials: u32,
@@ -324,6 +327,9 @@ enum CollectWhat {
         /// The primitive the expert routes with.
         #[arg(long, default_value = "route")]
         route: String,
+        /// When the expert grasps anew or perturbs.
+        #[command(flatten)]
+        patience: PatienceArgs,
         /// Threads running attempts at once (the dataset is the same for any number; each
         /// thread loads its own copy of the models).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
@@ -458,12 +464,13 @@ fn main() -> ExitCode {
             host_tables,
             substep_ms,
             expert_route,
+            patience,
             ..
         } => eval(
             &cli.plugin_dir,
             tasks,
             (host_tables.as_deref(), *substep_ms),
-            (selectors, expert_route),
+            (selectors, expert_route, (*patience).into()),
             *trials,
             *seed,
             out,
@@ -533,6 +540,7 @@ fn main() -> ExitCode {
                     task,
                     models,
                     route,
+                    patience,
                     jobs,
                 },
         } => collect_selector(
@@ -546,6 +554,7 @@ fn main() -> ExitCode {
                     route: route.clone(),
                     ..Default::default()
                 },
+                patience: (*patience).into(),
                 jobs: usize::from(*jobs),
             },
             out,
@@ -666,6 +675,33 @@ impl From<HandoverArg> for tether_cable::collect::Handover {
         match h {
             HandoverArg::Ticks => Self::Ticks,
             HandoverArg::Press => Self::Press,
+        }
+    }
+}
+
+/// How many failures the simulated expert takes before it changes what it tries.
+#[derive(clap::Args, Debug, Clone, Copy)]
+struct PatienceArgs {
+    /// Failed routes in a row after which the expert grasps the cord anew.
+    #[arg(long, default_value_t = tether_cable::expert::REGRASP_AFTER, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(1..))]
+    regrasp_after: u32,
+    /// Failed routes since its last perturb after which the expert perturbs the cord.
+    #[arg(long, default_value_t = tether_cable::expert::PERTURB_AFTER_ROUTES, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(1..))]
+    perturb_after_routes: u32,
+    /// Failed pickups in a row after which the expert perturbs the cord.
+    #[arg(long, default_value_t = tether_cable::expert::PERTURB_AFTER_PICKUPS, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(1..))]
+    perturb_after_pickups: u32,
+}
+
+impl From<PatienceArgs> for tether_cable::expert::Patience {
+    fn from(a: PatienceArgs) -> Self {
+        Self {
+            regrasp_after: a.regrasp_after,
+            perturb_after_routes: a.perturb_after_routes,
+            perturb_after_pickups: a.perturb_after_pickups,
         }
     }
 }
@@ -1017,7 +1053,7 @@ fn eval(
     dirs: &[PathBuf],
     paths: &[PathBuf],
     (host_tables, substep_ms): (Option<&Path>, Option<f64>),
-    (selectors, expert_route): (&[String], &str),
+    (selectors, expert_route, patience): (&[String], &str, tether_cable::expert::Patience),
     trials: u32,
     seed: u64,
     out: &std::path::Path,
@@ -1050,7 +1086,7 @@ fn eval(
         ..Default::default()
     };
     let make_expert = || -> Box<dyn tether_runtime::scheduler::Oracle> {
-        Box::new(tether_cable::expert::Expert::new(roles.clone()))
+        Box::new(tether_cable::expert::Expert::new(roles.clone()).with_patience(patience))
     };
     let operators = [tether_runtime::eval::Operator {
         name: "expert",

@@ -344,6 +344,63 @@ mod tests {
         }
     }
 
+    /// The first twists of a route built from `config` over a head answering as `echo`, on a
+    /// fake host whose generator starts from its fixed seed.
+    fn twists(config: &str, ticks: usize) -> Vec<Twist4> {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
+        let mut hw = FakeHardware::default();
+        hw.clips = vec![ClipEstimate {
+            position: [0.0, 0.0, 0.0],
+            yaw: 0.0,
+            marker: [0, 0, 0],
+        }];
+        hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, 0.0);
+        hw.models = vec![FakeModel {
+            name: "route_head".into(),
+            manifest: manifest(false),
+            run: echo,
+        }];
+        let mut h = PrimitiveHandle::in_process(
+            tether_skill_api::testing::build_primitive::<Route>(config).expect("config"),
+        );
+        h.start(&mut hw).expect("start");
+        for _ in 0..ticks {
+            h.tick(&mut hw).expect("tick");
+        }
+        hw.commands
+            .iter()
+            .filter_map(|c| match c {
+                Command::Twist(t) => Some(*t),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_sampling_route_draws_around_the_mean_from_the_hosts_generator() {
+        // The head's mean is 0 on every axis: the mean route sends no motion at all.
+        let mean = twists("", 20);
+        assert_eq!(mean.len(), 20);
+        assert!(mean
+            .iter()
+            .all(|t| t.vx == 0.0 && t.vy == 0.0 && t.wz == 0.0));
+        let drawn = twists("sample = true", 20);
+        assert_eq!(drawn.len(), 20);
+        // Each draw differs, within the head's std (exp(-1) of the scale, so a few sigma).
+        let vx: Vec<f64> = drawn.iter().map(|t| t.vx / 0.1).collect();
+        assert!(vx.windows(2).all(|w| w[0] != w[1]), "{vx:?}");
+        assert!(
+            vx.iter()
+                .all(|v| v.abs() < (4.0f64 * (-1.0f64).exp()).tanh()),
+            "{vx:?}"
+        );
+        let spread = (vx.iter().map(|v| v * v).sum::<f64>() / vx.len() as f64).sqrt();
+        assert!(spread > 0.15 && spread < 0.6, "rms {spread}");
+        // The same generator gives the same draws: an episode replays from its seed.
+        assert_eq!(drawn, twists("sample = true", 20));
+    }
+
     /// The head's answer to a `tcp_in_clip` input: vx, vy = its x and y (else 0).
     fn echo_pose(inputs: &[Tensor]) -> Vec<Tensor> {
         let (x, y) = inputs
