@@ -326,6 +326,21 @@ mod tests {
         manifest: String,
         run: fn(&[Tensor]) -> Vec<Tensor>,
     ) -> Twist4 {
+        match twists_on(hw, manifest, run, "", 1).first() {
+            Some(t) => *t,
+            None => panic!("no twist: {:?}", hw.commands.first()),
+        }
+    }
+
+    /// The twists a route built from `config` sends in `ticks` ticks on `hw`, with a route
+    /// head of `manifest` answering as `run` does.
+    fn twists_on(
+        hw: &mut tether_skill_api::testing::FakeHardware,
+        manifest: String,
+        run: fn(&[Tensor]) -> Vec<Tensor>,
+        config: &str,
+        ticks: usize,
+    ) -> Vec<Twist4> {
         use tether_skill_api::host::PrimitiveHandle;
         use tether_skill_api::testing::{Command, FakeModel};
         hw.models = vec![FakeModel {
@@ -334,39 +349,11 @@ mod tests {
             run,
         }];
         let mut h = PrimitiveHandle::in_process(
-            tether_skill_api::testing::build_primitive::<Route>("").expect("defaults"),
-        );
-        h.start(hw).expect("start");
-        h.tick(hw).expect("tick");
-        match hw.commands.first() {
-            Some(Command::Twist(t)) => *t,
-            other => panic!("no twist: {other:?}"),
-        }
-    }
-
-    /// The first twists of a route built from `config` over a head answering as `echo`, on a
-    /// fake host whose generator starts from its fixed seed.
-    fn twists(config: &str, ticks: usize) -> Vec<Twist4> {
-        use tether_skill_api::host::PrimitiveHandle;
-        use tether_skill_api::testing::{Command, FakeHardware, FakeModel};
-        let mut hw = FakeHardware::default();
-        hw.clips = vec![ClipEstimate {
-            position: [0.0, 0.0, 0.0],
-            yaw: 0.0,
-            marker: [0, 0, 0],
-        }];
-        hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, 0.0);
-        hw.models = vec![FakeModel {
-            name: "route_head".into(),
-            manifest: manifest(false),
-            run: echo,
-        }];
-        let mut h = PrimitiveHandle::in_process(
             tether_skill_api::testing::build_primitive::<Route>(config).expect("config"),
         );
-        h.start(&mut hw).expect("start");
+        h.start(hw).expect("start");
         for _ in 0..ticks {
-            h.tick(&mut hw).expect("tick");
+            h.tick(hw).expect("tick");
         }
         hw.commands
             .iter()
@@ -375,6 +362,19 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    /// The twists of a route built from `config` in `ticks` ticks over a head answering as
+    /// `echo`, on a fake host whose generator starts from its fixed seed.
+    fn twists(config: &str, ticks: usize) -> Vec<Twist4> {
+        let mut hw = tether_skill_api::testing::FakeHardware::default();
+        hw.clips = vec![ClipEstimate {
+            position: [0.0, 0.0, 0.0],
+            yaw: 0.0,
+            marker: [0, 0, 0],
+        }];
+        hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, 0.0);
+        twists_on(&mut hw, manifest(false), echo, config, ticks)
     }
 
     #[test]
