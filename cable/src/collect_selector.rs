@@ -420,7 +420,7 @@ pub fn record_episode(
         log,
         seed,
     );
-    let config = task.file.selector.config.clone();
+    let config = task.selector_config(&task.file.selector.name);
     let result = run_episode(
         registry,
         task,

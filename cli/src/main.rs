@@ -1283,7 +1283,7 @@ fn check(
         &registry,
         &task,
         &task.file.selector.name,
-        &task.file.selector.config,
+        &task.selector_config(&task.file.selector.name),
     );
     let perception = match task_models(&registry, &task, models) {
         Ok(p) => p,
@@ -1313,8 +1313,19 @@ fn check(
         );
     }
     println!("  budgets: {:?}", f.budgets);
+    let others: Vec<&str> = f
+        .selectors
+        .keys()
+        .map(String::as_str)
+        .filter(|n| *n != f.selector.name)
+        .collect();
+    let others = if others.is_empty() {
+        String::new()
+    } else {
+        format!(" (and {})", others.join(", "))
+    };
     println!(
-        "  plugins: selector {} and {} configured primitive(s) built with their tables",
+        "  plugins: selector {}{others} and {} configured primitive(s) built with their tables",
         f.selector.name,
         f.primitives.len()
     );

@@ -194,24 +194,33 @@ pub fn check_plugins(
         Ok(c) => c,
         Err(e) => return vec![format!("cannot start the plugin thread: {e}")],
     };
-    match registry.selectors.get(selector_name) {
-        None => problems.push(task.error_at(
-            &["selector.name"],
-            &format!("no selector {selector_name:?} is loaded; `tether plugins` lists what is"),
-        )),
-        Some(s) => {
-            let entry = s.entry;
-            let text = selector_config.to_string();
-            match calls.call(&mut ctx, move |_| entry.create(&text).map(|_| ())) {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => problems.push(config_error(
-                    task,
-                    "selector.config",
-                    "selector",
-                    selector_name,
-                    &e,
-                )),
-                Err(e) => problems.push(format!("selector {selector_name:?}: constructor {e}")),
+    // The selector to run, then every other one the task configures (`[selectors.NAME]`).
+    let mut selectors = vec![(
+        selector_name.to_string(),
+        selector_config.clone(),
+        task.selector_config_key(selector_name),
+        "selector.name".to_string(),
+    )];
+    for (name, table) in &task.file.selectors {
+        if name != selector_name {
+            let key = format!("selectors.{name}");
+            selectors.push((name.clone(), table.clone(), key.clone(), key));
+        }
+    }
+    for (name, table, key, name_key) in selectors {
+        match registry.selectors.get(&name) {
+            None => problems.push(task.error_at(
+                &[&name_key],
+                &format!("no selector {name:?} is loaded; `tether plugins` lists what is"),
+            )),
+            Some(s) => {
+                let entry = s.entry;
+                let text = table.to_string();
+                match calls.call(&mut ctx, move |_| entry.create(&text).map(|_| ())) {
+                    Ok(Ok(())) => {}
+                    Ok(Err(e)) => problems.push(config_error(task, &key, "selector", &name, &e)),
+                    Err(e) => problems.push(format!("selector {name:?}: constructor {e}")),
+                }
             }
         }
     }
@@ -342,23 +351,28 @@ pub fn run_episode(
         reason: format!("cannot start the plugin thread: {e}"),
     })?;
     let config_text = selector_config.to_string();
-    let selector: Shared<SelectorHandle> = match calls
-        .call_plain(ctx, move || entry.create(&config_text))
-    {
-        Ok(Ok(s)) => Arc::new(Mutex::new(s)),
-        Ok(Err(error)) => {
-            return Err(RunError::Config {
-                name: selector_name.to_string(),
-                message: config_error(task, "selector.config", "selector", selector_name, &error),
-            })
-        }
-        Err(e) => {
-            return Err(RunError::Plugin {
-                name: selector_name.to_string(),
-                reason: format!("constructor {e}"),
-            })
-        }
-    };
+    let selector: Shared<SelectorHandle> =
+        match calls.call_plain(ctx, move || entry.create(&config_text)) {
+            Ok(Ok(s)) => Arc::new(Mutex::new(s)),
+            Ok(Err(error)) => {
+                return Err(RunError::Config {
+                    name: selector_name.to_string(),
+                    message: config_error(
+                        task,
+                        &task.selector_config_key(selector_name),
+                        "selector",
+                        selector_name,
+                        &error,
+                    ),
+                })
+            }
+            Err(e) => {
+                return Err(RunError::Plugin {
+                    name: selector_name.to_string(),
+                    reason: format!("constructor {e}"),
+                })
+            }
+        };
     // Every primitive the task configures is built before anything moves, so that a bad
     // table fails here and not mid-episode.
     let mut primitives: HashMap<String, Shared<PrimitiveHandle>> = HashMap::new();

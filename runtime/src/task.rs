@@ -180,6 +180,11 @@ pub struct TaskFile {
     pub backend: BackendEntry,
     /// The default selector.
     pub selector: SelectorEntry,
+    /// Configuration tables of other selectors, by name (`[selectors.learned]`): used where
+    /// `tether eval --selectors` or `--selector` names one instead of the default.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    #[schemars(with = "BTreeMap<String, BTreeMap<String, serde_json::Value>>")]
+    pub selectors: BTreeMap<String, toml::Table>,
     /// Directory of the models (ONNX + manifests) the task's learned skills use, relative to
     /// the task file.
     #[serde(default)]
@@ -210,6 +215,7 @@ impl TaskFile {
                 name: selector.into(),
                 config: toml::Table::new(),
             },
+            selectors: BTreeMap::new(),
             models: None,
             primitives: BTreeMap::new(),
             cell: toml::Table::new(),
@@ -304,12 +310,27 @@ pub struct Task {
 
 impl Task {
     /// The table the selector `name` is built with: the task's `[selector.config]` when `name`
-    /// is the task's own selector, else empty (the selector's defaults).
+    /// is the task's own selector (or its `[selectors.NAME]`), else `[selectors.NAME]`, else
+    /// empty (the selector's defaults).
     pub fn selector_config(&self, name: &str) -> toml::Table {
-        if name == self.file.selector.name {
-            self.file.selector.config.clone()
+        match self.file.selectors.get(name) {
+            Some(t) if name != self.file.selector.name || self.file.selector.config.is_empty() => {
+                t.clone()
+            }
+            _ if name == self.file.selector.name => self.file.selector.config.clone(),
+            _ => toml::Table::new(),
+        }
+    }
+
+    /// Where the table of [`Task::selector_config`] is written, for errors: `selector.config`
+    /// or `selectors.NAME`.
+    pub fn selector_config_key(&self, name: &str) -> String {
+        if self.file.selectors.contains_key(name)
+            && (name != self.file.selector.name || self.file.selector.config.is_empty())
+        {
+            format!("selectors.{name}")
         } else {
-            toml::Table::new()
+            "selector.config".to_string()
         }
     }
 
@@ -453,8 +474,8 @@ pub fn host_keys() -> Vec<String> {
 }
 
 /// The JSON schema of task files of `cell` with every loaded plugin's configuration table:
-/// each primitive's under `primitives.NAME`, the selectors' under `selector.config` (any of
-/// them). Editors validate TOML against it (e.g. with taplo).
+/// each primitive's under `primitives.NAME`, each selector's under `selectors.NAME` and under
+/// `selector.config` (any of them). Editors validate TOML against it (e.g. with taplo).
 pub fn schema_json(registry: &crate::registry::Registry, cell: &dyn WorkCell) -> String {
     use serde_json::{json, Map, Value};
     let mut root = match serde_json::to_value(schemars::schema_for!(TaskFile)) {
@@ -485,11 +506,12 @@ pub fn schema_json(registry: &crate::registry::Registry, cell: &dyn WorkCell) ->
         .iter()
         .map(|(name, p)| (name.clone(), adopt(parse(&p.entry.config_schema()))))
         .collect();
-    let sels: Vec<Value> = registry
+    let by_selector: Map<String, Value> = registry
         .selectors
-        .values()
-        .map(|s| adopt(parse(&s.entry.config_schema())))
+        .iter()
+        .map(|(name, s)| (name.clone(), adopt(parse(&s.entry.config_schema()))))
         .collect();
+    let sels: Vec<Value> = by_selector.values().cloned().collect();
     let cell_schema = adopt(cell.schema());
     let backends: Map<String, Value> = cell
         .backend_schemas()
@@ -498,6 +520,9 @@ pub fn schema_json(registry: &crate::registry::Registry, cell: &dyn WorkCell) ->
         .collect();
     if let Some(p) = root.pointer_mut("/properties/primitives") {
         p["properties"] = Value::Object(prims);
+    }
+    if let Some(p) = root.pointer_mut("/properties/selectors") {
+        p["properties"] = Value::Object(by_selector);
     }
     if let (Some(props), Some(cell_props)) = (
         root.get_mut("properties").and_then(|p| p.as_object_mut()),
@@ -605,5 +630,45 @@ name = "state_machine"
             );
             assert!(e.contains(needle), "{e}");
         }
+    }
+
+    #[test]
+    fn other_selectors_get_their_own_tables() {
+        let text = format!(
+            "{GOOD}[selector.config]\nroute = \"route\"\n[selectors.learned]\nadvance_confidence = 0.6\n"
+        );
+        let t = check(&text).expect("valid");
+        assert_eq!(
+            t.selector_config("state_machine")["route"].as_str(),
+            Some("route")
+        );
+        assert_eq!(
+            t.selector_config("learned")["advance_confidence"].as_float(),
+            Some(0.6)
+        );
+        assert!(t.selector_config("flat_bc").is_empty(), "defaults");
+        assert_eq!(t.selector_config_key("learned"), "selectors.learned");
+        assert_eq!(t.selector_config_key("state_machine"), "selector.config");
+        // The default selector's table under `[selectors]` serves when `[selector.config]` is empty.
+        let t = check(&format!("{GOOD}[selectors.state_machine]\nroute = \"r\"\n")).expect("valid");
+        assert_eq!(
+            t.selector_config("state_machine")["route"].as_str(),
+            Some("r")
+        );
+        assert_eq!(
+            t.selector_config_key("state_machine"),
+            "selectors.state_machine"
+        );
+        // Not both.
+        let e = check(&format!(
+            "{GOOD}[selector.config]\nroute = \"a\"\n[selectors.state_machine]\nroute = \"b\"\n"
+        ))
+        .expect_err("twice")
+        .to_string();
+        assert!(
+            e.contains("selectors.state_machine") && e.contains("once"),
+            "{e}"
+        );
+        assert!(e.starts_with("configs/tasks/t.toml:11:"), "{e}");
     }
 }

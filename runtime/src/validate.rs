@@ -260,6 +260,17 @@ pub fn check(file: &TaskFile, cell: &dyn WorkCell) -> Vec<Problem> {
             })
         }
     });
+    c.name("selectors", |c| {
+        if !file.selector.config.is_empty() && file.selectors.contains_key(&file.selector.name) {
+            c.name(&file.selector.name, |c| {
+                c.fail(format!(
+                    "{:?} is the task's selector and already has `[selector.config]`: give its \
+                     table once",
+                    file.selector.name
+                ))
+            })
+        }
+    });
     c.problems
 }
 

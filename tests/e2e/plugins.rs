@@ -129,6 +129,11 @@ fn the_committed_task_schema_is_current_and_has_every_plugins_table() {
         v["properties"]["primitives"]["properties"]["pickup"]["properties"]["lift"].is_object(),
         "the pickup table's keys are described"
     );
+    assert!(
+        v["properties"]["selectors"]["properties"]["learned"]["properties"]["advance_confidence"]
+            .is_object(),
+        "each selector's table is described under [selectors.NAME]"
+    );
     let backend = &v["definitions"]["BackendEntry"];
     assert!(
         backend["properties"]["franka"]["properties"]["url"].is_object()
@@ -159,6 +164,13 @@ fn check_builds_every_configured_plugin_and_points_at_a_bad_key() {
             "sweep",
             "no loaded plugin provides",
         ),
+        // The tables of selectors other than the task's own are built too.
+        (
+            "[selectors.learned]\nadvance_confidence = 1.5\n",
+            "learned",
+            "advance_confidence must be",
+        ),
+        ("[selectors.flat_bc]\nx = 1\n", "flat_bc", "no selector"),
     ];
     for (i, (table, name, needle)) in cases.into_iter().enumerate() {
         let body = base.replace("[primitives]\n", &format!("[primitives]\n{table}"));
@@ -176,7 +188,8 @@ fn check_builds_every_configured_plugin_and_points_at_a_bad_key() {
         );
         let at = format!("{}:", path.display());
         assert!(stderr.contains(&at), "names the file: {stderr}");
-        if let (Some(l), false) = (line, name == "sweep") {
+        // A missing plugin is pointed at by its table's header.
+        if let (Some(l), false) = (line, ["sweep", "flat_bc"].contains(&name)) {
             assert!(
                 stderr.contains(&format!("{}:{l}:", path.display())),
                 "{name}: wanted line {l} in {stderr}"

@@ -26,6 +26,10 @@ pub struct Config {
     pub decisions_per_clip: usize,
     /// The primitive that advances to the next clip.
     pub advance: String,
+    /// Below this probability (softmax of the logits) the head's pick of `advance` gives way
+    /// to its most likely other primitive; 0 keeps the paper's rule. Moving on with the clip
+    /// unrouted loses the episode, while a needless retry costs one decision.
+    pub advance_confidence: f64,
 }
 
 impl Default for Config {
@@ -35,6 +39,7 @@ impl Default for Config {
             temperature: 0.0,
             decisions_per_clip: 10,
             advance: "go_next".into(),
+            advance_confidence: 0.0,
         }
     }
 }
@@ -120,6 +125,27 @@ impl Learned {
         w.len() - 1
     }
 
+    /// `pick`, unless it is `advance` with a softmax probability below `confidence`: then the
+    /// most likely other index.
+    pub fn hold_back(
+        logits: &[f32],
+        pick: usize,
+        advance: Option<usize>,
+        confidence: f64,
+    ) -> usize {
+        if confidence <= 0.0 || advance != Some(pick) || logits.len() < 2 {
+            return pick;
+        }
+        let top = logits.iter().cloned().fold(f32::NEG_INFINITY, f32::max) as f64;
+        let total: f64 = logits.iter().map(|&l| (l as f64 - top).exp()).sum();
+        if (logits[pick] as f64 - top).exp() / total >= confidence {
+            return pick;
+        }
+        let mut others: Vec<f32> = logits.to_vec();
+        others[pick] = f32::NEG_INFINITY;
+        Self::choose(&others, 0.0, 0.0)
+    }
+
     fn table(&mut self, hw: &Hardware<'_>) -> Result<SelectorTable, SkillError> {
         if let Some(t) = &self.table {
             return Ok(t.clone());
@@ -153,6 +179,12 @@ impl Selector for Learned {
         if config.decisions_per_clip == 0 {
             return Err(SkillError::config("decisions_per_clip must be at least 1")
                 .at_key("decisions_per_clip"));
+        }
+        if !(0.0..1.0).contains(&config.advance_confidence) {
+            return Err(SkillError::config(
+                "advance_confidence must be at least 0 (the paper's rule) and below 1",
+            )
+            .at_key("advance_confidence"));
         }
         if !config.temperature.is_finite() || config.temperature < 0.0 {
             return Err(
@@ -239,6 +271,11 @@ impl Selector for Learned {
             0.0
         };
         let i = Self::choose(&logits, self.config.temperature, u);
+        let advance = table
+            .vocabulary
+            .iter()
+            .position(|v| *v == self.config.advance);
+        let i = Self::hold_back(&logits, i, advance, self.config.advance_confidence);
         Ok(Decision::Run(table.vocabulary[i].clone()))
     }
 }
@@ -291,6 +328,21 @@ mod tests {
         assert_eq!(picks, [0, 1, 2, 3]);
         // At a low one, almost always the best.
         assert_eq!(Learned::choose(&l, 0.01, 0.5), 1);
+    }
+
+    #[test]
+    fn an_unsure_advance_gives_way_to_the_next_best() {
+        // go_next (3) leads with a softmax probability of about 0.48.
+        let l = [0.1f32, 1.9, -1.0, 2.0];
+        assert_eq!(Learned::hold_back(&l, 3, Some(3), 0.0), 3, "paper's rule");
+        assert_eq!(Learned::hold_back(&l, 3, Some(3), 0.4), 3, "sure enough");
+        assert_eq!(Learned::hold_back(&l, 3, Some(3), 0.6), 1, "the next best");
+        // Only the advance is held back.
+        assert_eq!(
+            Learned::hold_back(&[0.0, 2.0, 0.0, 1.9], 1, Some(3), 0.9),
+            1
+        );
+        assert_eq!(Learned::hold_back(&l, 3, None, 0.9), 3);
     }
 
     const MANIFEST: &str = "[model]\nname = \"selector_head\"\n[selector]\nvocabulary = [\"pickup\", \"route\", \"perturb\", \"go_next\"]\nhistory_length = 6\n";
@@ -440,6 +492,9 @@ mod tests {
         assert!(build_selector::<Learned>("").is_ok());
         assert!(build_selector::<Learned>("decisions_per_clip = 0").is_err());
         assert!(build_selector::<Learned>("temperature = -1.0").is_err());
+        assert!(build_selector::<Learned>("advance_confidence = 0.7").is_ok());
+        assert!(build_selector::<Learned>("advance_confidence = 1.0").is_err());
+        assert!(build_selector::<Learned>("advance_confidence = -0.1").is_err());
         assert!(
             build_selector::<Learned>("temprature = 1.0").is_err(),
             "unknown keys refused"
