@@ -1,6 +1,7 @@
 //! Task files (`configs/tasks/*.toml`): the host's tables (safety limits, budgets, watchdog,
-//! stages, backend, selector, models, primitive tables) and the work cell's, which a
-//! [`WorkCell`] reads (the clips, cord and cameras of cable routing are `tether-cable`'s).
+//! stages, backend, selector and other selectors' tables, models, primitive tables) and the
+//! work cell's, which a [`WorkCell`] reads (the clips, cord and cameras of cable routing are
+//! `tether-cable`'s).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
