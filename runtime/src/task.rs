@@ -310,25 +310,21 @@ pub struct Task {
 }
 
 impl Task {
-    /// The table the selector `name` is built with: the task's `[selector.config]` when `name`
-    /// is the task's own selector (or its `[selectors.NAME]`), else `[selectors.NAME]`, else
-    /// empty (the selector's defaults).
+    /// The table the selector `name` is built with: its `[selectors.NAME]`, else the task's
+    /// `[selector.config]` when `name` is the task's own selector, else empty (the selector's
+    /// defaults). A task file giving both for its own selector is refused when it loads.
     pub fn selector_config(&self, name: &str) -> toml::Table {
         match self.file.selectors.get(name) {
-            Some(t) if name != self.file.selector.name || self.file.selector.config.is_empty() => {
-                t.clone()
-            }
-            _ if name == self.file.selector.name => self.file.selector.config.clone(),
-            _ => toml::Table::new(),
+            Some(t) => t.clone(),
+            None if name == self.file.selector.name => self.file.selector.config.clone(),
+            None => toml::Table::new(),
         }
     }
 
-    /// Where the table of [`Task::selector_config`] is written, for errors: `selector.config`
-    /// or `selectors.NAME`.
+    /// Where the table of [`Task::selector_config`] is written, for errors: `selectors.NAME`
+    /// or `selector.config`.
     pub fn selector_config_key(&self, name: &str) -> String {
-        if self.file.selectors.contains_key(name)
-            && (name != self.file.selector.name || self.file.selector.config.is_empty())
-        {
+        if self.file.selectors.contains_key(name) {
             format!("selectors.{name}")
         } else {
             "selector.config".to_string()
