@@ -153,9 +153,11 @@ class SelectorConfig:
 
 # The paper's table; 30k steps from the authors' code.
 SELECTOR_PAPER = SelectorConfig(name="paper")
-# Two cores, well under an hour: the paper's optimiser and steps on features of 8 cached
-# RandAugment variants per image (`augment_variants`), so only the encodes cost time.
-SELECTOR_CPU = SelectorConfig(name="cpu", augment_variants=8)
+# Two cores, well under an hour: the paper's optimiser on features of 8 cached RandAugment
+# variants per image (`augment_variants`), so only the encodes cost time. 2000 steps, not the
+# paper's 30k: on 8 fixed variants the head overfits (validation loss 0.20 at step 200, 0.24 at
+# 2000, 0.50 at 30k on data/hl_s; one run each, docs/experiments.md, session 42).
+SELECTOR_CPU = SelectorConfig(name="cpu", augment_variants=8, steps=2000)
 SELECTOR_TINY = SelectorConfig(name="tiny", hidden=16, z_dim=4, batch=8, steps=4, eval_every=2)
 
 SELECTOR_CONFIGS = {c.name: c for c in (SELECTOR_PAPER, SELECTOR_CPU, SELECTOR_TINY)}

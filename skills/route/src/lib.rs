@@ -11,8 +11,8 @@
 
 use serde::Deserialize;
 use tether_skill_api::{
-    export_plugin, ClipEstimate, Ending, Hardware, PressCounter, Primitive, SkillError, Status,
-    Tensor, Twist4,
+    export_plugin, ClipEstimate, Ending, Hardware, Level, PressCounter, Primitive, SkillError,
+    Status, Tensor, Twist4,
 };
 
 /// Configuration (`[primitives.route]`).
@@ -23,6 +23,11 @@ pub struct Config {
     pub model: String,
     /// Sample from the Gaussian instead of taking its mean.
     pub sample: bool,
+    /// With `sample`: the factor on the head's standard deviation (1 = the head's own).
+    pub sample_scale: f64,
+    /// With `sample`: the correlation of one tick's draw with the last (0 = independent draws;
+    /// near 1 a draw holds through the call, so one try differs from the next as a whole).
+    pub sample_correlation: f64,
     /// Most ticks before giving up (the paper: 50).
     pub max_ticks: u32,
     /// Success check: the TCP at least this far past the clip along its slot (m) ...
@@ -46,6 +51,8 @@ impl Default for Config {
         Self {
             model: "route_head".into(),
             sample: false,
+            sample_scale: 1.0,
+            sample_correlation: 0.0,
             max_ticks: 50,
             success_past: 0.05,
             success_lateral: 0.02,
@@ -102,17 +109,47 @@ pub struct Route {
     clip: Option<ClipEstimate>,
     ticks: u32,
     in_for: u32,
+    /// The last tick's standard-normal draws (`sample_correlation` carries them on).
+    draw: Option<[f64; 4]>,
+    /// The lowest TCP height (m) seen over the clip's slot this call (for the call's log line).
+    lowest_over_slot: f64,
 }
 
 impl Route {
-    /// Whether the TCP sits where an inserted cord leaves it (clip estimate, not truth).
-    fn looks_in(&self, hw: &Hardware<'_>) -> bool {
-        let Some(c) = self.clip else { return false };
+    /// The TCP along and across the estimated slot and its height (m), if the clip is known.
+    fn in_slot_frame(&self, hw: &Hardware<'_>) -> Option<[f64; 3]> {
+        let c = self.clip?;
         let p = hw.tcp_pose().position;
         let [along, across, _] = tether_skill_api::tcp_in_clip(&c, p[0], p[1], 0.0);
+        Some([along, across, p[2]])
+    }
+
+    /// Logs how the call ended, at debug level: what a user tuning the success check compares
+    /// with the simulator's truth.
+    fn log_end(&self, hw: &Hardware<'_>, ending: &str, presses: u32) {
+        let [along, across, z] = self.in_slot_frame(hw).unwrap_or([f64::NAN; 3]);
+        hw.log(
+            Level::Debug,
+            &format!(
+                "route {ending} after {} ticks: {presses} presses, lowest over the slot {:.1} mm, \
+                 ends {:.1} mm along the slot, {:.1} mm across, {:.1} mm up",
+                self.ticks,
+                self.lowest_over_slot * 1e3,
+                along * 1e3,
+                across * 1e3,
+                z * 1e3
+            ),
+        );
+    }
+
+    /// Whether the TCP sits where an inserted cord leaves it (clip estimate, not truth).
+    fn looks_in(&self, hw: &Hardware<'_>) -> bool {
+        let Some([along, across, z]) = self.in_slot_frame(hw) else {
+            return false;
+        };
         along > self.config.success_past
             && across.abs() < self.config.success_lateral
-            && p[2] < self.config.success_height
+            && z < self.config.success_height
     }
 }
 
@@ -128,6 +165,18 @@ impl Primitive for Route {
                 "max_ticks and success_ticks must be at least 1",
             ));
         }
+        if !(config.sample_scale.is_finite() && config.sample_scale >= 0.0) {
+            return Err(SkillError::config(format!(
+                "sample_scale must be a finite number >= 0, not {}",
+                config.sample_scale
+            )));
+        }
+        if !(0.0..1.0).contains(&config.sample_correlation) {
+            return Err(SkillError::config(format!(
+                "sample_correlation must be in [0, 1), not {}",
+                config.sample_correlation
+            )));
+        }
         Ok(Self {
             config,
             head: None,
@@ -138,6 +187,8 @@ impl Primitive for Route {
             clip: None,
             ticks: 0,
             in_for: 0,
+            draw: None,
+            lowest_over_slot: f64::INFINITY,
         })
     }
 
@@ -164,6 +215,8 @@ impl Primitive for Route {
         self.clip = hw.clip(hw.current_clip());
         self.ticks = 0;
         self.in_for = 0;
+        self.draw = None;
+        self.lowest_over_slot = f64::INFINITY;
         Ok(())
     }
 
@@ -173,11 +226,21 @@ impl Primitive for Route {
             .clone()
             .ok_or_else(|| SkillError::other("route: tick before start"))?;
         if self.ticks >= self.config.max_ticks {
+            let presses = self.counter.observe(hw.tcp_pose().position[2]);
+            self.log_end(hw, "failed", presses);
             return Ok(Status::Failed(format!("not in after {} ticks", self.ticks)));
         }
         self.ticks += 1;
         let tcp = hw.tcp_pose();
         let presses = self.counter.observe(tcp.position[2]);
+        if let Some([along, across, z]) = self.in_slot_frame(hw) {
+            // Over the slot: from just before the clip to the success point, within its width.
+            if (-0.01..=self.config.success_past).contains(&along)
+                && across.abs() < self.config.success_lateral
+            {
+                self.lowest_over_slot = self.lowest_over_slot.min(z);
+            }
+        }
         let mut inputs = vec![Tensor::new("z", &[1, 1], vec![tcp.position[2] as f32])];
         if self.cord_from {
             let k = hw.current_clip();
@@ -227,13 +290,22 @@ impl Primitive for Route {
         };
         let mean = get("mean")?;
         let log_std = get("log_std")?;
+        let mut z = [0f64; 4];
+        if self.config.sample {
+            // An AR(1) process: each tick's draw stays standard normal whatever the correlation.
+            let rho = self.config.sample_correlation;
+            for (k, zk) in z.iter_mut().enumerate() {
+                let e = hw.random_normal();
+                *zk = match self.draw {
+                    Some(last) => rho * last[k] + (1.0 - rho * rho).sqrt() * e,
+                    None => e,
+                };
+            }
+            self.draw = Some(z);
+        }
         let mut a = [0f64; 4];
         for k in 0..4 {
-            let noise = if self.config.sample {
-                (log_std[k] as f64).exp() * hw.random_normal()
-            } else {
-                0.0
-            };
+            let noise = (log_std[k] as f64).exp() * self.config.sample_scale * z[k];
             a[k] = (mean[k] as f64 + noise).tanh() * head.action_scale[k];
         }
         hw.send_twist(Twist4 {
@@ -248,6 +320,7 @@ impl Primitive for Route {
         if still && self.looks_in(hw) {
             self.in_for += 1;
             if self.in_for >= self.config.success_ticks {
+                self.log_end(hw, "succeeded", presses);
                 return Ok(Status::Succeeded);
             }
         } else {
@@ -399,6 +472,51 @@ mod tests {
         assert!(spread > 0.15 && spread < 0.6, "rms {spread}");
         // The same generator gives the same draws: an episode replays from its seed.
         assert_eq!(drawn, twists("sample = true", 20));
+    }
+
+    #[test]
+    fn correlated_draws_hold_through_a_call_and_the_scale_widens_them() {
+        // The lag-1 correlation of the drawn vx, measured in atanh space (the draw itself).
+        let lag1 = |config: &str| {
+            let z: Vec<f64> = twists(&format!("max_ticks = 400\n{config}"), 400)
+                .iter()
+                .map(|t| (t.vx / 0.1).atanh() / (-1.0f64).exp())
+                .collect();
+            let m = z.iter().sum::<f64>() / z.len() as f64;
+            let var = z.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+            let cov = z.windows(2).map(|w| (w[0] - m) * (w[1] - m)).sum::<f64>();
+            assert_eq!(z.len(), 400);
+            (cov / var, (var / z.len() as f64).sqrt())
+        };
+        let (independent, sd) = lag1("sample = true");
+        assert!(independent.abs() < 0.15, "lag-1 {independent}");
+        assert!((sd - 1.0).abs() < 0.15, "sd {sd}");
+        let (held, sd) = lag1("sample = true\nsample_correlation = 0.9");
+        assert!(held > 0.75, "lag-1 {held}");
+        // Each tick's draw stays standard normal however it is carried on.
+        assert!((sd - 1.0).abs() < 0.35, "sd {sd}");
+        let (_, wide) = lag1("sample = true\nsample_scale = 2.0");
+        assert!((wide - 2.0).abs() < 0.3, "sd {wide}");
+        // A scale of 0 is the mean route.
+        assert_eq!(
+            twists("sample = true\nsample_scale = 0.0", 5),
+            twists("", 5)
+        );
+    }
+
+    #[test]
+    fn sampling_knobs_out_of_range_are_refused_by_name() {
+        for (bad, name) in [
+            ("sample_correlation = 1.0", "sample_correlation"),
+            ("sample_correlation = -0.1", "sample_correlation"),
+            ("sample_scale = -1.0", "sample_scale"),
+            ("sample_scale = nan", "sample_scale"),
+        ] {
+            let e = tether_skill_api::testing::build_primitive::<Route>(bad)
+                .err()
+                .unwrap_or_else(|| panic!("{bad} was accepted"));
+            assert!(e.to_string().contains(name), "{bad}: {e}");
+        }
     }
 
     /// The head's answer to a `tcp_in_clip` input: vx, vy = its x and y (else 0).
