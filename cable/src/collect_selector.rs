@@ -13,7 +13,11 @@
 //!   gripper, and the gripper-frame twist plus gripper command that take it to the next step
 //!   (for the flat baselines).
 //!
-//! Episodes that do not end with every clip routed are dropped and counted by failure class.
+//! Episodes that do not end with every clip routed are dropped and counted by failure class;
+//! with `keep_failed` their decisions are written to `DIR/selector` too, flagged
+//! `tether/success = false` (the flat dataset keeps routed episodes only). The expert decided
+//! each of them seeing the truth, and dropping them drops most of the decisions after a route
+//! that said "in" with the cord not in (docs/experiments.md, session 43).
 
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
@@ -64,10 +68,14 @@ pub struct SelectorReport {
     pub by_clips: BTreeMap<usize, usize>,
     /// Decision rows written (relabelled ones included).
     pub decision_rows: usize,
-    /// Decisions per label.
+    /// Decisions written per label (those of kept failed episodes included).
     pub labels: BTreeMap<String, usize>,
     /// 5 Hz steps written to the flat dataset.
     pub flat_steps: usize,
+    /// Dropped episodes whose decisions were written to the selector dataset all the same
+    /// (`keep_failed`), and their decision rows (in `decision_rows` too).
+    #[serde(default)]
+    pub kept_failed: usize,
 }
 
 /// One decision as the recorder saw it.
@@ -354,6 +362,9 @@ pub struct Options {
     pub patience: Patience,
     /// Threads running episodes (at least 1); the datasets are the same for any number.
     pub jobs: usize,
+    /// Also write the decisions of episodes that were not routed through every clip to the
+    /// selector dataset, flagged `tether/success = false`.
+    pub keep_failed: bool,
 }
 
 /// The task of one episode: the template with `n` clips sampled from the paper's distribution.
@@ -482,10 +493,10 @@ fn run_attempt(
     Ok((n, rec))
 }
 
-fn summary(n: usize, attempt: usize) -> EpisodeSummary {
+fn summary(n: usize, attempt: usize, success: bool) -> EpisodeSummary {
     EpisodeSummary {
         kind: format!("{n}_clips"),
-        success: true,
+        success,
         attempt: attempt as u64,
     }
 }
@@ -513,11 +524,16 @@ pub fn collect_selector(
         .collect::<Vec<_>>()
         .join(",");
     let command = format!(
-        "tether collect selector --episodes {} --seed {} --clips {clips_list} --task {}{}",
+        "tether collect selector --episodes {} --seed {} --clips {clips_list} --task {}{}{}",
         options.episodes,
         options.seed,
         options.template.display(),
-        options.patience.flags()
+        options.patience.flags(),
+        if options.keep_failed {
+            " --keep-failed"
+        } else {
+            ""
+        }
     );
     let vocabulary: Vec<&str> = roles.vocabulary().to_vec();
     let common = json!({
@@ -529,6 +545,11 @@ pub fn collect_selector(
         "vocabulary": vocabulary,
         "token_of": "vocabulary index + 1; 0 is padding",
         "expert": "cable/src/expert.rs (sees the simulator's truth; episodes not routed through every clip dropped)",
+        "failed_episodes": if options.keep_failed {
+            "in the selector dataset, meta/episodes tether/success = false (the flat dataset: routed episodes only)"
+        } else {
+            "dropped"
+        },
         "expert_patience": options.patience,
     });
     let mut sel_extra = common.clone();
@@ -573,8 +594,13 @@ pub fn collect_selector(
     let progress = |w: &DatasetWriter| -> Option<SelectorReport> {
         serde_json::from_value(w.progress().clone()).ok()
     };
-    let mut report = match (flat.episodes(), selector.episodes()) {
-        (0, 0) => SelectorReport::default(),
+    // The selector dataset holds the routed episodes of the flat one and, with `keep_failed`,
+    // the failed ones its progress counts; a kill between the two writes of a routed episode
+    // leaves flat one routed episode ahead.
+    let kept = |w: &DatasetWriter| progress(w).map_or(0, |r| r.kept_failed);
+    let routed_in_selector = selector.episodes().saturating_sub(kept(&selector));
+    let mut report = match (flat.episodes(), routed_in_selector) {
+        (0, 0) if selector.episodes() == 0 => SelectorReport::default(),
         (f, s) if f == s => progress(&selector).ok_or_else(|| {
             resume_error("no record of the collection's attempts: collect anew".into())
         })?,
@@ -596,7 +622,7 @@ pub fn collect_selector(
             selector.write_episode(
                 0,
                 &selector_rows(roles, n, &rec.decisions),
-                summary(n, attempt),
+                summary(n, attempt, true),
             )?;
             ahead
         }
@@ -638,6 +664,18 @@ pub fn collect_selector(
                 .unwrap_or_else(|| "not_routed".into());
             tracing::info!(attempt, class, "episode dropped");
             *report.dropped.entry(class).or_default() += 1;
+            if options.keep_failed {
+                let sel_rows = selector_rows(roles, n, &rec.decisions);
+                let mut next = report.clone();
+                next.kept_failed += 1;
+                next.decision_rows += sel_rows.len();
+                for d in &rec.decisions {
+                    *next.labels.entry(d.chosen.clone()).or_default() += 1;
+                }
+                selector.set_progress(serde_json::to_value(&next).unwrap_or_default());
+                selector.write_episode(0, &sel_rows, summary(n, attempt, false))?;
+                report = next;
+            }
             on_attempt(&report);
             return Ok(ControlFlow::Continue(()));
         }
@@ -653,9 +691,9 @@ pub fn collect_selector(
         }
         let p = serde_json::to_value(&next).unwrap_or_default();
         flat.set_progress(p.clone());
-        flat.write_episode(0, &flat_rows, summary(n, attempt))?;
+        flat.write_episode(0, &flat_rows, summary(n, attempt, true))?;
         selector.set_progress(p);
-        selector.write_episode(0, &sel_rows, summary(n, attempt))?;
+        selector.write_episode(0, &sel_rows, summary(n, attempt, true))?;
         report = next;
         on_attempt(&report);
         Ok(if report.episodes >= options.episodes {

@@ -334,6 +334,11 @@ enum CollectWhat {
         /// thread loads its own copy of the models).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
         jobs: u16,
+        /// Also write the decisions of episodes not routed through every clip to the selector
+        /// dataset, flagged `tether/success = false` in its episode metadata (the flat dataset
+        /// keeps routed episodes only; training reads them with --include-failed).
+        #[arg(long)]
+        keep_failed: bool,
     },
 }
 
@@ -542,6 +547,7 @@ fn main() -> ExitCode {
                     route,
                     patience,
                     jobs,
+                    keep_failed,
                 },
         } => collect_selector(
             &cli.plugin_dir,
@@ -556,6 +562,7 @@ fn main() -> ExitCode {
                 },
                 patience: (*patience).into(),
                 jobs: usize::from(*jobs),
+                keep_failed: *keep_failed,
             },
             out,
             if *resume {
@@ -774,12 +781,17 @@ fn collect_selector(
     )?;
     bar.finish_and_clear();
     println!(
-        "{}: {} episodes ({:?} by clips) in {} attempts, dropped {:?}; {} decision rows (labels {:?}), {} steps at 5 Hz",
+        "{}: {} episodes ({:?} by clips) in {} attempts, dropped {:?}{}; {} decision rows (labels {:?}), {} steps at 5 Hz",
         out.display(),
         report.episodes,
         report.by_clips,
         report.attempts,
         report.dropped,
+        if options.keep_failed {
+            format!(" ({} of them kept in the selector dataset)", report.kept_failed)
+        } else {
+            String::new()
+        },
         report.decision_rows,
         report.labels,
         report.flat_steps

@@ -93,6 +93,170 @@ fn a_killed_collection_resumes_into_the_datasets_of_an_uninterrupted_one() {
     }
 }
 
+/// A copy of the default task with three primitives per clip: the expert's pickup, route and
+/// go_next leave no room for a retry, so most two-clip attempts fail on the budget.
+fn tight_task(dir: &Path) -> std::path::PathBuf {
+    let task = dir.join("tight.toml");
+    let text_of = std::fs::read_to_string(root().join("configs/tasks/three_clips_a.toml"))
+        .expect("task")
+        .replace("primitives_per_clip = 10", "primitives_per_clip = 3");
+    std::fs::write(&task, text_of).expect("write");
+    task
+}
+
+/// `tether collect selector` of `episodes` two-clip episodes on `task`, seed 5.
+fn tight_args(task: &Path, out: &Path, episodes: usize, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = ["collect", "selector", "--seed", "5", "--clips", "2"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    args.extend([
+        "--episodes".into(),
+        episodes.to_string(),
+        "--task".into(),
+        task.to_string_lossy().into_owned(),
+        "--models".into(),
+        root().join("models/route").to_string_lossy().into_owned(),
+        "--out".into(),
+        out.to_string_lossy().into_owned(),
+    ]);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+/// With `--keep-failed`, the episodes the expert did not route are in the selector dataset
+/// flagged `tether/success = false`, the flat dataset and the routed episodes are those of the
+/// same collection without it, and the training loader leaves the failed ones out unless told.
+#[test]
+fn kept_failed_episodes_are_flagged_and_left_out_of_the_flat_dataset() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let task = tight_task(tmp.path());
+    let run = |out: &Path, keep: bool| {
+        let extra: &[&str] = if keep { &["--keep-failed"] } else { &[] };
+        let args = tight_args(&task, out, 1, extra);
+        let o = tether(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{}", text(&o).1);
+        serde_json::from_str::<serde_json::Value>(
+            &std::fs::read_to_string(out.join("collect_report.json")).expect("report"),
+        )
+        .expect("json")
+    };
+    let kept = tmp.path().join("kept");
+    let report = run(&kept, true);
+    let failed = report["kept_failed"].as_u64().unwrap_or(0);
+    let dropped: u64 = report["dropped"]
+        .as_object()
+        .map(|m| m.values().filter_map(|v| v.as_u64()).sum())
+        .unwrap_or(0);
+    assert!(failed >= 1 && failed == dropped, "{report}");
+    assert_eq!(episodes_in(&kept.join("selector")), 1 + failed);
+    assert_eq!(episodes_in(&kept.join("flat")), 1);
+    let plain = tmp.path().join("plain");
+    let plain_report = run(&plain, false);
+    assert_eq!(plain_report["kept_failed"], 0, "{plain_report}");
+    assert_eq!(
+        plain_report["attempts"], report["attempts"],
+        "{plain_report}"
+    );
+    // Every file but info.json, which names the command and the collection's progress.
+    let files = |d: &Path| {
+        let mut c = tether_dataset::contents(d).expect("read");
+        c.remove(Path::new("meta/info.json"));
+        c
+    };
+    assert!(
+        files(&kept.join("flat")) == files(&plain.join("flat")),
+        "--keep-failed changed the flat dataset"
+    );
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq, glob
+from tether_train.train_selector import load_selector
+kept, plain = sys.argv[1], sys.argv[2]
+meta = pq.read_table(sorted(glob.glob(kept + "/meta/episodes/*/*.parquet"))[0]).to_pydict()
+routed = [e for e, ok in zip(meta["episode_index"], meta["tether/success"]) if ok]
+a = load_selector(kept, ("wrist45",))
+b = load_selector(plain, ("wrist45",))
+c = load_selector(kept, ("wrist45",), include_failed=True)
+print(json.dumps({"success": meta["tether/success"], "routed": routed,
+                  "same_routed_rows": bool((a.label == b.label).all() and (a.history == b.history).all()
+                                           and (a.images["wrist45"] == b.images["wrist45"]).all()),
+                  "rows": [len(a), len(b), len(c)], "episodes": [a.episodes, c.episodes]}))
+"#;
+    let o = python(&[
+        "-c",
+        script,
+        kept.join("selector").to_str().expect("utf8"),
+        plain.join("selector").to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let seen: serde_json::Value = serde_json::from_str(text(&o).0.trim()).expect("json");
+    let flags = seen["success"].as_array().cloned().unwrap_or_default();
+    assert_eq!(flags.len() as u64, 1 + failed, "{seen}");
+    assert_eq!(
+        flags.iter().filter(|f| f.as_bool() == Some(false)).count() as u64,
+        failed,
+        "{seen}"
+    );
+    assert_eq!(seen["same_routed_rows"], true, "{seen}");
+    assert_eq!(
+        seen["episodes"],
+        serde_json::json!([1, 1 + failed]),
+        "{seen}"
+    );
+    let rows = seen["rows"].as_array().cloned().unwrap_or_default();
+    assert!(
+        rows[0] == rows[1] && rows[2].as_u64() > rows[0].as_u64(),
+        "{seen}"
+    );
+}
+
+/// A `--keep-failed` collection killed after its first written episode and resumed is the
+/// uninterrupted one: the selector dataset's failed episodes do not confuse the resume.
+#[test]
+fn a_killed_keep_failed_collection_resumes_into_the_uninterrupted_one() {
+    let tmp = tempfile::tempdir().expect("temp");
+    let task = tight_task(tmp.path());
+    let whole = tmp.path().join("whole");
+    let args = tight_args(&task, &whole, 2, &["--keep-failed"]);
+    let out = tether(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(out.status.success(), "{}", text(&out).1);
+    let part = tmp.path().join("part");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(tight_args(&task, &part, 2, &["--keep-failed"]))
+        .env_remove("TETHER_PLUGIN_PATH")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let start = std::time::Instant::now();
+    while episodes_in(&part.join("selector")) < 1
+        && start.elapsed() < std::time::Duration::from_secs(120)
+    {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().expect("kill");
+    let _ = child.wait();
+    assert!(
+        episodes_in(&part.join("selector")) >= 1,
+        "no episode within 2 minutes"
+    );
+    let resumed = tether(
+        &tight_args(&task, &part, 2, &["--keep-failed", "--resume"])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(resumed.status.success(), "{}", text(&resumed).1);
+    for d in ["selector", "flat"] {
+        assert!(
+            tether_dataset::contents(&whole.join(d)).expect("read")
+                == tether_dataset::contents(&part.join(d)).expect("read"),
+            "{d}: the resumed --keep-failed dataset differs from the uninterrupted one"
+        );
+    }
+}
+
 /// Checks, in Python over pyarrow as a training loader reads them, what every row promises;
 /// prints a summary.
 const CHECK: &str = r#"

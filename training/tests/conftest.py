@@ -95,11 +95,12 @@ NEXT_AFTER = {0: 0, 1: 1, 2: 3, 3: 0, 4: 0}
 
 
 def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, size: int = 32, seed: int = 0,
-                           outcomes: bool = False) -> Path:
+                           outcomes: bool = False, failed: tuple[int, ...] | None = None) -> Path:
     """Random images; each label follows from the last history token alone (`NEXT_AFTER`), so
     a head learns it from the history and cannot from the images. With `outcomes`, each history
     slot also has a random ending (observation.history_outcome: 1 succeeded, 2 not), and after a
-    primitive that did not succeed the label is perturb."""
+    primitive that did not succeed the label is perturb. With `failed`, the episode metadata
+    carries `tether/success` (false for those episodes), as a `--keep-failed` collection's."""
     rng = np.random.default_rng(seed)
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "data" / "chunk-000").mkdir(parents=True)
@@ -137,9 +138,11 @@ def write_selector_dataset(root: Path, episodes: int = 6, decisions: int = 8, si
         cols["relabelled"] = [r for _, _, r, _ in rows]
         cols["episode_index"] = [e] * len(rows)
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"file-{e:03d}.parquet")
-    pq.write_table(pa.table({"episode_index": list(range(episodes)), "data/chunk_index": [0] * episodes,
-                             "data/file_index": list(range(episodes))}),
-                   root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    meta = {"episode_index": list(range(episodes)), "data/chunk_index": [0] * episodes,
+            "data/file_index": list(range(episodes))}
+    if failed is not None:
+        meta["tether/success"] = [e not in failed for e in range(episodes)]
+    pq.write_table(pa.table(meta), root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
     return root
 
 

@@ -24,6 +24,14 @@ def test_loads_decisions_with_history_and_labels(tmp_path):
     assert set(d.images) == {"wrist45", "side"}
 
 
+def test_episodes_not_routed_are_left_out_unless_asked_for(tmp_path):
+    root = write_selector_dataset(tmp_path / "s", episodes=3, decisions=2, failed=(1,))
+    d = load_selector(root, ("wrist45",))
+    assert d.episodes == 2 and set(d.episode.tolist()) == {0, 2}
+    d = load_selector(root, ("wrist45",), include_failed=True)
+    assert d.episodes == 3 and set(d.episode.tolist()) == {0, 1, 2} and len(d) == 12
+
+
 def test_a_route_dataset_is_refused_naming_the_file(tmp_path):
     with pytest.raises(DatasetError, match="info.json.*not a selector dataset"):
         load_selector(write_dataset(tmp_path / "r"), ("wrist45",))

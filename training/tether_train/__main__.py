@@ -78,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--no-history", action="store_true", help="ablation: no primitive history input (the paper's Table V)")
     s.add_argument("--outcomes", action="store_true",
                    help="also read how each primitive of the history ended (observation.history_outcome; not the paper's)")
+    s.add_argument("--include-failed", action="store_true",
+                   help="also train on the decisions of episodes not routed through every clip (`tether collect selector "
+                        "--keep-failed`; the expert decided them seeing the truth)")
     s.add_argument("--no-augment", action="store_true", help="no RandAugment before the frozen encoder")
     s.add_argument("--augment-variants", type=int, metavar="K",
                    help="RandAugment variants per image encoded once (0: fresh at every step, the paper; cpu config: 8)")
@@ -151,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(outcomes=True)
             if args.no_augment:
                 cfg = cfg.with_overrides(augment=False)
+            if args.include_failed:
+                cfg = cfg.with_overrides(include_failed=True)
             train_selector(args.data, args.encoder, args.out, cfg, args.seed, threads=args.threads,
                            checkpoint_every=args.checkpoint_every or None, resume=args.resume,
                            stop_after=args.stop_after,

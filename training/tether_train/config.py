@@ -145,6 +145,9 @@ class SelectorConfig:
     cameras: tuple[str, ...] = ("wrist45", "wrist225", "side")
     val_fraction: float = 0.1
     eval_every: int = 200
+    # Not the paper's: also the decisions of episodes the expert did not route through every
+    # clip (a `--keep-failed` collection), where most routes that said "in" were not.
+    include_failed: bool = False
 
     def with_overrides(self, **kw) -> "SelectorConfig":
         """A copy with the given fields changed (None values ignored)."""

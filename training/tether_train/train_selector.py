@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import torch
 from torch import nn
 
@@ -47,11 +48,15 @@ class SelectorData:
         return len(self.label)
 
 
-def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str], outcomes: bool = False) -> SelectorData:
+def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str], outcomes: bool = False,
+                  include_failed: bool = False) -> SelectorData:
     """Loads every decision row of every complete episode under `root`; with `outcomes`, also how
-    each primitive of the history ended (datasets collected before it was recorded lack it)."""
+    each primitive of the history ended (datasets collected before it was recorded lack it). The
+    episodes of a `--keep-failed` collection not routed through every clip (`tether/success`
+    false) are left out unless `include_failed`."""
     root = Path(root)
     info = read_info(root)
+    failed = failed_episodes(root)
     extra = info.get("tether", {})
     vocabulary = extra.get("vocabulary")
     if extra.get("kind") != "selector_decisions" or not vocabulary:
@@ -67,7 +72,9 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str], outcom
     images = {c: [] for c in cameras}
     cols = {k: [] for k in need[len(image_cols):]}
     episodes = 0
-    for _, path, t in episode_tables(root, info, need):
+    for ep, path, t in episode_tables(root, info, need):
+        if ep in failed and not include_failed:
+            continue
         episodes += 1
         for cam, col in zip(cameras, image_cols):
             images[cam].extend(_decode(cell, path, col) for cell in t.column(col).to_pylist())
@@ -98,6 +105,17 @@ def load_selector(root: str | Path, cameras: tuple[str, ...] | list[str], outcom
         vocabulary=list(vocabulary),
         episodes=episodes,
     )
+
+
+def failed_episodes(root: Path) -> set[int]:
+    """Indices of the episodes whose metadata says they were not routed (`tether/success` false)."""
+    out = set()
+    for f in sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet")):
+        t = pq.read_table(f)
+        if "tether/success" in t.column_names:
+            out.update(e for e, ok in zip(t.column("episode_index").to_pylist(), t.column("tether/success").to_pylist())
+                       if ok is False)
+    return out
 
 
 class SelectorHead(nn.Module):
@@ -306,7 +324,8 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     t0 = time.time()
     encoder = FrozenEncoder(encoder_dir, threads)
     enc_meta = encoder.meta
-    data = load_selector(data_dir, cfg.cameras, outcomes=cfg.history and cfg.outcomes)
+    data = load_selector(data_dir, cfg.cameras, outcomes=cfg.history and cfg.outcomes,
+                         include_failed=cfg.include_failed)
     log.info("loaded %d rows (%d decisions) from %d episodes in %.1f s", len(data), int((~data.relabelled).sum()),
              data.episodes, time.time() - t0)
     n_classes = len(data.vocabulary)
