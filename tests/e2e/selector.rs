@@ -52,25 +52,7 @@ fn a_killed_collection_resumes_into_the_datasets_of_an_uninterrupted_one() {
     let out = collect(&whole, 3, 11);
     assert!(out.status.success(), "{}", text(&out).1);
     let part = tmp.path().join("part");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args(collect_args(&part, 3, 11, false))
-        .env_remove("TETHER_PLUGIN_PATH")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("spawn");
-    let start = std::time::Instant::now();
-    while episodes_in(&part.join("flat")) < 1
-        && start.elapsed() < std::time::Duration::from_secs(120)
-    {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    child.kill().expect("kill");
-    let _ = child.wait();
-    assert!(
-        episodes_in(&part.join("flat")) >= 1,
-        "no episode within 2 minutes"
-    );
+    kill_after_first_episode(&collect_args(&part, 3, 11, false), &part.join("flat"));
     // A plain collect into it is refused with the way out; --resume completes it.
     let refused = collect(&part, 3, 11);
     assert_eq!(refused.status.code(), Some(2));
@@ -84,11 +66,34 @@ fn a_killed_collection_resumes_into_the_datasets_of_an_uninterrupted_one() {
     args.extend(["--jobs".into(), "2".into()]);
     let resumed = tether(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(resumed.status.success(), "{}", text(&resumed).1);
+    assert_same_datasets(&whole, &part, "resumed on two threads");
+}
+
+/// Runs `tether ARGS` and kills it once `dataset` lists an episode (within 2 minutes).
+fn kill_after_first_episode(args: &[String], dataset: &Path) {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(args)
+        .env_remove("TETHER_PLUGIN_PATH")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let start = std::time::Instant::now();
+    while episodes_in(dataset) < 1 && start.elapsed() < std::time::Duration::from_secs(120) {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().expect("kill");
+    let _ = child.wait();
+    assert!(episodes_in(dataset) >= 1, "no episode within 2 minutes");
+}
+
+/// Both datasets of collection `b` are byte for byte those of `a`.
+fn assert_same_datasets(a: &Path, b: &Path, how: &str) {
     for d in ["selector", "flat"] {
         assert!(
-            tether_dataset::contents(&whole.join(d)).expect("read")
-                == tether_dataset::contents(&part.join(d)).expect("read"),
-            "{d}: the dataset resumed on two threads differs from the uninterrupted one"
+            tether_dataset::contents(&a.join(d)).expect("read")
+                == tether_dataset::contents(&b.join(d)).expect("read"),
+            "{d}: the dataset {how} differs from the uninterrupted one"
         );
     }
 }
@@ -222,24 +227,9 @@ fn a_killed_keep_failed_collection_resumes_into_the_uninterrupted_one() {
     let out = tether(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(out.status.success(), "{}", text(&out).1);
     let part = tmp.path().join("part");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args(tight_args(&task, &part, 2, &["--keep-failed"]))
-        .env_remove("TETHER_PLUGIN_PATH")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("spawn");
-    let start = std::time::Instant::now();
-    while episodes_in(&part.join("selector")) < 1
-        && start.elapsed() < std::time::Duration::from_secs(120)
-    {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    child.kill().expect("kill");
-    let _ = child.wait();
-    assert!(
-        episodes_in(&part.join("selector")) >= 1,
-        "no episode within 2 minutes"
+    kill_after_first_episode(
+        &tight_args(&task, &part, 2, &["--keep-failed"]),
+        &part.join("selector"),
     );
     let resumed = tether(
         &tight_args(&task, &part, 2, &["--keep-failed", "--resume"])
@@ -248,13 +238,7 @@ fn a_killed_keep_failed_collection_resumes_into_the_uninterrupted_one() {
             .collect::<Vec<_>>(),
     );
     assert!(resumed.status.success(), "{}", text(&resumed).1);
-    for d in ["selector", "flat"] {
-        assert!(
-            tether_dataset::contents(&whole.join(d)).expect("read")
-                == tether_dataset::contents(&part.join(d)).expect("read"),
-            "{d}: the resumed --keep-failed dataset differs from the uninterrupted one"
-        );
-    }
+    assert_same_datasets(&whole, &part, "resumed with --keep-failed");
 }
 
 /// Checks, in Python over pyarrow as a training loader reads them, what every row promises;
