@@ -116,10 +116,10 @@ pub struct Route {
 }
 
 impl Route {
-    /// The TCP along and across the estimated slot and its height (m), if the clip is known.
-    fn in_slot_frame(&self, hw: &Hardware<'_>) -> Option<[f64; 3]> {
+    /// The TCP at position `p` along and across the estimated slot and its height (m), if the
+    /// clip is known.
+    fn in_slot_frame(&self, p: [f64; 3]) -> Option<[f64; 3]> {
         let c = self.clip?;
-        let p = hw.tcp_pose().position;
         let [along, across, _] = tether_skill_api::tcp_in_clip(&c, p[0], p[1], 0.0);
         Some([along, across, p[2]])
     }
@@ -127,7 +127,9 @@ impl Route {
     /// Logs how the call ended, at debug level: what a user tuning the success check compares
     /// with the simulator's truth.
     fn log_end(&self, hw: &Hardware<'_>, ending: &str, presses: u32) {
-        let [along, across, z] = self.in_slot_frame(hw).unwrap_or([f64::NAN; 3]);
+        let [along, across, z] = self
+            .in_slot_frame(hw.tcp_pose().position)
+            .unwrap_or([f64::NAN; 3]);
         hw.log(
             Level::Debug,
             &format!(
@@ -144,7 +146,7 @@ impl Route {
 
     /// Whether the TCP sits where an inserted cord leaves it (clip estimate, not truth).
     fn looks_in(&self, hw: &Hardware<'_>) -> bool {
-        let Some([along, across, z]) = self.in_slot_frame(hw) else {
+        let Some([along, across, z]) = self.in_slot_frame(hw.tcp_pose().position) else {
             return false;
         };
         along > self.config.success_past
@@ -233,7 +235,8 @@ impl Primitive for Route {
         self.ticks += 1;
         let tcp = hw.tcp_pose();
         let presses = self.counter.observe(tcp.position[2]);
-        if let Some([along, across, z]) = self.in_slot_frame(hw) {
+        // The pose this tick already read: no second call to the host.
+        if let Some([along, across, z]) = self.in_slot_frame(tcp.position) {
             // Over the slot: from just before the clip to the success point, within its width.
             if (-0.01..=self.config.success_past).contains(&along)
                 && across.abs() < self.config.success_lateral
