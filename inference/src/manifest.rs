@@ -135,6 +135,13 @@ pub struct SelectorSpec {
     /// Where that encoder was read from at training time.
     #[serde(default)]
     pub encoder_dir: String,
+    /// The encoder trained with this head, if any (`--own-encoder`: the cameras it encodes
+    /// are read from it, the rest from the frozen encoder of `encoder_sha256`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub own_encoder: String,
+    /// SHA-256 of `own_encoder`'s graph.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub own_encoder_sha256: String,
 }
 
 fn yes() -> bool {

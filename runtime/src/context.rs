@@ -376,10 +376,10 @@ impl HostHardware for HostContext {
             )));
         };
         let mut all = Vec::new();
-        for cam in p.head_cameras(model)? {
-            let f = self.blackboard.get(&cam, None).ok_or_else(|| {
+        for (cam, enc) in p.head_cameras(model)? {
+            let f = self.blackboard.get_from(&enc, &cam, None).ok_or_else(|| {
                 SkillError::unavailable(format!(
-                    "{model}: no encoder features for camera {cam} on the blackboard (is an encoder model loaded?)"
+                    "{model}: no features of camera {cam} from encoder {enc:?} on the blackboard (is that encoder model loaded?)"
                 ))
             })?;
             let n = f.data.len() as i64;

@@ -128,22 +128,13 @@ fn encoder_error(enc: &EncoderService, e: String) -> SkillError {
 }
 
 /// Checks that the blackboard will hold what every head reads: each camera of a head is
-/// encoded by the encoder its manifest names, and no camera by two encoders (the blackboard
-/// holds one feature vector per camera and frame).
+/// encoded by the encoder its manifest names (a camera may be encoded by several encoders:
+/// the blackboard keeps each encoder's features apart).
 fn check_features(store: &ModelStore) -> Result<(), InferenceError> {
-    let mut owner: std::collections::BTreeMap<&str, &str> = Default::default();
+    let mut encoded: std::collections::BTreeMap<&str, Vec<&str>> = Default::default();
     for enc in store.encoders() {
         for cam in enc.manifest.image.iter().flat_map(|i| i.cameras.iter()) {
-            if let Some(other) = owner.insert(cam, enc.name()) {
-                return Err(InferenceError::Manifest {
-                    path: enc.manifest_path.clone(),
-                    reason: format!(
-                        "camera {cam:?} is encoded by both {other:?} and {:?}; the blackboard holds one \
-                         feature vector per camera, so give each camera to one encoder",
-                        enc.name()
-                    ),
-                });
-            }
+            encoded.entry(cam).or_default().push(enc.name());
         }
     }
     for head in store.heads() {
@@ -156,12 +147,13 @@ fn check_features(store: &ModelStore) -> Result<(), InferenceError> {
                 path: head.manifest_path.clone(),
                 reason,
             };
-            match owner.get(cam.as_str()) {
-                Some(got) if *got == want => {}
+            match encoded.get(cam.as_str()) {
+                Some(got) if got.contains(&want) => {}
                 Some(got) => {
                     return Err(err(format!(
-                    "[head] reads camera {cam:?} from encoder {want:?}, but {got:?} encodes it; \
-                         put the models of one training run together in one directory"
+                    "[head] reads camera {cam:?} from encoder {want:?}, but only {} encode it; \
+                         put the models of one training run together in one directory",
+                    got.iter().map(|g| format!("{g:?}")).collect::<Vec<_>>().join(", ")
                 )))
                 }
                 None => {
@@ -207,14 +199,25 @@ fn check_trained_encoders(store: &ModelStore) -> Result<(), InferenceError> {
                 reason: format!("cannot read the encoder graph: {e}"),
             })?;
             let got = format!("{:x}", sha2::Sha256::digest(&bytes));
-            if got != sel.encoder_sha256 {
+            // The encoder trained with the head has a hash of its own.
+            let own = !sel.own_encoder.is_empty() && name == sel.own_encoder;
+            let want = if own {
+                &sel.own_encoder_sha256
+            } else {
+                &sel.encoder_sha256
+            };
+            if &got != want {
+                let what = if own {
+                    "was trained together with an encoder"
+                } else {
+                    "was trained on the features of an encoder"
+                };
                 return Err(InferenceError::Manifest {
                     path: head.manifest_path.clone(),
                     reason: format!(
-                        "this selector head was trained on the features of an encoder with SHA-256 {}, \
+                        "this selector head {what} with SHA-256 {want}, \
                          but {} is {got}; retrain the head on this encoder (`python -m tether_train \
                          selector --encoder DIR`) or put it beside the encoder it was trained with",
-                        sel.encoder_sha256,
                         enc.model_path.display()
                     ),
                 });
@@ -263,26 +266,30 @@ impl Perception {
         capture: &mut dyn FnMut(&str) -> Result<Image, SkillError>,
         board: &mut Blackboard,
     ) -> Result<(), SkillError> {
-        // Every encoder gets its frames before any is waited on: with one encoder per camera
+        // Every camera is captured once per world state, however many encoders read it, and
+        // every encoder gets its frames before any is waited on: with one encoder per camera
         // they run side by side on their threads.
+        let mut frames: std::collections::BTreeMap<&str, Image> = Default::default();
         let mut pending = Vec::with_capacity(self.encoders.len());
         for enc in &self.encoders {
-            let frames = enc
-                .cameras()
-                .iter()
-                .map(|c| capture(c))
-                .collect::<Result<Vec<_>, _>>()?;
-            let ids: Vec<(String, u64, f64)> = frames
+            let mut batch = Vec::with_capacity(enc.cameras().len());
+            for c in enc.cameras() {
+                if !frames.contains_key(c.as_str()) {
+                    frames.insert(c.as_str(), capture(c)?);
+                }
+                batch.extend(frames.get(c.as_str()).cloned());
+            }
+            let ids: Vec<(String, u64, f64)> = batch
                 .iter()
                 .map(|f| (f.camera.to_string(), f.frame_id, f.time))
                 .collect();
-            let job = enc.submit(frames).map_err(|e| encoder_error(enc, e))?;
+            let job = enc.submit(batch).map_err(|e| encoder_error(enc, e))?;
             pending.push((enc, ids, job));
         }
         for (enc, ids, job) in pending {
             let feats = job.wait().map_err(|e| encoder_error(enc, e))?;
             for ((camera, id, time), f) in ids.into_iter().zip(feats) {
-                board.publish(&camera, id, time, f);
+                board.publish(enc.model.name(), &camera, id, time, f);
             }
         }
         Ok(())
@@ -297,23 +304,28 @@ impl Perception {
         toml::to_string(&model.manifest).map_err(|e| SkillError::other(e.to_string()))
     }
 
-    /// The cameras whose features head `name` reads, from its manifest's `[head]`.
-    pub fn head_cameras(&self, name: &str) -> Result<Vec<String>, SkillError> {
+    /// The cameras whose features head `name` reads, each with the encoder that encodes it
+    /// for this head, from its manifest's `[head]`.
+    pub fn head_cameras(&self, name: &str) -> Result<Vec<(String, String)>, SkillError> {
         let model = self
             .store
             .get(name)
             .map_err(|e| SkillError::unavailable(e.to_string()))?;
-        model
-            .manifest
-            .head
-            .as_ref()
-            .map(|h| h.cameras.clone())
-            .ok_or_else(|| {
-                SkillError::config(format!(
-                    "{} has no [head] table: run it with infer, not infer_head",
-                    model.manifest_path.display()
-                ))
+        let head = model.manifest.head.as_ref().ok_or_else(|| {
+            SkillError::config(format!(
+                "{} has no [head] table: run it with infer, not infer_head",
+                model.manifest_path.display()
+            ))
+        })?;
+        Ok(head
+            .cameras
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let enc = head.encoder.for_camera(i).unwrap_or_default();
+                (c.clone(), enc.to_string())
             })
+            .collect())
     }
 
     /// Runs model `name` for a plugin.

@@ -1,6 +1,8 @@
 //! The host's perception with one encoder per camera (the paper's "no shared ResNet"
 //! ablation): each camera's features on the blackboard come from its own encoder and match
-//! PyTorch, and a models directory whose heads cannot be fed is refused by name.
+//! PyTorch, a camera may be encoded by two encoders (a selector's own beside the route's)
+//! with each one's features kept apart, and a models directory whose heads cannot be fed is
+//! refused by name.
 
 use std::path::{Path, PathBuf};
 
@@ -31,9 +33,19 @@ fn separate_encoders_fixture(dir: &Path) -> Fixture {
 }
 
 fn refresh(p: &mut Perception, fx: &Fixture) -> Result<Blackboard, SkillError> {
+    refresh_counting(p, fx, &mut Vec::new())
+}
+
+/// As [`refresh`], recording each camera the host captured.
+fn refresh_counting(
+    p: &mut Perception,
+    fx: &Fixture,
+    captured: &mut Vec<String>,
+) -> Result<Blackboard, SkillError> {
     let plane = (fx.size * fx.size * 3) as usize;
     let mut board = Blackboard::default();
     let mut capture = |camera: &str| -> Result<Image, SkillError> {
+        captured.push(camera.to_string());
         let i = fx
             .cameras
             .iter()
@@ -76,7 +88,7 @@ fn each_camera_is_encoded_by_its_own_encoder() {
 }
 
 #[test]
-fn a_head_whose_encoder_is_missing_or_doubled_is_refused_by_name() {
+fn a_head_whose_encoder_is_missing_or_does_not_encode_its_camera_is_refused_by_name() {
     let dir = tempfile::tempdir().expect("tempdir");
     separate_encoders_fixture(dir.path());
     let p = dir.path();
@@ -95,20 +107,80 @@ fn a_head_whose_encoder_is_missing_or_doubled_is_refused_by_name() {
     );
     std::fs::rename(&kept, &toml).expect("restore");
 
-    // A second encoder claiming a camera another encoder already encodes.
-    let text = std::fs::read_to_string(&toml).expect("manifest");
+    // The head reads wrist225 from an encoder that encodes only wrist45.
+    let head = p.join("route_head.toml");
+    let text = std::fs::read_to_string(&head).expect("manifest");
     std::fs::write(
-        p.join("encoder_copy.toml"),
-        text.replace("name = \"encoder_wrist225\"", "name = \"encoder_copy\"")
-            .replace(
-                "cameras = [\n    \"wrist225\",\n]",
-                "cameras = [\n    \"wrist45\",\n]",
-            ),
+        &head,
+        text.replace("\"encoder_wrist225\"", "\"encoder_wrist45\""),
     )
     .expect("write");
     let e = Perception::load(p, 1)
         .err()
-        .expect("doubled camera")
+        .expect("camera not encoded by the named encoder")
         .to_string();
-    assert!(e.contains("both") && e.contains("\"wrist45\""), "{e}");
+    assert!(
+        e.contains("\"wrist225\"") && e.contains("only \"encoder_wrist225\" encode it"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_camera_encoded_by_two_encoders_is_captured_once_and_kept_apart() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fx = separate_encoders_fixture(dir.path());
+    let p = dir.path();
+    // A second encoder of wrist225 (another copy of wrist45's graph, so its features differ
+    // from wrist225's own encoder's), as a selector's own encoder sits beside the route's.
+    let text = std::fs::read_to_string(p.join("encoder_wrist45.toml")).expect("manifest");
+    std::fs::write(
+        p.join("encoder_other.toml"),
+        text.replace("name = \"encoder_wrist45\"", "name = \"encoder_other\"")
+            .replace(
+                "cameras = [\n    \"wrist45\",\n]",
+                "cameras = [\n    \"wrist225\",\n]",
+            ),
+    )
+    .expect("write");
+    let mut perception = Perception::load(p, 1).expect("two encoders of one camera load");
+    let mut captured = Vec::new();
+    let board = refresh_counting(&mut perception, &fx, &mut captured).expect("refresh");
+    captured.sort();
+    assert_eq!(
+        captured,
+        ["wrist225", "wrist45"],
+        "each camera captured once"
+    );
+    let get = |enc: &str| {
+        board
+            .get_from(enc, "wrist225", Some(1))
+            .expect("published")
+            .data
+    };
+    let dim = fx.features.len() / fx.cameras.len();
+    let i = fx
+        .cameras
+        .iter()
+        .position(|c| c == "wrist225")
+        .expect("wrist225");
+    let own = &fx.features[i * dim..(i + 1) * dim];
+    let diff = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    };
+    assert!(
+        diff(&get("encoder_wrist225"), own) < 1e-4,
+        "the route head's encoder's features"
+    );
+    assert!(
+        diff(&get("encoder_other"), own) > 1e-3,
+        "the other encoder's features are its own, not overwritten by the first"
+    );
+    assert_eq!(
+        board.get("wrist225", Some(1)).map(|f| f.data),
+        Some(get("encoder_other")),
+        "by camera alone: the first encoder by name"
+    );
 }
