@@ -396,8 +396,10 @@ fn collect_train_and_run_the_learned_hierarchy() {
     assert!(out.status.success(), "{}", text(&out).1);
     let encoder = root().join("models/route");
     let selector_data = data.join("selector");
-    // The paper's head, and one that also reads how the history's primitives ended.
-    for (i, extra) in [&[][..], &["--outcomes"][..]].into_iter().enumerate() {
+    // The paper's head, one that also reads how the history's primitives ended, and one whose
+    // wrist225 features come from an encoder trained with it (beside the route's encoder).
+    let own: &[&str] = &["--outcomes", "--own-encoder", "wrist225"];
+    for (i, extra) in [&[][..], &["--outcomes"][..], own].into_iter().enumerate() {
         let models = tmp.path().join(format!("models-{i}"));
         let mut args = vec![
             "-m",
@@ -438,6 +440,14 @@ fn collect_train_and_run_the_learned_hierarchy() {
         if i == 0 {
             check_refuses_models_that_do_not_fit(&models, tmp.path());
         }
+        if extra == own {
+            assert!(models.join("selector_encoder.onnx").is_file());
+            assert!(
+                manifest.contains("\"selector_encoder\""),
+                "the head reads wrist225 from its own encoder: {manifest}"
+            );
+            check_refuses_an_own_encoder_that_is_not_the_heads(&models, tmp.path());
+        }
         // The host loads the directory (both heads, one encoder for the three cameras) and the
         // learned selector drives a whole episode with the learned route.
         let task = root().join("configs/tasks/one_clip_a.toml");
@@ -469,6 +479,34 @@ fn collect_train_and_run_the_learned_hierarchy() {
                 "{name} from {record}"
             );
         }
+    }
+}
+
+/// `tether check` refuses a head beside an own encoder other than the one it was trained with.
+fn check_refuses_an_own_encoder_that_is_not_the_heads(models: &Path, tmp: &Path) {
+    let dir = tmp.join("models-own");
+    models_with(models, &dir, "selector_head.toml", |t| {
+        let at = t
+            .find("own_encoder_sha256 = \"")
+            .expect("own sha in manifest")
+            + 22;
+        format!("{}{}{}", &t[..at], "0".repeat(64), &t[at + 64..])
+    });
+    let task = root().join("configs/tasks/three_clips_a.toml");
+    let out = tether(&[
+        "check",
+        task.to_str().expect("utf8"),
+        "--models",
+        dir.to_str().expect("utf8"),
+    ]);
+    let err = text(&out).1;
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for w in [
+        "selector_head.toml",
+        "trained together with an encoder",
+        "selector_encoder.onnx",
+    ] {
+        assert!(err.contains(w), "{w:?} not in {err}");
     }
 }
 

@@ -173,3 +173,47 @@ def test_cached_augmented_features_give_the_same_head_as_encoding_them_again(tmp
     # Another seed draws other variants: a cache entry of its own.
     train_selector(data, tiny_encoder, tmp_path / "d", cfg, seed=4, threads=1, command="test", cache=cache)
     assert len(list(cache.glob("*.npz"))) == 2
+
+
+def test_an_own_encoder_is_trained_with_the_head_and_exported_beside_it(tmp_path, tiny_encoder):
+    """`--own-encoder wrist225`: that camera's features come from a CNN trained with the head on
+    its pixels, exported as `selector_encoder`; ONNX Runtime gives PyTorch's features and
+    logits, the head's manifest names the encoder of each camera, and the frozen encoder keeps
+    encoding what the route head reads."""
+    from tether_train.train_selector import OwnEncoder
+
+    data = write_selector_dataset(tmp_path / "s", episodes=3, decisions=4)
+    out = tmp_path / "m"
+    cfg = SELECTOR_TINY.with_overrides(own_encoder=("wrist225",), own_dim=8, steps=3)
+    train_selector(data, tiny_encoder, out, cfg, seed=1, threads=1, command="test")
+    m = tomllib.loads((out / "selector_head.toml").read_text())
+    assert m["head"]["encoder"] == ["encoder", "selector_encoder", "encoder"]
+    assert [i["shape"][1] for i in m["inputs"][:3]] == [m["inputs"][0]["shape"][1], 8, m["inputs"][0]["shape"][1]]
+    own_toml = tomllib.loads((out / "selector_encoder.toml").read_text())
+    assert own_toml["model"]["kind"] == "encoder" and own_toml["image"]["cameras"] == ["wrist225"]
+    import hashlib
+    assert m["selector"]["own_encoder"] == "selector_encoder"
+    assert m["selector"]["own_encoder_sha256"] == hashlib.sha256((out / "selector_encoder.onnx").read_bytes()).hexdigest()
+    # The route head still reads wrist225 from the frozen encoder.
+    assert "wrist225" in tomllib.loads((out / "encoder.toml").read_text())["image"]["cameras"]
+    saved = torch.load(out / "selector_head.pt", weights_only=False)
+    own = OwnEncoder(8)
+    own.load_state_dict(saved["own_encoder"])
+    own.eval()
+    rng = np.random.default_rng(0)
+    h, w = own_toml["image"]["height"], own_toml["image"]["width"]
+    pixels = rng.integers(0, 256, (3, 3, h, w)).astype(np.float32) / 255.0
+    got = ort.InferenceSession(str(out / "selector_encoder.onnx")).run(None, {"image": pixels})[0]
+    with torch.no_grad():
+        want = own(torch.from_numpy(pixels)).numpy()
+    assert got.shape == (3, 8) and np.abs(got - want).max() < 1e-4
+    # The trained encoder is not the untrained one: it learned.
+    assert any(not torch.equal(v, OwnEncoder(8).state_dict()[k]) for k, v in saved["own_encoder"].items()
+               if v.dtype.is_floating_point)
+
+
+def test_an_own_encoder_camera_the_head_does_not_read_is_refused(tmp_path, tiny_encoder):
+    data = write_selector_dataset(tmp_path / "s", episodes=2, decisions=2)
+    cfg = SELECTOR_TINY.with_overrides(own_encoder=("top",))
+    with pytest.raises(DatasetError, match="--own-encoder top"):
+        train_selector(data, tiny_encoder, tmp_path / "m", cfg, seed=1, threads=1, command="test")

@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--include-failed", action="store_true",
                    help="also train on the decisions of episodes not routed through every clip (`tether collect selector "
                         "--keep-failed`; the expert decided them seeing the truth)")
+    s.add_argument("--own-encoder", metavar="CAMS",
+                   help="comma-separated cameras whose features come from a small CNN trained with the head on their "
+                        "pixels (exported as selector_encoder.onnx) instead of the frozen encoder (not the paper's)")
     s.add_argument("--no-augment", action="store_true", help="no RandAugment before the frozen encoder")
     s.add_argument("--augment-variants", type=int, metavar="K",
                    help="RandAugment variants per image encoded once (0: fresh at every step, the paper; cpu config: 8)")
@@ -156,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = cfg.with_overrides(augment=False)
             if args.include_failed:
                 cfg = cfg.with_overrides(include_failed=True)
+            if args.own_encoder:
+                # train_selector refuses a camera the head does not read, naming it.
+                cfg = cfg.with_overrides(own_encoder=tuple(c.strip() for c in args.own_encoder.split(",") if c.strip()))
             train_selector(args.data, args.encoder, args.out, cfg, args.seed, threads=args.threads,
                            checkpoint_every=args.checkpoint_every or None, resume=args.resume,
                            stop_after=args.stop_after,

@@ -148,6 +148,12 @@ class SelectorConfig:
     # Not the paper's: also the decisions of episodes the expert did not route through every
     # clip (a `--keep-failed` collection), where most routes that said "in" were not.
     include_failed: bool = False
+    # Not the paper's: cameras whose features come from a small CNN trained with the head on
+    # their pixels (exported as the `selector_encoder`), not from the frozen route encoder.
+    # The frozen features of wrist225 tell a cord in the clip from one beside it with a linear
+    # AUC of 0.85, a CNN trained on its pixels 0.997 (docs/experiments.md, session 44).
+    own_encoder: tuple[str, ...] = ()
+    own_dim: int = 64
 
     def with_overrides(self, **kw) -> "SelectorConfig":
         """A copy with the given fields changed (None values ignored)."""

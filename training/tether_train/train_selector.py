@@ -3,6 +3,7 @@ and z, trained by cross-entropy on the expert's decisions (`tether collect selec
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -121,11 +122,13 @@ def failed_episodes(root: Path) -> set[int]:
 class SelectorHead(nn.Module):
     """Features of each camera, the history tokens and z -> one logit per primitive."""
 
-    def __init__(self, feat_dim: int, n_cameras: int, n_primitives: int, cfg: SelectorConfig):
+    def __init__(self, feat_dim: int | list[int], n_cameras: int, n_primitives: int, cfg: SelectorConfig):
         super().__init__()
         self.use_history = cfg.history
         self.use_outcomes = cfg.history and cfg.outcomes
-        self.image = nn.Sequential(nn.Linear(feat_dim * n_cameras, cfg.hidden), nn.ReLU())
+        # One width for every camera, or one per camera (an own encoder's differs).
+        width_in = sum(feat_dim) if isinstance(feat_dim, list) else feat_dim * n_cameras
+        self.image = nn.Sequential(nn.Linear(width_in, cfg.hidden), nn.ReLU())
         width = cfg.hidden
         if self.use_history:
             # Token 0 is padding; the rest are the primitives, so n + 1 embeddings.
@@ -151,6 +154,54 @@ class SelectorHead(nn.Module):
             parts.append(self.history(slots.flatten(1)))
         parts.append(self.z(z))
         return self.mlp(torch.cat(parts, dim=-1))
+
+
+class OwnEncoder(nn.Module):
+    """A small CNN trained with the selector head on the pixels of its cameras (one set of
+    weights for all of them, as the host batches one encoder's cameras): float NCHW in [0, 1]
+    -> `out_dim` features. Exported as the `selector_encoder` the host runs beside the route's."""
+
+    def __init__(self, out_dim: int):
+        super().__init__()
+        def block(i: int, o: int) -> list[nn.Module]:
+            return [nn.Conv2d(i, o, 3, 2, 1), nn.BatchNorm2d(o), nn.ReLU()]
+        # Five stride-2 stages take 128 px to 4 px; what the head needs is where the cord lies
+        # against the clip in the view, not the route encoder's features of it.
+        self.net = nn.Sequential(*block(3, 16), *block(16, 32), *block(32, 64), *block(64, 64), *block(64, 64),
+                                 nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(64, out_dim))
+        self.out_dim = out_dim
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.net(image)
+
+
+class SelectorModel(nn.Module):
+    """The head and its own encoder (if any) as one module: frozen features of some cameras and
+    the pixels of the own encoder's cameras -> logits. What a training run checkpoints."""
+
+    def __init__(self, head: SelectorHead, own: OwnEncoder | None, cameras: tuple[str, ...],
+                 own_cameras: tuple[str, ...]):
+        super().__init__()
+        self.head, self.own = head, own
+        self.cameras, self.own_cameras = tuple(cameras), tuple(own_cameras)
+
+    def features(self, frozen: list[torch.Tensor], pixels: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Every camera's features in the head's camera order."""
+        own = iter(self.own(torch.cat(pixels)).split(len(pixels[0]))) if pixels else iter(())
+        frozen_it = iter(frozen)
+        return [next(own) if c in self.own_cameras else next(frozen_it) for c in self.cameras]
+
+    def forward(self, frozen, pixels, history, z, outcome=None):
+        return self.head(self.features(frozen, pixels), history, z, outcome)
+
+
+def own_pixels(images: np.ndarray, augment) -> torch.Tensor:
+    """uint8 NHWC images as the own encoder's float NCHW input, through `augment` (photometric
+    RandAugment) when given."""
+    x = torch.from_numpy(images).permute(0, 3, 1, 2).contiguous()
+    if augment is not None:
+        x = randaugment_each(augment, x)
+    return x.float() / 255.0
 
 
 class FrozenEncoder:
@@ -208,7 +259,11 @@ class Batcher:
 
     def __init__(self, data: SelectorData, encoder: FrozenEncoder, cfg: SelectorConfig, rng: np.random.Generator,
                  seed: int = 0, data_key: str = "", cache: Path | None = None):
-        self.data, self.encoder, self.cfg, self.rng = data, encoder, cfg, rng
+        self.data, self.encoder, self.rng = data, encoder, rng
+        self.own_cameras = tuple(c for c in cfg.cameras if c in cfg.own_encoder)
+        # The frozen encoder encodes only the cameras the own encoder does not.
+        cfg = dataclasses.replace(cfg, cameras=tuple(c for c in cfg.cameras if c not in cfg.own_encoder))
+        self.cfg = cfg
         self.augment = None
         if cfg.augment:
             self.augment = randaugment(cfg.randaugment_ops, cfg.randaugment_magnitude)
@@ -258,6 +313,8 @@ class Batcher:
         return np.concatenate(out).astype(np.float32)
 
     def features(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
+        if not self.cfg.cameras:
+            return []
         if not augment or self.augment is None:
             return [torch.from_numpy(self.clean[c][rows]) for c in self.cfg.cameras]
         if self.variants is not None:
@@ -270,11 +327,18 @@ class Batcher:
         # One encoder call for every camera, as the host batches them.
         return list(self.encoder(torch.cat(batches, dim=0)).split(len(rows), dim=0))
 
+    def pixels(self, rows: np.ndarray, augment: bool) -> list[torch.Tensor]:
+        """The own encoder's input images of `rows`, one batch per camera."""
+        aug = self.augment if augment else None
+        return [own_pixels(self.data.images[c][rows], aug) for c in self.own_cameras]
+
     def batch(self, rows: np.ndarray, augment: bool):
-        """Features, history, z, label and (None unless loaded) the history's endings of `rows`."""
+        """Frozen features, own-encoder pixels, history, z, label and (None unless loaded) the
+        history's endings of `rows`."""
         d = self.data
         outcome = None if d.outcome is None else torch.from_numpy(d.outcome[rows].astype(np.float32))
-        return (self.features(rows, augment), torch.from_numpy(d.history[rows].astype(np.float32)),
+        return (self.features(rows, augment), self.pixels(rows, augment),
+                torch.from_numpy(d.history[rows].astype(np.float32)),
                 torch.from_numpy(d.z[rows]), torch.from_numpy(d.label[rows]), outcome)
 
     def sample(self, idx: np.ndarray):
@@ -282,7 +346,7 @@ class Batcher:
         return self.batch(rows, augment=True)
 
 
-def evaluate(head: SelectorHead, batcher: Batcher, rows: np.ndarray, n_classes: int, chunk: int = 256) -> dict:
+def evaluate(head: SelectorModel, batcher: Batcher, rows: np.ndarray, n_classes: int, chunk: int = 256) -> dict:
     """Validation loss and accuracy over every row and over the decisions alone, accuracy per
     primitive and the confusion matrix (rows: label, columns: prediction) of the decisions."""
     head.eval()
@@ -291,8 +355,8 @@ def evaluate(head: SelectorHead, batcher: Batcher, rows: np.ndarray, n_classes: 
     with torch.no_grad():
         for s in range(0, len(rows), chunk):
             r = rows[s : s + chunk]
-            f, h, z, y, o = batcher.batch(r, augment=False)
-            logits = head(f, h, z, o)
+            f, px, h, z, y, o = batcher.batch(r, augment=False)
+            logits = head(f, px, h, z, o)
             total += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
             preds.append(logits.argmax(-1))
             labels.append(y)
@@ -322,6 +386,9 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
         torch.set_num_threads(threads)
     seed_everything(seed)
     t0 = time.time()
+    unknown = [c for c in cfg.own_encoder if c not in cfg.cameras]
+    if unknown:
+        raise DatasetError(f"--own-encoder {','.join(unknown)}: the head reads only {', '.join(cfg.cameras)}")
     encoder = FrozenEncoder(encoder_dir, threads)
     enc_meta = encoder.meta
     data = load_selector(data_dir, cfg.cameras, outcomes=cfg.history and cfg.outcomes,
@@ -333,18 +400,21 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     rng = np.random.default_rng(seed)
     data_key = checkpoint.fingerprint(data_dir, {}, 0, 0, None)["dataset"]
     batcher = Batcher(data, encoder, cfg, rng, seed=seed, data_key=data_key, cache=cache)
-    head = SelectorHead(encoder.out_dim, len(cfg.cameras), n_classes, cfg)
-    opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+    dims = [cfg.own_dim if c in cfg.own_encoder else encoder.out_dim for c in cfg.cameras]
+    own = OwnEncoder(cfg.own_dim) if cfg.own_encoder else None
+    model = SelectorModel(SelectorHead(dims, len(cfg.cameras), n_classes, cfg), own, cfg.cameras, cfg.own_encoder)
+    head = model.head
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, cfg.steps) / cfg.steps)))
     history = {"step": [], "train_loss": [], "val_step": [], "val_loss": [], "val_accuracy": [],
                "val_decision_accuracy": [], "val_accuracy_per_primitive": [], "confusion": []}
     cfg_json = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()}
     key = checkpoint.fingerprint(data_dir, {**cfg_json, "encoder": enc_meta["sha256"]}, seed, torch.get_num_threads(), None)
-    run = checkpoint.Progress(out, key, head, opt, sched, rng, history, cfg.steps, resume, log)
+    run = checkpoint.Progress(out, key, model, opt, sched, rng, history, cfg.steps, resume, log)
     history = run.history
     for step in run.steps():
-        f, h, z, y, o = batcher.sample(train_rows)
-        loss = nn.functional.cross_entropy(head(f, h, z, o), y)
+        f, px, h, z, y, o = batcher.sample(train_rows)
+        loss = nn.functional.cross_entropy(model(f, px, h, z, o), y)
         if not torch.isfinite(loss):
             raise FloatingPointError(f"training diverged at step {step} (loss {float(loss)})")
         opt.zero_grad(set_to_none=True)
@@ -357,7 +427,7 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
             history["train_loss"].append(run.take_mean())
             val = ""
             if len(val_rows):
-                v = evaluate(head, batcher, val_rows, n_classes)
+                v = evaluate(model, batcher, val_rows, n_classes)
                 history["val_step"].append(step)
                 for k in ("val_loss", "val_accuracy", "val_decision_accuracy", "val_accuracy_per_primitive", "confusion"):
                     history[k].append(v[k])
@@ -372,9 +442,10 @@ def train_selector(data_dir: Path, encoder_dir: Path, out: Path, cfg: SelectorCo
     command = command or "python -m tether_train " + " ".join(shlex.quote(a) for a in weight_args(sys.argv[1:]))
     info = read_info(Path(data_dir))
     dataset = f"{data_dir}: {info.get('tether', {}).get('command')} ({data.episodes} episodes, {len(data)} rows)"
-    files = export_selector(head, cfg, out, encoder.out_dim, data.vocabulary, enc_meta, dataset, command)
-    files += assemble_models(Path(encoder_dir), out, list(cfg.cameras))
-    torch.save({"config": cfg_json, "state_dict": head.state_dict(), "seed": seed, "encoder": enc_meta},
+    files = export_selector(head, cfg, out, dims, data.vocabulary, enc_meta, dataset, command, own=own)
+    files += assemble_models(Path(encoder_dir), out, [c for c in cfg.cameras if c not in cfg.own_encoder])
+    torch.save({"config": cfg_json, "state_dict": head.state_dict(), "seed": seed, "encoder": enc_meta,
+                **({"own_encoder": own.state_dict()} if own is not None else {})},
                out / "selector_head.pt")
     report = {
         "config": cfg_json,
@@ -412,15 +483,40 @@ class _SelectorGraph(nn.Module):
         return self.head(list(args[: self.n]), args[self.n], args[self.n + 1], outcome)
 
 
-def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim: int, vocabulary: list[str],
-                    encoder: dict, dataset: str, command: str, version: int = 1) -> list[Path]:
-    """Exports `selector_head.onnx` and its manifest into `out`."""
+OWN_ENCODER = "selector_encoder"
+
+
+def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim: int | list[int], vocabulary: list[str],
+                    encoder: dict, dataset: str, command: str, version: int = 1,
+                    own: OwnEncoder | None = None) -> list[Path]:
+    """Exports `selector_head.onnx` and its manifest into `out`, and with `own` the encoder
+    trained with it (`selector_encoder.onnx`, for the cameras of `cfg.own_encoder`)."""
     head = head.eval().cpu()
     cams = list(cfg.cameras)
-    feats = tuple(torch.randn(2, feat_dim) for _ in cams)
+    dims = feat_dim if isinstance(feat_dim, list) else [feat_dim] * len(cams)
+    files = []
+    own_meta = {}
+    if own is not None:
+        own = own.eval().cpu()
+        size = encoder.get("image_size") or [128, 128]
+        path = out / f"{OWN_ENCODER}.onnx"
+        with torch.no_grad():
+            _export(own, (torch.rand(2, 3, *size),), path, ["image"], ["features"])
+        write_manifest(
+            out / f"{OWN_ENCODER}.toml",
+            {"name": OWN_ENCODER, "kind": "encoder", "file": path.name, "version": version, "dataset": dataset,
+             "trained_with": command, "config": cfg.name},
+            [("image", [-1, 3, *size])],
+            [("features", [-1, own.out_dim])],
+            {"image": {"cameras": [c for c in cams if c in cfg.own_encoder], "height": size[0], "width": size[1],
+                       "scale": 1.0 / 255.0, "mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0]}},
+        )
+        files += [path, out / f"{OWN_ENCODER}.toml"]
+        own_meta = {"own_encoder": OWN_ENCODER, "own_encoder_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    feats = tuple(torch.randn(2, d) for d in dims)
     hist = torch.tensor([[0, 0, 0, 0, 1, 2], [1, 2, 2, 3, 1, 2]], dtype=torch.float32)
     args, names = feats + (hist, torch.rand(2, 1) * 0.1), [f"features_{c}" for c in cams] + ["history", "z"]
-    inputs = [(f"features_{c}", [-1, feat_dim]) for c in cams] + [("history", [-1, HISTORY]), ("z", [-1, 1])]
+    inputs = [(f"features_{c}", [-1, d]) for c, d in zip(cams, dims)] + [("history", [-1, HISTORY]), ("z", [-1, 1])]
     if head.use_outcomes:
         args += (torch.tensor([[0, 0, 0, 0, 1, 2], [2, 1, 2, 2, 1, 1]], dtype=torch.float32),)
         names.append("history_outcome")
@@ -434,14 +530,15 @@ def export_selector(head: SelectorHead, cfg: SelectorConfig, out: Path, feat_dim
          "dataset": dataset, "trained_with": command, "config": cfg.name},
         inputs,
         [("logits", [-1, len(vocabulary)])],
-        {"head": {"encoder": "encoder", "cameras": cams},
+        {"head": {"encoder": [OWN_ENCODER if c in cfg.own_encoder else "encoder" for c in cams] if own_meta
+                  else "encoder", "cameras": cams},
          "selector": {"vocabulary": vocabulary, "history_length": HISTORY, "history_uses": cfg.history,
                       "tokens": "vocabulary index + 1, right-aligned, 0 = padding",
                       **({"outcome_tokens": "how each history slot's primitive ended: 1 = succeeded, 2 = did not, "
                                             "0 = padding"} if head.use_outcomes else {}),
-                      "encoder_sha256": encoder["sha256"], "encoder_dir": encoder["dir"]}},
+                      "encoder_sha256": encoder["sha256"], "encoder_dir": encoder["dir"], **own_meta}},
     )
-    return [out / "selector_head.onnx", out / "selector_head.toml"]
+    return files + [out / "selector_head.onnx", out / "selector_head.toml"]
 
 
 def assemble_models(encoder_dir: Path, out: Path, cameras: list[str]) -> list[Path]:
