@@ -5,7 +5,8 @@
 //! a head whose graph takes `history_outcome` how each of those primitives ended. It
 //! picks the most likely primitive (or samples with a temperature). The paper's rule: it
 //! advances with `go_next`, and `go_next` at the last clip ends the episode (the host's stage
-//! bookkeeping); after `decisions_per_clip` decisions on one clip it moves on.
+//! bookkeeping). The task's `[budgets]` bound the decisions on a clip; `decisions_per_clip`,
+//! when set, makes it move on after that many instead.
 
 use serde::Deserialize;
 use tether_skill_api::{
@@ -22,8 +23,10 @@ pub struct Config {
     /// 0 picks the most likely primitive; above 0, samples from the softmax of logits divided
     /// by it (the host's seeded generator).
     pub temperature: f64,
-    /// Decisions on one clip after which the selector moves on (`go_next`).
-    pub decisions_per_clip: usize,
+    /// Decisions on one clip after which the selector moves on (`advance`); unset, the
+    /// task's `[budgets] primitives_per_clip` alone bounds a clip (the host ends the episode
+    /// there as `budget`).
+    pub decisions_per_clip: Option<usize>,
     /// The primitive that advances to the next clip.
     pub advance: String,
     /// Below this probability (softmax of the logits) the head's pick of `advance` gives way
@@ -37,7 +40,7 @@ impl Default for Config {
         Self {
             model: "selector_head".into(),
             temperature: 0.0,
-            decisions_per_clip: 10,
+            decisions_per_clip: None,
             advance: "go_next".into(),
             advance_confidence: 0.0,
         }
@@ -176,7 +179,7 @@ impl Selector for Learned {
     type Config = Config;
 
     fn new(config: Config) -> Result<Self, SkillError> {
-        if config.decisions_per_clip == 0 {
+        if config.decisions_per_clip == Some(0) {
             return Err(SkillError::config("decisions_per_clip must be at least 1")
                 .at_key("decisions_per_clip"));
         }
@@ -224,12 +227,14 @@ impl Selector for Learned {
             self.endings.clear();
         }
         self.decisions += 1;
-        if self.decisions > self.config.decisions_per_clip {
-            hw.warn(&format!(
-                "learned: {} decisions on clip {}; moving on",
-                self.config.decisions_per_clip, view.clip_index
-            ));
-            return Ok(Decision::Run(self.config.advance.clone()));
+        if let Some(limit) = self.config.decisions_per_clip {
+            if self.decisions > limit {
+                hw.warn(&format!(
+                    "learned: {limit} decisions on clip {}; moving on",
+                    view.clip_index
+                ));
+                return Ok(Decision::Run(self.config.advance.clone()));
+            }
         }
         let table = self.table(hw)?;
         let history: Vec<&str> = view.history().collect();
@@ -406,6 +411,36 @@ mod tests {
         assert_eq!(run(&["pickup", "route", "route"], 0), "go_next");
         // A new clip starts a new budget.
         assert_eq!(run(&[], 1), "pickup");
+    }
+
+    /// A head that routes whatever it sees.
+    fn always_route(_inputs: &[Tensor]) -> Vec<Tensor> {
+        vec![Tensor::new("logits", &[1, 4], vec![-1.0, 1.0, -1.0, -1.0])]
+    }
+
+    #[test]
+    fn by_default_only_the_tasks_budget_bounds_a_clip() {
+        // A task that allows 40 primitives a clip gets 40 of the head's own picks: the plugin
+        // forces no `go_next` of its own (it used to after 10, whatever `[budgets]` said).
+        use tether_skill_api::host::SelectorHandle;
+        use tether_skill_api::testing::{build_selector, FakeHardware, FakeModel};
+        let mut h = SelectorHandle::in_process(build_selector::<Learned>("").expect("config"));
+        let mut hw = FakeHardware::default();
+        hw.models = vec![FakeModel {
+            name: "selector_head".into(),
+            manifest: MANIFEST.into(),
+            run: always_route,
+        }];
+        let mut history: Vec<String> = Vec::new();
+        for _ in 0..40 {
+            match h.decide(0, 3, &history, 0.1, &mut hw).expect("decides") {
+                Decision::Run(n) => {
+                    assert_eq!(n, "route", "after {} decisions", history.len());
+                    history.push(n);
+                }
+                other => panic!("{other:?}"),
+            }
+        }
     }
 
     const MANIFEST_OUTCOMES: &str = "[model]\nname = \"selector_head\"\n[[inputs]]\nname = \"history\"\nshape = [-1, 6]\n[[inputs]]\nname = \"history_outcome\"\nshape = [-1, 6]\n[selector]\nvocabulary = [\"pickup\", \"route\", \"perturb\", \"go_next\"]\nhistory_length = 6\n";
