@@ -41,6 +41,11 @@ pub struct Config {
     pub success_still: f64,
     /// ... for this many consecutive ticks.
     pub success_ticks: u32,
+    /// Farthest the TCP may get from the clip, horizontally in the clip estimate's frame (m),
+    /// before the route gives up; 0: no limit. Its demonstrations start about 5 cm before the
+    /// clip and end 5-9 cm past it, and a policy that drags the cord much further can leave
+    /// it outside the top camera's view, where no `pickup` finds its marker again.
+    pub max_distance: f64,
 }
 
 impl Default for Config {
@@ -59,6 +64,7 @@ impl Default for Config {
             success_height: 0.008,
             success_still: 0.15,
             success_ticks: 2,
+            max_distance: 0.0,
         }
     }
 }
@@ -173,6 +179,13 @@ impl Primitive for Route {
                 config.sample_scale
             )));
         }
+        if !(config.max_distance.is_finite() && config.max_distance >= 0.0) {
+            return Err(SkillError::config(format!(
+                "max_distance must be a finite distance >= 0 m (0: no limit), not {}",
+                config.max_distance
+            ))
+            .at_key("max_distance"));
+        }
         if !(0.0..1.0).contains(&config.sample_correlation) {
             return Err(SkillError::config(format!(
                 "sample_correlation must be in [0, 1), not {}",
@@ -237,6 +250,15 @@ impl Primitive for Route {
         let presses = self.counter.observe(tcp.position[2]);
         // The pose this tick already read: no second call to the host.
         if let Some([along, across, z]) = self.in_slot_frame(tcp.position) {
+            let away = along.hypot(across);
+            if self.config.max_distance > 0.0 && away > self.config.max_distance {
+                self.log_end(hw, "gave up", presses);
+                return Ok(Status::Failed(format!(
+                    "left the clip: the TCP is {:.0} mm from it (max_distance {:.0} mm)",
+                    away * 1e3,
+                    self.config.max_distance * 1e3
+                )));
+            }
             // Over the slot: from just before the clip to the success point, within its width.
             if (-0.01..=self.config.success_past).contains(&along)
                 && across.abs() < self.config.success_lateral
@@ -505,6 +527,56 @@ mod tests {
             twists("sample = true\nsample_scale = 0.0", 5),
             twists("", 5)
         );
+    }
+
+    #[test]
+    fn gives_up_when_the_tcp_is_further_from_the_clip_than_max_distance() {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{FakeHardware, FakeModel};
+        // The clip at the origin, the TCP 10 cm past it: within reach of 0.2 m and of no
+        // limit, beyond 0.05 m.
+        let first_status = |config: &str| {
+            let mut hw = FakeHardware::default();
+            hw.clips = vec![ClipEstimate {
+                position: [0.0, 0.0, 0.0],
+                yaw: 0.0,
+                marker: [0, 0, 0],
+            }];
+            hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, 0.0);
+            hw.models = vec![FakeModel {
+                name: "route_head".into(),
+                manifest: manifest(false),
+                run: echo,
+            }];
+            let mut h = PrimitiveHandle::in_process(
+                tether_skill_api::testing::build_primitive::<Route>(config).expect("config"),
+            );
+            h.start(&mut hw).expect("start");
+            let status = h.tick(&mut hw).expect("tick");
+            let sent = hw
+                .commands
+                .iter()
+                .filter(|c| matches!(c, tether_skill_api::testing::Command::Twist(_)))
+                .count();
+            (status, sent)
+        };
+        assert_eq!(first_status(""), (Status::Running, 1));
+        assert_eq!(first_status("max_distance = 0.2"), (Status::Running, 1));
+        match first_status("max_distance = 0.05") {
+            (Status::Failed(why), 0) => {
+                assert!(
+                    why.contains("left the clip") && why.contains("100 mm"),
+                    "{why}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        for bad in ["max_distance = -0.1", "max_distance = inf"] {
+            let e = tether_skill_api::testing::build_primitive::<Route>(bad)
+                .err()
+                .unwrap_or_else(|| panic!("{bad} was accepted"));
+            assert!(e.to_string().contains("max_distance"), "{bad}: {e}");
+        }
     }
 
     #[test]
