@@ -189,6 +189,29 @@ mod tests {
     }
 
     #[test]
+    fn a_marker_beside_a_clip_is_grasped_along_its_axis_away_from_it() {
+        let clip = [[0.0, 0.02]];
+        // 2 cm from the clip, axis along x: with no clearance, or one met, the centre.
+        let at = [0.0, 0.0, 0.003];
+        assert_eq!(clear_of_clips(at, 0.0, &clip, 0.0, 0.02), at);
+        assert_eq!(clear_of_clips(at, 0.0, &clip, 0.015, 0.02), at);
+        // Nearer than 3 cm: the end of the slide (either end is as far; the grid's first).
+        let g = clear_of_clips(at, 0.0, &clip, 0.03, 0.02);
+        assert!(
+            (g[0].abs() - 0.02).abs() < 1e-9 && g[1] == 0.0 && g[2] == 0.003,
+            "{g:?}"
+        );
+        // A clip ahead on the axis: away from it, not past it.
+        let g = clear_of_clips(at, 0.0, &[[0.01, 0.0]], 0.03, 0.02);
+        assert!((g[0] + 0.02).abs() < 1e-9, "{g:?}");
+        // Two clips: the point farthest from the nearer of them.
+        let g = clear_of_clips(at, 0.0, &[[0.025, 0.0], [-0.025, 0.0]], 0.03, 0.02);
+        assert!(g[0].abs() < 1e-9, "{g:?}");
+        // No clips: nothing to clear.
+        assert_eq!(clear_of_clips(at, 0.0, &[], 0.03, 0.02), at);
+    }
+
+    #[test]
     fn another_colour_is_not_found() {
         let e = find_marker(&image_with_bar([40, 180, 60]), [40, 80, 220], 5.0)
             .expect_err("blue is absent");
@@ -224,6 +247,14 @@ pub struct GraspParams {
     pub min_area: f64,
     /// Camera to look with.
     pub camera: String,
+    /// Least horizontal distance (m) from every clip estimate at which the fingers close; 0:
+    /// none. A marker seen nearer a clip than this is grasped at the point of its axis, within
+    /// `slide` of its centre, farthest from the clips: the fingers closing over a clip's jaws
+    /// miss the cord, and on a cord that does not move every retry misses the same way.
+    pub clearance: f64,
+    /// How far along the marker's axis the grasp may move for `clearance` (m; the markers
+    /// are 6 cm long).
+    pub slide: f64,
 }
 
 impl Default for GraspParams {
@@ -235,8 +266,65 @@ impl Default for GraspParams {
             approach_height: 0.06,
             min_area: 3.0,
             camera: "top".into(),
+            clearance: 0.0,
+            slide: 0.02,
         }
     }
+}
+
+impl GraspParams {
+    /// Refuses a `clearance` or `slide` no marker grasp can mean, naming the key.
+    pub fn check(&self) -> Result<(), tether_skill_api::SkillError> {
+        use tether_skill_api::SkillError;
+        if !(0.0..=0.1).contains(&self.clearance) {
+            return Err(SkillError::config(format!(
+                "grasp.clearance {} m must be in 0-0.1 m (0: none)",
+                self.clearance
+            ))
+            .at_key("grasp.clearance"));
+        }
+        if !(0.0..=0.03).contains(&self.slide) {
+            return Err(SkillError::config(format!(
+                "grasp.slide {} m must be in 0-0.03 m (half a 6 cm marker)",
+                self.slide
+            ))
+            .at_key("grasp.slide"));
+        }
+        Ok(())
+    }
+}
+
+/// The grasp point for a marker seen at `at` (base frame) with its axis along `along` (rad):
+/// `at` itself when it lies at least `clearance` from every clip in `clips` (x, y), else the
+/// point of the axis within `slide` of `at` farthest from the nearest clip (the nearest to
+/// `at` among equals).
+pub fn clear_of_clips(
+    at: [f64; 3],
+    along: f64,
+    clips: &[[f64; 2]],
+    clearance: f64,
+    slide: f64,
+) -> [f64; 3] {
+    let nearest = |x: f64, y: f64| {
+        clips
+            .iter()
+            .map(|c| (c[0] - x).hypot(c[1] - y))
+            .fold(f64::INFINITY, f64::min)
+    };
+    if clearance <= 0.0 || nearest(at[0], at[1]) >= clearance {
+        return at;
+    }
+    const STEPS: i32 = 20;
+    let (dx, dy) = (along.cos(), along.sin());
+    let mut best = (nearest(at[0], at[1]), 0.0f64);
+    for i in -STEPS..=STEPS {
+        let t = slide * i as f64 / STEPS as f64;
+        let d = nearest(at[0] + t * dx, at[1] + t * dy);
+        if d > best.0 + 1e-9 || ((d - best.0).abs() <= 1e-9 && t.abs() < best.1.abs()) {
+            best = (d, t);
+        }
+    }
+    [at[0] + best.1 * dx, at[1] + best.1 * dy, at[2]]
 }
 
 /// How a grasp attempt ended.
@@ -280,6 +368,11 @@ pub fn grasp_at_marker(
             "marker ray does not meet the table".into(),
         ));
     };
+    let clips: Vec<[f64; 2]> = (0..)
+        .map_while(|i| hw.clip(i))
+        .map(|c| [c.position[0], c.position[1]])
+        .collect();
+    let at = clear_of_clips(at, along, &clips, p.clearance, p.slide);
     // Fingers straddle the cable: pads along it. Keep the yaw within +-90 degrees.
     let yaw = (along + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI)
         - std::f64::consts::FRAC_PI_2;

@@ -41,6 +41,7 @@ impl Primitive for Perturb {
     type Config = Config;
 
     fn new(config: Config) -> Result<Self, SkillError> {
+        config.grasp.check()?;
         if !(0.0..=0.3).contains(&config.distance) || !(0.0..=0.3).contains(&config.height) {
             return Err(SkillError::config(format!(
                 "distance {} m and height {} m must be in 0-0.3 m",

@@ -46,6 +46,7 @@ impl Primitive for Pickup {
     type Config = Config;
 
     fn new(config: Config) -> Result<Self, SkillError> {
+        config.grasp.check()?;
         if !(0.0..=0.3).contains(&config.lift) {
             return Err(SkillError::config(format!(
                 "pickup: lift {} m must be in 0-0.3 m",
@@ -124,5 +125,19 @@ mod tests {
             .expect("a 50 cm edge is refused");
         assert!(e.to_string().contains("start_box"), "{e}");
         assert!(build_primitive::<Pickup>("start_box = { hight = 0.1 }").is_err());
+    }
+
+    #[test]
+    fn a_grasp_clearance_is_off_by_default_and_checked() {
+        let p = build_primitive::<Pickup>("").expect("valid");
+        assert_eq!(p.config.grasp.clearance, 0.0);
+        let p = build_primitive::<Pickup>("grasp = { clearance = 0.03 }").expect("valid");
+        assert_eq!(p.config.grasp.clearance, 0.03);
+        for bad in ["grasp = { clearance = -0.01 }", "grasp = { slide = 0.05 }"] {
+            let e = build_primitive::<Pickup>(bad)
+                .err()
+                .unwrap_or_else(|| panic!("{bad} was accepted"));
+            assert!(e.to_string().contains("grasp."), "{bad}: {e}");
+        }
     }
 }
