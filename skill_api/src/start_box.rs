@@ -53,6 +53,30 @@ impl StartBox {
         Pose::from_xyz_yaw(p[0], p[1], p[2], clip.yaw)
     }
 
+    /// Whether `position` lies in the box around `clip`, each table axis widened by `margin`
+    /// (m) on both sides.
+    pub fn contains(&self, clip: &ClipEstimate, position: [f64; 3], margin: f64) -> bool {
+        let c = self.point(clip.position[0], clip.position[1], clip.yaw, [0.0; 3]);
+        let h = self.half_size();
+        (0..3).all(|k| (position[k] - c[k]).abs() <= h[k] + margin)
+    }
+
+    /// Refuses a box no route start can mean (the `start_box` of primitive `owner`), naming
+    /// the key.
+    pub fn check(&self, owner: &str) -> Result<(), crate::SkillError> {
+        if !(0.0..=0.2).contains(&self.ahead)
+            || !(0.02..=0.3).contains(&self.height)
+            || self.size.iter().any(|s| !(0.0..=0.2).contains(s))
+        {
+            return Err(crate::SkillError::config(format!(
+                "{owner}: start_box {self:?} must lie 0-0.2 m ahead of the clip, 0.02-0.3 m high, \
+                 each edge 0-0.2 m"
+            ))
+            .at_key("start_box"));
+        }
+        Ok(())
+    }
+
     /// A pose drawn uniformly from the box around `clip`, from the host's seeded generator.
     pub fn sample(&self, clip: &ClipEstimate, hw: &mut Hardware<'_>) -> Pose {
         let offset = self.size.map(|s| (hw.random_unit() - 0.5) * s);
@@ -77,5 +101,32 @@ mod tests {
         let p = b.point(0.1, 0.2, yaw, [0.05, 0.0, 0.0]);
         assert!((p[0] - c[0] - 0.05).abs() < 1e-12 && (p[1] - c[1]).abs() < 1e-12);
         assert_eq!(b.half_size(), [0.05, 0.05, 0.01]);
+    }
+
+    #[test]
+    fn a_point_is_in_the_box_around_its_clip_within_the_margin() {
+        let b = StartBox {
+            size: [0.02, 0.02, 0.01],
+            ..StartBox::default()
+        };
+        let clip = ClipEstimate {
+            position: [0.1, 0.0, 0.0],
+            yaw: std::f64::consts::FRAC_PI_2,
+            marker: [0, 0, 0],
+        };
+        // Turned 90 degrees: the box is 5 cm along +y of the table from the clip.
+        assert!(b.contains(&clip, [0.1, 0.05, 0.1], 0.0));
+        assert!(b.contains(&clip, [0.109, 0.059, 0.104], 0.0));
+        assert!(!b.contains(&clip, [0.15, 0.0, 0.1], 0.0));
+        assert!(!b.contains(&clip, [0.1, 0.05, 0.003], 0.01));
+        assert!(b.contains(&clip, [0.118, 0.05, 0.1], 0.01));
+        assert!(b.check("route").is_ok());
+        let e = StartBox { ahead: -0.1, ..b }
+            .check("route")
+            .expect_err("behind the clip");
+        assert!(
+            e.to_string().contains("route") && e.to_string().contains("start_box"),
+            "{e}"
+        );
     }
 }

@@ -54,17 +54,7 @@ impl Primitive for Pickup {
             ))
             .at_key("lift"));
         }
-        let b = &config.start_box;
-        if !(0.0..=0.2).contains(&b.ahead)
-            || !(0.02..=0.3).contains(&b.height)
-            || b.size.iter().any(|s| !(0.0..=0.2).contains(s))
-        {
-            return Err(SkillError::config(format!(
-                "pickup: start_box {b:?} must lie 0-0.2 m ahead of the clip, 0.02-0.3 m high, \
-                 each edge 0-0.2 m"
-            ))
-            .at_key("start_box"));
-        }
+        config.start_box.check("pickup")?;
         Ok(Self { config })
     }
 

@@ -11,8 +11,8 @@
 
 use serde::Deserialize;
 use tether_skill_api::{
-    export_plugin, ClipEstimate, Ending, Hardware, Level, PressCounter, Primitive, SkillError,
-    Status, Tensor, Twist4,
+    export_plugin, ClipEstimate, Ending, Hardware, Level, Pose, PressCounter, Primitive,
+    SkillError, StartBox, Status, Tensor, Twist4,
 };
 
 /// Configuration (`[primitives.route]`).
@@ -46,6 +46,14 @@ pub struct Config {
     /// clip and end 5-9 cm past it, and a policy that drags the cord much further can leave
     /// it outside the top camera's view, where no `pickup` finds its marker again.
     pub max_distance: f64,
+    /// Before its first tick, carry the TCP straight up and into `start_box` when it is not
+    /// already there: a retry after a failed try then starts where the route's demonstrations
+    /// start (and where `pickup`'s carry leaves it), not low over the clip's lips where the
+    /// last try ended, a state the demonstrations never start from.
+    pub return_to_start: bool,
+    /// The start box `return_to_start` carries to (the paper's by default; give it the box of
+    /// `[primitives.pickup]`).
+    pub start_box: StartBox,
 }
 
 impl Default for Config {
@@ -65,6 +73,8 @@ impl Default for Config {
             success_still: 0.15,
             success_ticks: 2,
             max_distance: 0.0,
+            return_to_start: false,
+            start_box: StartBox::default(),
         }
     }
 }
@@ -82,6 +92,10 @@ struct HeadManifest {
 struct InputSpec {
     name: String,
 }
+
+/// How far outside its start box (m, on each axis) the TCP may be for `return_to_start` to
+/// leave it where it is: a `pickup` carry lands within a few millimetres of its target.
+const IN_BOX_MARGIN: f64 = 0.01;
 
 /// The graph input of the cord's direction (2-D, gripper frame).
 const CORD_FROM: &str = "cord_from";
@@ -119,6 +133,8 @@ pub struct Route {
     draw: Option<[f64; 4]>,
     /// The lowest TCP height (m) seen over the clip's slot this call (for the call's log line).
     lowest_over_slot: f64,
+    /// Whether this call has passed its `return_to_start` check.
+    returned: bool,
 }
 
 impl Route {
@@ -148,6 +164,33 @@ impl Route {
                 z * 1e3
             ),
         );
+    }
+
+    /// Carries the TCP straight up to the start box's height and then to a start drawn from
+    /// it, unless it is within the box already (or the clip is unknown); whether it moved.
+    fn carry_to_start(&self, hw: &mut Hardware<'_>) -> Result<bool, SkillError> {
+        let Some(clip) = self.clip else {
+            return Ok(false);
+        };
+        let tcp = hw.tcp_pose();
+        let b = &self.config.start_box;
+        if b.contains(&clip, tcp.position, IN_BOX_MARGIN) {
+            return Ok(false);
+        }
+        // Up first, so that the cord comes off the clip's lips instead of being swept across
+        // its jaws on the way back.
+        let [x, y, z] = tcp.position;
+        hw.move_to(Pose::from_xyz_yaw(x, y, z.max(b.height), tcp.yaw()))?;
+        let start = b.sample(&clip, hw);
+        hw.move_to(start)?;
+        hw.log(
+            Level::Debug,
+            &format!(
+                "route: back to its start box from ({x:.3}, {y:.3}, {z:.3}) to ({:.3}, {:.3}, {:.3})",
+                start.position[0], start.position[1], start.position[2]
+            ),
+        );
+        Ok(true)
     }
 
     /// Whether the TCP sits where an inserted cord leaves it (clip estimate, not truth).
@@ -186,6 +229,7 @@ impl Primitive for Route {
             ))
             .at_key("max_distance"));
         }
+        config.start_box.check("route")?;
         if !(0.0..1.0).contains(&config.sample_correlation) {
             return Err(SkillError::config(format!(
                 "sample_correlation must be in [0, 1), not {}",
@@ -204,6 +248,7 @@ impl Primitive for Route {
             in_for: 0,
             draw: None,
             lowest_over_slot: f64::INFINITY,
+            returned: false,
         })
     }
 
@@ -232,6 +277,7 @@ impl Primitive for Route {
         self.in_for = 0;
         self.draw = None;
         self.lowest_over_slot = f64::INFINITY;
+        self.returned = false;
         Ok(())
     }
 
@@ -240,6 +286,13 @@ impl Primitive for Route {
             .head
             .clone()
             .ok_or_else(|| SkillError::other("route: tick before start"))?;
+        if self.config.return_to_start && !self.returned {
+            self.returned = true;
+            if self.carry_to_start(hw)? {
+                // The head reads the cameras of the next tick, taken at the start.
+                return Ok(Status::Running);
+            }
+        }
         if self.ticks >= self.config.max_ticks {
             let presses = self.counter.observe(hw.tcp_pose().position[2]);
             self.log_end(hw, "failed", presses);
@@ -703,5 +756,98 @@ mod tests {
         assert!(first_vy(true, 0, 0.0).abs() < 1e-6);
         // A head without the input gets none (its graph would refuse it).
         assert_eq!(first_vy(false, 1, 0.0), 0.0);
+    }
+
+    /// The commands a route built from `config` gives in `ticks` ticks from a TCP at `tcp`
+    /// over a clip at the origin along +x, and how its last tick ended.
+    fn commands_from(
+        config: &str,
+        tcp: [f64; 3],
+        ticks: usize,
+    ) -> (Vec<tether_skill_api::testing::Command>, Status) {
+        use tether_skill_api::host::PrimitiveHandle;
+        use tether_skill_api::testing::{FakeHardware, FakeModel};
+        let mut hw = FakeHardware::default();
+        hw.clips = vec![ClipEstimate {
+            position: [0.0, 0.0, 0.0],
+            yaw: 0.0,
+            marker: [0, 0, 0],
+        }];
+        hw.pose = Pose::from_xyz_yaw(tcp[0], tcp[1], tcp[2], 0.0);
+        hw.models = vec![FakeModel {
+            name: "route_head".into(),
+            manifest: manifest(false),
+            run: echo,
+        }];
+        let mut h = PrimitiveHandle::in_process(
+            tether_skill_api::testing::build_primitive::<Route>(config).expect("config"),
+        );
+        h.start(&mut hw).expect("start");
+        let mut last = Status::Running;
+        for _ in 0..ticks {
+            last = h.tick(&mut hw).expect("tick");
+            if last != Status::Running {
+                break;
+            }
+        }
+        (hw.commands, last)
+    }
+
+    #[test]
+    fn a_retry_from_over_the_clip_goes_up_and_back_into_its_start_box_first() {
+        use tether_skill_api::testing::Command;
+        let box_ = "return_to_start = true\nstart_box = { size = [0.02, 0.02, 0.01] }\n";
+        // Where a failed try ends: 4 cm past the clip, 3 mm over the table.
+        let (cmds, end) = commands_from(&format!("{box_}max_ticks = 3"), [0.04, 0.0, 0.003], 10);
+        let moves: Vec<Pose> = cmds
+            .iter()
+            .filter_map(|c| match c {
+                Command::Move(p) => Some(*p),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(moves.len(), 2, "{cmds:?}");
+        // Straight up over where it was, to the box's height ...
+        let up = moves[0].position;
+        assert!(
+            (up[0] - 0.04).abs() < 1e-12 && up[1].abs() < 1e-12,
+            "{up:?}"
+        );
+        assert!((up[2] - 0.10).abs() < 1e-12, "{up:?}");
+        // ... then into the box: 5 cm beyond the clip, 10 cm up, within 1 cm and 5 mm.
+        let start = moves[1].position;
+        assert!(
+            (start[0] - 0.05).abs() <= 0.01 && start[1].abs() <= 0.01,
+            "{start:?}"
+        );
+        assert!((start[2] - 0.10).abs() <= 0.005, "{start:?}");
+        // Both moves come before any twist, and the policy still gets all its ticks.
+        assert!(matches!(cmds[0], Command::Move(_)) && matches!(cmds[1], Command::Move(_)));
+        assert_eq!(cmds.len(), 2 + 3, "{cmds:?}");
+        assert_eq!(end, Status::Failed("not in after 3 ticks".into()));
+
+        // Already in the box (where pickup's carry leaves it): no move at all.
+        let (cmds, _) = commands_from(&format!("{box_}max_ticks = 3"), [0.052, 0.004, 0.1], 10);
+        assert!(
+            cmds.iter().all(|c| matches!(c, Command::Twist(_))),
+            "{cmds:?}"
+        );
+        assert_eq!(cmds.len(), 3);
+        // Off by default: a retry starts where the last try ended.
+        let (cmds, _) = commands_from("max_ticks = 3", [0.04, 0.0, 0.003], 10);
+        assert!(
+            cmds.iter().all(|c| matches!(c, Command::Twist(_))),
+            "{cmds:?}"
+        );
+    }
+
+    #[test]
+    fn a_start_box_no_route_start_can_mean_is_refused_naming_the_key() {
+        let e = tether_skill_api::testing::build_primitive::<Route>(
+            "return_to_start = true\nstart_box = { height = 0.5 }",
+        )
+        .err()
+        .expect("refused");
+        assert!(e.to_string().contains("start_box"), "{e}");
     }
 }
