@@ -584,30 +584,11 @@ mod tests {
 
     #[test]
     fn gives_up_when_the_tcp_is_further_from_the_clip_than_max_distance() {
-        use tether_skill_api::host::PrimitiveHandle;
-        use tether_skill_api::testing::{FakeHardware, FakeModel};
         // The clip at the origin, the TCP 10 cm past it: within reach of 0.2 m and of no
         // limit, beyond 0.05 m.
         let first_status = |config: &str| {
-            let mut hw = FakeHardware::default();
-            hw.clips = vec![ClipEstimate {
-                position: [0.0, 0.0, 0.0],
-                yaw: 0.0,
-                marker: [0, 0, 0],
-            }];
-            hw.pose = tether_skill_api::Pose::from_xyz_yaw(0.1, 0.0, 0.05, 0.0);
-            hw.models = vec![FakeModel {
-                name: "route_head".into(),
-                manifest: manifest(false),
-                run: echo,
-            }];
-            let mut h = PrimitiveHandle::in_process(
-                tether_skill_api::testing::build_primitive::<Route>(config).expect("config"),
-            );
-            h.start(&mut hw).expect("start");
-            let status = h.tick(&mut hw).expect("tick");
-            let sent = hw
-                .commands
+            let (cmds, status) = commands_from(config, [0.1, 0.0, 0.05], 1);
+            let sent = cmds
                 .iter()
                 .filter(|c| matches!(c, tether_skill_api::testing::Command::Twist(_)))
                 .count();
