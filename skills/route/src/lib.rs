@@ -744,9 +744,8 @@ mod tests {
     fn commands_from(
         config: &str,
         tcp: [f64; 3],
-        ticks: usize,
+        ticks: u32,
     ) -> (Vec<tether_skill_api::testing::Command>, Status) {
-        use tether_skill_api::host::PrimitiveHandle;
         use tether_skill_api::testing::{FakeHardware, FakeModel};
         let mut hw = FakeHardware::default();
         hw.clips = vec![ClipEstimate {
@@ -760,17 +759,7 @@ mod tests {
             manifest: manifest(false),
             run: echo,
         }];
-        let mut h = PrimitiveHandle::in_process(
-            tether_skill_api::testing::build_primitive::<Route>(config).expect("config"),
-        );
-        h.start(&mut hw).expect("start");
-        let mut last = Status::Running;
-        for _ in 0..ticks {
-            last = h.tick(&mut hw).expect("tick");
-            if last != Status::Running {
-                break;
-            }
-        }
+        let last = hw.run::<Route>(config, ticks).expect("run");
         (hw.commands, last)
     }
 
